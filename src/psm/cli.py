@@ -1,0 +1,147 @@
+"""The ``psm`` command: validate, urdf, adjust, workspace, calibrate.
+
+Every subcommand takes ``--design FILE`` (default: the shipped reference design). A bad
+design, an unreachable target or an engine that refuses a result ends with a one-line
+error naming the parameter, the value and the limit, and exit status 2.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+from psm.errors import PsmError
+
+SHIPPED_URDFS = (("reference", None, "psm_reference.urdf"),
+                 ("reference", "light", "psm_reference_lsm.urdf"),
+                 ("ideal", None, "psm_ideal.urdf"))
+
+
+def _design(path: str | None):  # type: ignore[no-untyped-def]
+    from psm.design import load_design, reference_design
+
+    return reference_design() if path is None else load_design(path)
+
+
+def cmd_validate(args: argparse.Namespace) -> int:
+    from psm.validation.runner import main_validate
+
+    return main_validate(_design(args.design), Path(args.out), quick=args.quick, only=args.only)
+
+
+def cmd_urdf(args: argparse.Namespace) -> int:
+    from psm.design import load_design, loads_design, shipped_design_text
+    from psm.urdf import write_urdf
+
+    out = Path(args.out)
+    if args.design is not None:
+        design = load_design(args.design)
+        path = write_urdf(design, out / f"psm_{design.name}.urdf")
+        print(path)
+        return 0
+    for name, support, filename in SHIPPED_URDFS:
+        design = loads_design(shipped_design_text(name), source=f"psm:designs/{name}.toml")
+        sm = design.support_module_light if support == "light" else None
+        print(write_urdf(design, out / filename, sm))
+    return 0
+
+
+def cmd_adjust(args: argparse.Namespace) -> int:
+    import numpy as np
+
+    from psm.adjustment import adjust
+    from psm.kinematics import Geometry
+
+    design = _design(args.design)
+    rpy = np.array(args.rpy, dtype=float)
+    if not args.rad:
+        rpy = np.radians(rpy)
+    a = adjust(Geometry.from_design(design), rpy, method=args.method, eps=args.eps)
+    unit = "rad" if args.rad else "deg"
+    shown = rpy if args.rad else np.degrees(rpy)
+    print(f"target roll, pitch, yaw = {', '.join(f'{x:.6g}' for x in shown)} {unit} "
+          f"({args.method}, {a.iterations} iterations, fine residual {a.fine_residual:.1e} m)")
+    for leg, d in zip(design.legs[:3], a.coarse, strict=True):
+        print(f"  coarse leg {leg.index} ({leg.name}): d = {d * 1e3:+.6f} mm")
+    print(f"  platform origin t = ({', '.join(f'{x * 1e3:.6f}' for x in a.t)}) mm in B")
+    return 0
+
+
+def cmd_workspace(args: argparse.Namespace) -> int:
+    from psm.kinematics import Geometry
+    from psm.workspace import PAPER_TABLE1_DEG, traverse_workspace
+
+    design = _design(args.design)
+    result = traverse_workspace(Geometry.from_design(design), step=args.step * 1e-3)
+    print(f"workspace of '{design.name}': {len(result.coarse)} boundary points, "
+          f"{args.step:g} mm steps, fine legs at zero")
+    for ax, (lo, hi) in result.limits_deg().items():
+        plo, phi = PAPER_TABLE1_DEG[ax]
+        print(f"  {ax:5s} {lo:+9.4f} .. {hi:+9.4f} deg   (paper Table 1: {plo:+.4f} .. "
+              f"{phi:+.4f})")
+    return 0
+
+
+def cmd_calibrate(args: argparse.Namespace) -> int:
+    from psm.calibration import calibrate
+
+    result = calibrate()
+    print("calibrated layout (psm.calibration):")
+    for key, value in vars(result.parameters).items():
+        print(f"  {key} = {value}")
+    names = ("roll min", "roll max", "pitch min", "pitch max", "yaw min", "yaw max")
+    for name, lim, res in zip(names, result.limits_deg, result.residuals_deg, strict=True):
+        print(f"  {name:9s} {lim:+9.4f} deg  residual {res:+.4f} deg")
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="psm", description=__doc__.split("\n")[0])
+    sub = parser.add_subparsers(dest="command", required=True)
+
+    def with_design(p: argparse.ArgumentParser) -> argparse.ArgumentParser:
+        p.add_argument("--design", metavar="FILE", help="design TOML (default: reference)")
+        return p
+
+    p = with_design(sub.add_parser("validate", help="compute every claim, write the report"))
+    p.add_argument("--out", default="out", metavar="DIR", help="output folder (default: out)")
+    p.add_argument("--quick", action="store_true", help="fewer samples (CI)")
+    p.add_argument("--only", metavar="PREFIX", help="claims whose id starts with PREFIX")
+    p.set_defaults(func=cmd_validate)
+
+    p = with_design(sub.add_parser("urdf", help="regenerate the URDF files"))
+    p.add_argument("--out", default="urdf", metavar="DIR", help="folder (default: urdf)")
+    p.set_defaults(func=cmd_urdf)
+
+    p = with_design(sub.add_parser("adjust", help="coarse displacements for an orientation"))
+    p.add_argument("--rpy", nargs=3, type=float, required=True, metavar=("R", "P", "Y"),
+                   help="target roll, pitch, yaw (deg unless --rad)")
+    p.add_argument("--rad", action="store_true", help="angles in radians")
+    p.add_argument("--method", choices=("newton", "gradient"), default="newton")
+    p.add_argument("--eps", type=float, default=None, help="stop at max |d_f| < EPS [m]")
+    p.set_defaults(func=cmd_adjust)
+
+    p = with_design(sub.add_parser("workspace", help="workspace limits (Table 1)"))
+    p.add_argument("--step", type=float, default=2.0, help="traversal step [mm] (default 2)")
+    p.set_defaults(func=cmd_workspace)
+
+    p = sub.add_parser("calibrate", help="refit the reference layout to Table 1")
+    p.set_defaults(func=cmd_calibrate)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        return int(args.func(args))
+    except PsmError as exc:
+        print(f"psm {args.command}: error: {exc}", file=sys.stderr)
+        return 2
+    except ValueError as exc:
+        print(f"psm {args.command}: error: {exc}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

@@ -1,0 +1,164 @@
+"""Claims ``kinematics.*``: Jacobians, Schur identities, conditioning, forward kinematics."""
+
+from __future__ import annotations
+
+import numpy as np
+from numpy.typing import NDArray
+
+from psm.kinematics import Pose, displacements, forward_kinematics, \
+    homogenized_condition, jacobians, partition
+from psm.rotations import exp_so3, rotation_angle_between
+from psm.validation import figures
+from psm.validation.context import Context
+from psm.validation.gates import Record, agreement_status
+from psm.workspace import stroke_samples
+
+Array = NDArray[np.float64]
+
+#: Central-difference step (m for translations, rad for rotations), see gates.toml.
+FD_STEP = 1e-6
+
+
+def workspace_grid_poses(ctx: Context) -> tuple[Array, Pose]:
+    """The whole coarse joint-space grid (2 mm, boundary and interior), fine legs at zero,
+    and its platform poses."""
+    s = stroke_samples(ctx.geometry.coarse_stroke, 2e-3)
+    coarse = np.stack(np.meshgrid(s, s, s, indexing="ij"), axis=-1).reshape(-1, 3)
+    d = np.concatenate([coarse, np.zeros_like(coarse)], axis=1)
+    return coarse, forward_kinematics(ctx.geometry, d).pose
+
+
+def _fd_jacobians(ctx: Context, pose: Pose) -> tuple[Array, Array]:
+    g = ctx.geometry
+    n = pose.t.shape[0]
+    j_lp = np.zeros((n, 6, 6))
+    j_lb = np.zeros((n, 6, 6))
+    for k in range(6):
+        e = np.zeros(6)
+        e[k] = FD_STEP
+        plus = minus = None
+        for sign in (1.0, -1.0):
+            dt, dw = sign * e[:3], sign * e[3:]
+            d_p = displacements(g, pose.t + dt, exp_so3(dw) @ pose.r)
+            # the base moved by the twist (dt, dw) about its origin, the platform fixed:
+            moved = g.base_points @ exp_so3(dw).T + dt
+            legs = pose.t[:, None, :] + np.einsum("nij,kj->nki", pose.r, g.platform_points) \
+                - moved
+            d_b = np.linalg.norm(legs, axis=-1) - g.nominal_lengths
+            if sign > 0:
+                plus = (d_p, d_b)
+            else:
+                minus = (d_p, d_b)
+        assert plus is not None and minus is not None
+        j_lp[:, :, k] = (plus[0] - minus[0]) / (2 * FD_STEP)
+        j_lb[:, :, k] = -(plus[1] - minus[1]) / (2 * FD_STEP)  # delta d = -J_lb delta q_b
+    return j_lp, j_lb
+
+
+def jacobian_fd(ctx: Context) -> Record:
+    gate = ctx.gates["kinematics.jacobian_fd"]
+    _, pose = workspace_grid_poses(ctx)
+    j_lp, j_lb = jacobians(ctx.geometry, pose.t, pose.r)
+    fd_lp, fd_lb = _fd_jacobians(ctx, pose)
+    err_lp = float(np.max(np.abs(j_lp - fd_lp)) / np.max(np.abs(j_lp)))
+    err_lb = float(np.max(np.abs(j_lb - fd_lb)) / np.max(np.abs(j_lb)))
+    worst = max(err_lp, err_lb)
+    status = agreement_status(worst, gate.agreement_tol("analytic"))
+    return Record(
+        id=gate.id, kind="agreement", unit=gate.unit, paper=None,
+        values={"analytic": worst}, tolerance=gate.tolerance, status=status,
+        detail=f"J_lp {err_lp:.2e}, J_lb {err_lb:.2e} against central differences "
+               f"(h = {FD_STEP:g}) at {len(pose.t)} poses of the 2 mm coarse grid",
+        extra={"J_lp": err_lp, "J_lb": err_lb, "poses": len(pose.t)})
+
+
+def schur_identity(ctx: Context) -> Record:
+    gate = ctx.gates["kinematics.schur_identity"]
+    _, pose = workspace_grid_poses(ctx)
+    p = partition(ctx.geometry, pose.t, pose.r)
+    det = np.linalg.det(p.j_lp)
+    det_err = np.abs(det - np.linalg.det(p.n_c) * np.linalg.det(p.schur_fine)) / np.abs(det)
+    # rows reordered [fine; coarse] by three transpositions: det J_lp = -det N_f det S_c
+    det_err_c = np.abs(det + np.linalg.det(p.n_f) * np.linalg.det(p.schur_coarse)) / np.abs(det)
+    jf = p.j_theta_f
+    jf_err = np.linalg.norm(jf - np.linalg.inv(p.schur_fine), axis=(1, 2)) / \
+        np.linalg.norm(jf, axis=(1, 2))
+    jc = p.j_theta_c
+    jc_err = np.linalg.norm(jc - np.linalg.inv(p.schur_coarse), axis=(1, 2)) / \
+        np.linalg.norm(jc, axis=(1, 2))
+    parts = {"det J_lp = det N_c det S_f": float(det_err.max()),
+             "det J_lp = -det N_f det S_c": float(det_err_c.max()),
+             "J_theta_f = S_f^-1": float(jf_err.max()),
+             "J_theta_c = S_c^-1": float(jc_err.max())}
+    worst = max(parts.values())
+    return Record(
+        id=gate.id, kind="agreement", unit=gate.unit, paper=None, values={"analytic": worst},
+        tolerance=gate.tolerance, status=agreement_status(worst, gate.agreement_tol("analytic")),
+        detail="worst relative residual of Eq. 12-13 (and the coarse counterparts) over "
+               f"{len(pose.t)} poses: " + ", ".join(f"{k}: {v:.1e}" for k, v in parts.items()),
+        extra=parts)
+
+
+def conditioning(ctx: Context) -> Record:
+    gate = ctx.gates["kinematics.conditioning"]
+    coarse, pose = workspace_grid_poses(ctx)
+    p = partition(ctx.geometry, pose.t, pose.r, check=False)
+    cond = {
+        "J_lp": homogenized_condition(ctx.geometry, p.j_lp),
+        "J_theta_f": np.linalg.cond(p.j_theta_f),
+        "J_theta_c": np.linalg.cond(p.j_theta_c),
+    }
+    worst = {k: float(np.max(v)) for k, v in cond.items()}
+    signs = np.unique(np.sign(np.linalg.det(p.j_lp)))
+    ok = all(np.isfinite(v) and v < 1e8 for v in worst.values()) and len(signs) == 1
+    path, rel = ctx.figure_path("conditioning.png")
+    figures.conditioning(pose.rpy, cond, path)
+    return Record(
+        id=gate.id, kind="paper", unit="-", paper="non-singular over the workspace",
+        values={"analytic": worst["J_lp"]}, tolerance=None,
+        status="reproduced" if ok else "not reproduced", expected=gate.expected,
+        detail=f"worst condition numbers over {len(coarse)} grid poses: J_lp (homogenized by "
+               f"{ctx.geometry.characteristic_length:.3f} m) {worst['J_lp']:.2f}, J_theta_f "
+               f"{worst['J_theta_f']:.2f}, J_theta_c {worst['J_theta_c']:.2f}; det J_lp "
+               f"{'keeps one sign' if len(signs) == 1 else 'changes sign'}",
+        figure=rel, extra={"worst": worst, "det_sign": [float(s) for s in signs]})
+
+
+def fk_samples(ctx: Context) -> Array:
+    """Actuator sets for the forward-kinematics check: home, the six workspace extremes
+    and seeded random sets (coarse and fine anywhere in their strokes)."""
+    g = ctx.geometry
+    ws = ctx.workspace
+    extremes = [ws.coarse[i] for pair in ws.extreme_indices().values() for i in pair]
+    rng = ctx.rng(1)
+    n = 12 if ctx.quick else 60
+    coarse = rng.uniform(*g.coarse_stroke, size=(n, 3))
+    fine = rng.uniform(*g.fine_stroke, size=(n, 3))
+    rows = [np.zeros(6)] + [np.r_[c, 0.0, 0.0, 0.0] for c in extremes]
+    return np.vstack([np.array(rows), np.hstack([coarse, fine])])
+
+
+def fk_pinocchio(ctx: Context) -> Record:
+    gate = ctx.gates["kinematics.fk_pinocchio"]
+    d = fk_samples(ctx)
+    fk = forward_kinematics(ctx.geometry, d)
+    model = ctx.pinocchio
+    ctx.progress(f"Pinocchio closed-loop configurations of {len(d)} actuator sets")
+    dt, dr, closure = [], [], []
+    for i, di in enumerate(d):
+        state = model.solve_closed_loop(di)
+        t, r = model.platform_pose(state.q)
+        dt.append(float(np.linalg.norm(t - fk.pose.t[i])))
+        dr.append(float(rotation_angle_between(r, fk.pose.r[i])))
+        closure.append(state.closure_error)
+    worst = max(max(dt), max(dr))
+    return Record(
+        id=gate.id, kind="agreement", unit=gate.unit, paper=None,
+        values={"analytic": fk.residual, "pinocchio": max(closure)},
+        tolerance=gate.tolerance, status=agreement_status(worst, gate.agreement_tol("pinocchio")),
+        detail=f"{len(d)} actuator sets (home, the 6 workspace extremes, random coarse and "
+               f"fine): platform position differs by at most {max(dt):.1e} m, orientation by "
+               f"{max(dr):.1e} rad; values are the analytic leg-length residual and the "
+               f"Pinocchio closure error [m]",
+        extra={"position_m": max(dt), "rotation_rad": max(dr), "samples": len(d),
+               "deviation": worst})

@@ -1,0 +1,115 @@
+"""Claims ``workspace.*``: Table 1 limits from the analytic model, Pinocchio and PyBullet."""
+
+from __future__ import annotations
+
+import numpy as np
+from numpy.typing import NDArray
+
+from psm.adjustment import adjust
+from psm.errors import StrokeError
+from psm.rotations import rpy_from_rotation
+from psm.validation import figures
+from psm.validation.context import Context
+from psm.validation.gates import Record, agreement_status
+from psm.workspace import AXES, PAPER_TABLE1_DEG, coarse_boundary_grid
+
+Array = NDArray[np.float64]
+
+#: The paper's four test orientations (roll, pitch, yaw) [deg] (Sec. 4.2).
+TEST_ORIENTATIONS_DEG = ((0.0, 0.0, 0.0), (8.5, 0.0, 0.0), (0.0, -7.0, 0.0), (0.0, 0.0, 14.0))
+
+
+def pinocchio_traversal(ctx: Context) -> Array:
+    """Roll, pitch, yaw [rad] of Pinocchio's closed loop over the whole boundary grid,
+    each configuration warm-started from the previous grid point."""
+    coarse = coarse_boundary_grid(ctx.geometry.coarse_stroke)
+    model = ctx.pinocchio
+    ctx.progress(f"Pinocchio workspace traversal ({len(coarse)} boundary points)")
+    rpy = np.zeros((len(coarse), 3))
+    q = None
+    for i, c in enumerate(coarse):
+        state = model.solve_closed_loop(np.r_[c, 0.0, 0.0, 0.0], q)
+        q = state.q
+        rpy[i] = rpy_from_rotation(model.platform_pose(q)[1])
+    return rpy
+
+
+def pybullet_extremes(ctx: Context) -> dict[str, tuple[float, float]]:
+    """PyBullet's platform angles [rad] at the analytic traversal's extreme points."""
+    ws = ctx.workspace
+    model = ctx.pybullet
+    out = {}
+    ctx.progress("PyBullet at the six workspace extremes")
+    for k, (ax, (imin, imax)) in enumerate(ws.extreme_indices().items()):
+        values = []
+        for i in (imin, imax):
+            state = model.settle(ws.coarse[i], damping=ctx.settle_damping)
+            values.append(float(rpy_from_rotation(state.r)[k]))
+        out[ax] = (values[0], values[1])
+    return out
+
+
+def workspace_limits(ctx: Context) -> list[Record]:
+    ws = ctx.workspace
+    limits_a = ws.limits_deg()
+    rpy_p = pinocchio_traversal(ctx)
+    deg_p = np.degrees(rpy_p)
+    limits_p = {ax: (float(deg_p[:, k].min()), float(deg_p[:, k].max()))
+                for k, ax in enumerate(AXES)}
+    limits_b = {ax: tuple(np.degrees(v)) for ax, v in pybullet_extremes(ctx).items()}
+    path, rel = ctx.figure_path("workspace.png")
+    figures.workspace(np.degrees(ws.rpy), deg_p, limits_b, ws.extreme_indices(),
+                      PAPER_TABLE1_DEG, path)
+    records = []
+    for ax in AXES:
+        for j, side in enumerate(("min", "max")):
+            gate = ctx.gates[f"workspace.{ax}_{side}_deg"]
+            paper = PAPER_TABLE1_DEG[ax][j]
+            a, p, b = limits_a[ax][j], limits_p[ax][j], limits_b[ax][j]
+            dev = {"pinocchio": abs(p - a), "pybullet": abs(b - a)}
+            ok = all(agreement_status(dev[s], gate.agreement_tol(s)) == "pass" for s in dev)
+            residual = a - paper
+            assert gate.paper_tolerance is not None
+            reproduced = abs(residual) <= gate.paper_tolerance
+            records.append(Record(
+                id=gate.id, kind="paper", unit="deg", paper=paper,
+                values={"analytic": a, "pinocchio": p, "pybullet": b},
+                tolerance=gate.paper_tolerance,
+                status="reproduced" if reproduced else "not reproduced",
+                expected=gate.expected, calibration_target=gate.calibration_target,
+                detail=f"{ax} {side} {a:.4f} deg against Table 1 {paper} deg (residual "
+                       f"{residual:+.4f} deg): a calibration target of the reference geometry, "
+                       f"not an independent reproduction; Pinocchio traversed the boundary "
+                       f"itself, PyBullet settled at the analytic extreme point",
+                figure=rel,
+                agreement={"status": "pass" if ok else "fail",
+                           "tolerance": gate.agreement_tolerance, "deviation": dev,
+                           "detail": f"|pinocchio - analytic| {dev['pinocchio']:.1e} deg, "
+                                     f"|pybullet - analytic| {dev['pybullet']:.1e} deg"},
+                extra={"residual_deg": residual, "grid_points": len(ws.coarse)}))
+    return records
+
+
+def orientations_reachable(ctx: Context) -> Record:
+    gate = ctx.gates["workspace.test_orientations_reachable"]
+    g = ctx.geometry
+    lo, hi = g.coarse_stroke
+    margins, notes, reachable = [], [], True
+    for rpy_deg in TEST_ORIENTATIONS_DEG:
+        try:
+            a = adjust(g, np.radians(rpy_deg))
+        except StrokeError as exc:
+            reachable = False
+            margins.append(-exc.excess * 1e3)
+            notes.append(f"{rpy_deg}: {exc}")
+            continue
+        margin = float(np.min(np.minimum(a.coarse - lo, hi - a.coarse))) * 1e3
+        margins.append(margin)
+        notes.append(f"{rpy_deg} deg: margin {margin:.2f} mm")
+    return Record(
+        id=gate.id, kind="paper", unit="mm", paper="reachable",
+        values={"analytic": min(margins)}, tolerance=None,
+        status="reproduced" if reachable else "not reproduced", expected=gate.expected,
+        detail="smallest coarse stroke margin left at each test orientation: "
+               + "; ".join(notes),
+        extra={"margins_mm": margins})

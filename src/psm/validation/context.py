@@ -1,0 +1,104 @@
+"""What every claim of a validation run shares: the design, the engines, cached results.
+
+Engines and expensive analytic results are built on first use and kept for the run, so a
+run restricted with ``--only`` builds only what its claims need.
+"""
+
+from __future__ import annotations
+
+import sys
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from functools import cached_property
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from psm.design import Design
+from psm.kinematics import Geometry
+from psm.urdf import write_urdf
+from psm.validation.gates import Gate, load_gates
+from psm.workspace import WorkspaceResult, traverse_workspace
+
+#: Seed of every random sample of the suite (the paper's article number).
+SEED = 2188
+
+
+@dataclass
+class Context:
+    design: Design
+    out_dir: Path
+    quick: bool = False
+    verbose: bool = True
+    gates: dict[str, Gate] = field(default_factory=load_gates)
+    timings: dict[str, Any] = field(default_factory=dict)
+    cache: dict[str, Any] = field(default_factory=dict)
+    _cleanup: list[Callable[[], None]] = field(default_factory=list)
+
+    def __post_init__(self) -> None:
+        self.out_dir.mkdir(parents=True, exist_ok=True)
+        self.figures_dir.mkdir(parents=True, exist_ok=True)
+        self._t0 = time.perf_counter()
+
+    @property
+    def figures_dir(self) -> Path:
+        return self.out_dir / "figures"
+
+    def figure_path(self, name: str) -> tuple[Path, str]:
+        """Absolute path and the path relative to the output directory of a figure."""
+        return self.figures_dir / name, f"figures/{name}"
+
+    def progress(self, message: str) -> None:
+        if self.verbose:
+            print(f"[{time.perf_counter() - self._t0:6.1f} s] {message}", file=sys.stderr,
+                  flush=True)
+
+    def rng(self, stream: int) -> np.random.Generator:
+        """A seeded generator per use, so that results do not depend on claim order."""
+        return np.random.default_rng([SEED, stream])
+
+    @cached_property
+    def geometry(self) -> Geometry:
+        return Geometry.from_design(self.design)
+
+    @cached_property
+    def urdf_path(self) -> Path:
+        return write_urdf(self.design, self.out_dir / "urdf" / f"psm_{self.design.name}.urdf")
+
+    @cached_property
+    def workspace(self) -> WorkspaceResult:
+        self.progress("analytic workspace traversal (2 mm steps)")
+        return traverse_workspace(self.geometry)
+
+    @cached_property
+    def pinocchio(self) -> Any:
+        from psm.engines.pinocchio import PinocchioModel
+
+        self.progress("loading the closed-loop model in Pinocchio")
+        return PinocchioModel(self.urdf_path)
+
+    @cached_property
+    def pybullet(self) -> Any:
+        from psm.engines.pybullet import PyBulletModel
+
+        self.progress("loading the model in PyBullet (support module fixed)")
+        model = PyBulletModel(self.urdf_path, fixed_support=True)
+        self._cleanup.append(model.close)
+        return model
+
+    @cached_property
+    def settle_damping(self) -> float:
+        """Fine-leg damping for kinematic settling in PyBullet [N*s/m]: twice critical for
+        the payload and platform mass on one fine spring, so every suspension mode
+        (effective masses of the order of that mass) is near or above critical. Statics
+        do not depend on it; only the settling time does."""
+        p = self.design.parts
+        mass = p.payload.mass + p.platform.mass + 6 * p.s_socket.mass
+        return float(2.0 * 2.0 * np.sqrt(self.design.actuators.k_f * mass))
+
+    def close(self) -> None:
+        for fn in self._cleanup:
+            fn()
+        self._cleanup.clear()

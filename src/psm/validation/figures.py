@@ -1,0 +1,170 @@
+"""Figures of the validation report: paper, analytic, Pinocchio and PyBullet on shared axes.
+
+Every function writes one PNG and returns the figure (never shows it). Colours and
+markers are fixed per source across all figures (:data:`STYLE`).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+from matplotlib.figure import Figure  # noqa: E402
+from numpy.typing import NDArray  # noqa: E402
+
+from psm.rotations import rpy_from_rotation  # noqa: E402
+
+if TYPE_CHECKING:
+    from psm.validation.claims_adjustment import PathRun
+
+Array = NDArray[np.float64]
+
+STYLE: dict[str, dict[str, Any]] = {
+    "paper": {"color": "black", "linestyle": "--", "label": "paper"},
+    "analytic": {"color": "#1f77b4", "marker": "o", "label": "analytic (psm)"},
+    "pinocchio": {"color": "#ff7f0e", "marker": "s", "label": "Pinocchio"},
+    "pybullet": {"color": "#2ca02c", "marker": "^", "label": "PyBullet"},
+}
+AXES = ("roll", "pitch", "yaw")
+PLANES = ((0, 1), (1, 2), (2, 0))
+#: Smallest value drawn on a log axis (an error of exactly zero is drawn here).
+LOG_FLOOR = 1e-17
+
+
+def _save(fig: Figure, path: Path) -> Figure:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=110, metadata={"Software": None})
+    plt.close(fig)
+    return fig
+
+
+def workspace(rpy_analytic: Array, rpy_pinocchio: Array,
+              limits_pybullet: dict[str, tuple[float, float]],
+              extremes: dict[str, tuple[int, int]],
+              table1: dict[str, tuple[float, float]], path: Path) -> Figure:
+    """Workspace envelope [deg]: 3-D cloud and its three planar projections, with the
+    Table 1 limits as a dashed box, Pinocchio's traversal and PyBullet's extremes."""
+    fig = plt.figure(figsize=(12, 10))
+    ax3 = fig.add_subplot(2, 2, 1, projection="3d")
+    a = rpy_analytic
+    ax3.scatter(a[:, 0], a[:, 1], a[:, 2], s=2, c=STYLE["analytic"]["color"], alpha=0.3)
+    ax3.set_xlabel("roll [deg]")
+    ax3.set_ylabel("pitch [deg]")
+    ax3.set_zlabel("yaw [deg]")
+    ax3.set_title("workspace envelope (coarse boundary, 2 mm steps)")
+    lo = np.array([table1[x][0] for x in AXES])
+    hi = np.array([table1[x][1] for x in AXES])
+    for i, j, k in ((0, 1, 2), (1, 2, 0), (2, 0, 1)):
+        for u in (lo[j], hi[j]):
+            for v in (lo[k], hi[k]):
+                p = np.zeros((2, 3))
+                p[:, i] = [lo[i], hi[i]]
+                p[:, j] = u
+                p[:, k] = v
+                ax3.plot(p[:, 0], p[:, 1], p[:, 2], **{**STYLE["paper"], "label": None},
+                         linewidth=0.8)
+    for n, (i, j) in enumerate(PLANES, start=2):
+        ax = fig.add_subplot(2, 2, n)
+        ax.scatter(a[:, i], a[:, j], s=3, alpha=0.25, color=STYLE["analytic"]["color"],
+                   label=STYLE["analytic"]["label"])
+        b = rpy_pinocchio
+        ax.scatter(b[::7, i], b[::7, j], s=12, facecolors="none",
+                   edgecolors=STYLE["pinocchio"]["color"], linewidths=0.6,
+                   label=STYLE["pinocchio"]["label"] + " (every 7th point)")
+        for k, ax_name in enumerate(AXES):
+            for side, idx in enumerate(extremes[ax_name]):
+                point = a[idx]
+                value = limits_pybullet[ax_name][side]
+                shown = point.copy()
+                shown[k] = value
+                ax.plot(shown[i], shown[j], linestyle="none", marker="^", markersize=8,
+                        color=STYLE["pybullet"]["color"],
+                        label=STYLE["pybullet"]["label"] + " (at the extremes)"
+                        if (k, side) == (0, 0) else None)
+        ax.add_patch(plt.Rectangle((lo[i], lo[j]), hi[i] - lo[i], hi[j] - lo[j], fill=False,
+                                   **{**STYLE["paper"], "label": "paper Table 1 limits"}))
+        ax.set_xlabel(f"{AXES[i]} [deg]")
+        ax.set_ylabel(f"{AXES[j]} [deg]")
+        ax.set_aspect("equal", adjustable="datalim")
+        ax.grid(alpha=0.3)
+        if n == 2:
+            ax.legend(loc="lower left", fontsize=7)
+    fig.tight_layout()
+    return _save(fig, path)
+
+
+def adjustment(runs: list[PathRun], bound: float, path: Path) -> Figure:
+    """Paper Fig. 7: each test path in its plane (targets and what each source reached),
+    and the angle error per target on a log scale per source."""
+    fig, axes = plt.subplots(len(runs), 2, figsize=(12, 3.4 * len(runs)),
+                             gridspec_kw={"width_ratios": [1, 1.6]})
+    planes = {"roll-pitch": (0, 1), "pitch-yaw": (1, 2), "yaw-roll": (2, 0),
+              "random walk": (0, 1)}
+    for row, run in zip(np.atleast_2d(axes), runs, strict=True):
+        i, j = planes.get(run.trajectory.name, (0, 1))
+        target = np.degrees(run.trajectory.rpy)
+        ax = row[0]
+        ax.plot(target[:, i], target[:, j], "-", color="0.6", linewidth=3,
+                label="target", zorder=1)
+        for source in ("analytic", "pinocchio", "pybullet"):
+            reached = np.degrees(rpy_from_rotation(run.reached[source]))
+            st = STYLE[source]
+            ax.plot(reached[:, i], reached[:, j], linestyle="none", marker=st["marker"],
+                    markersize=4, markerfacecolor="none", color=st["color"], label=st["label"])
+        ax.set_xlabel(f"{AXES[i]} [deg]")
+        ax.set_ylabel(f"{AXES[j]} [deg]")
+        ax.set_title(run.trajectory.name)
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=7)
+        ax = row[1]
+        k = np.arange(len(target))
+        for source in ("analytic", "pinocchio", "pybullet"):
+            st = STYLE[source]
+            err = np.maximum(run.errors_deg[source].max(axis=1), LOG_FLOOR)
+            ax.semilogy(k, err, marker=st["marker"], markersize=3, color=st["color"],
+                        label=st["label"], linewidth=0.8)
+        ax.axhline(bound, **{**STYLE["paper"], "label": f"paper: below {bound:g} deg"})
+        ax.set_xlabel("target index")
+        ax.set_ylabel("largest angle error [deg]")
+        ax.set_ylim(LOG_FLOOR / 2, bound * 100)
+        ax.grid(alpha=0.3, which="both")
+        ax.legend(fontsize=7, loc="upper right")
+    fig.tight_layout()
+    return _save(fig, path)
+
+
+def conditioning(rpy: Array, cond: dict[str, Array], path: Path) -> Figure:
+    """Condition numbers over the coarse joint-space grid, on the roll-pitch projection."""
+    fig, axes = plt.subplots(1, len(cond), figsize=(5 * len(cond), 4.2))
+    deg = np.degrees(rpy)
+    for ax, (name, values) in zip(axes, cond.items(), strict=True):
+        order = np.argsort(values)
+        sc = ax.scatter(deg[order, 0], deg[order, 1], c=values[order], s=6, cmap="viridis")
+        fig.colorbar(sc, ax=ax, label=f"cond({name}) [-]")
+        ax.set_title(f"{name}: worst {np.max(values):.2f} (analytic)")
+        ax.set_xlabel("roll [deg]")
+        ax.set_ylabel("pitch [deg]")
+        ax.grid(alpha=0.3)
+    fig.tight_layout()
+    return _save(fig, path)
+
+
+def harness(errors: dict[str, float], tolerance: float, path: Path) -> Figure:
+    """Relative mass-matrix disagreement per robot, log scale, with the tolerance."""
+    fig, ax = plt.subplots(figsize=(8, 3.5))
+    names = list(errors)
+    values = [max(errors[n], LOG_FLOOR) for n in names]
+    ax.barh(names, values, color=STYLE["pybullet"]["color"])
+    ax.set_xscale("log")
+    ax.axvline(tolerance, color="red", linestyle=":", label=f"tolerance {tolerance:g}")
+    ax.set_xlabel("max |M_pinocchio - M_pybullet| / max |M_pinocchio|")
+    ax.set_xlim(LOG_FLOOR, 1.0)
+    ax.legend(fontsize=8)
+    ax.grid(alpha=0.3, which="both", axis="x")
+    fig.tight_layout()
+    return _save(fig, path)

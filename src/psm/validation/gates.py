@@ -1,0 +1,148 @@
+"""The tolerance and expected-outcome file ``validation/gates.toml``, and claim records.
+
+A :class:`Record` is one row of ``results.json`` in the format of CLAIMS.md. Its status
+comes from the gate of its claim: ``pass``/``fail`` for agreement gates, ``reproduced``/
+``not reproduced`` for paper gates. A claim that is both carries its agreement part in
+``agreement``. :meth:`Record.gate_failed` says whether the CI gate fails on it: an
+agreement that fails, or a paper outcome other than the expected one.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import tomllib
+from dataclasses import asdict, dataclass, field
+from importlib import resources
+from pathlib import Path
+from typing import Any
+
+from psm.errors import PsmError
+
+GATES_ENV = "PSM_GATES"
+
+
+def gates_path() -> Path:
+    """Where the gates file is: ``$PSM_GATES``, the checkout's ``validation/gates.toml``,
+    or the copy packaged in the wheel."""
+    env = os.environ.get(GATES_ENV)
+    if env:
+        return Path(env)
+    checkout = Path(__file__).resolve().parents[3] / "validation" / "gates.toml"
+    if checkout.is_file():
+        return checkout
+    packaged = resources.files("psm") / "_data" / "gates.toml"
+    return Path(str(packaged))
+
+
+@dataclass(frozen=True)
+class Gate:
+    id: str
+    kind: str  # "agreement", "paper" or "paper+agreement"
+    why: str
+    unit: str = "-"
+    tolerance: float | None = None  # agreement
+    agreement_tolerance: dict[str, float] = field(default_factory=dict)
+    expected: str | None = None  # paper
+    paper_tolerance: float | None = None
+    paper_bound: float | None = None
+    calibration_target: bool = False
+
+    def agreement_tol(self, source: str) -> float:
+        if self.tolerance is not None:
+            return self.tolerance
+        if source not in self.agreement_tolerance:
+            raise PsmError(f"gate {self.id}: no agreement tolerance for {source!r}")
+        return self.agreement_tolerance[source]
+
+
+def load_gates(path: Path | None = None) -> dict[str, Gate]:
+    path = gates_path() if path is None else path
+    try:
+        data = tomllib.loads(path.read_text(encoding="utf-8"))
+    except (OSError, tomllib.TOMLDecodeError) as exc:
+        raise PsmError(f"cannot read the gates file {path}: {exc}") from None
+    gates = {}
+    for cid, g in data.get("claims", {}).items():
+        try:
+            gates[cid] = Gate(id=cid, **g)
+        except TypeError as exc:
+            raise PsmError(f"gates file {path}: claim {cid!r}: {exc}") from None
+        if gates[cid].kind not in ("agreement", "paper", "paper+agreement"):
+            raise PsmError(f"gates file {path}: claim {cid!r} has kind {gates[cid].kind!r}")
+    return gates
+
+
+def _clean(x: Any) -> Any:
+    """JSON-safe numbers: floats rounded to 12 significant digits (the last digits of an
+    engine's round-off are not a result), non-finite as None."""
+    if isinstance(x, bool) or x is None or isinstance(x, str | int):
+        return x
+    if isinstance(x, float):
+        if not math.isfinite(x):
+            return None
+        return float(f"{x:.12g}")
+    if isinstance(x, dict):
+        return {k: _clean(v) for k, v in x.items()}
+    if isinstance(x, list | tuple):
+        return [_clean(v) for v in x]
+    try:
+        return _clean(float(x))
+    except (TypeError, ValueError):
+        return str(x)
+
+
+@dataclass
+class Record:
+    """One claim's row of ``results.json`` (CLAIMS.md record format, plus context)."""
+
+    id: str
+    kind: str
+    unit: str
+    paper: Any
+    values: dict[str, Any]
+    tolerance: float | None
+    status: str
+    detail: str
+    figure: str | None = None
+    expected: str | None = None
+    agreement: dict[str, Any] | None = None
+    calibration_target: bool = False
+    extra: dict[str, Any] = field(default_factory=dict)
+
+    def gate_failed(self) -> bool:
+        if self.status == "fail":
+            return True
+        if self.status in ("reproduced", "not reproduced") and self.expected is not None \
+                and self.status != self.expected:
+            return True
+        return bool(self.agreement is not None and self.agreement.get("status") == "fail")
+
+    def gate_reason(self) -> str:
+        if self.status == "fail":
+            return f"agreement failed: {self.detail}"
+        if self.agreement is not None and self.agreement.get("status") == "fail":
+            return f"agreement failed: {self.agreement.get('detail', '')}"
+        return f"outcome '{self.status}' differs from the expected '{self.expected}'"
+
+    def to_json(self) -> dict[str, Any]:
+        out = asdict(self)
+        if not out["calibration_target"]:
+            del out["calibration_target"]
+        if not out["extra"]:
+            del out["extra"]
+        for key in ("agreement", "expected"):
+            if out[key] is None:
+                del out[key]
+        return dict(_clean(out))
+
+
+def agreement_status(deviation: float, tolerance: float) -> str:
+    return "pass" if math.isfinite(deviation) and deviation <= tolerance else "fail"
+
+
+def error_record(gate: Gate, exc: Exception) -> Record:
+    """The record of a claim whose computation raised: a failed gate, with the error."""
+    return Record(id=gate.id, kind=gate.kind.split("+")[0], unit=gate.unit, paper=None,
+                  values={}, tolerance=gate.tolerance, status="fail",
+                  detail=f"not computed: {type(exc).__name__}: {exc}", expected=gate.expected)
