@@ -109,13 +109,16 @@ def adjust(
         raise ValueError(f"eps = {eps!r}: must be positive")
     fine_limit = min(-g.fine_stroke[0], g.fine_stroke[1])
     if check and eps >= fine_limit:
-        raise FineStrokeError("fine", 4, eps, fine_limit,
-                              "the adjustment tolerance eps (fine legs may be left this far "
-                              "from zero)")
+        raise FineStrokeError(
+            "fine",
+            4,
+            eps,
+            fine_limit,
+            "the adjustment tolerance eps (fine legs may be left this far from zero)",
+        )
     if max_iter is None:
         max_iter = DEFAULT_MAX_ITER[method]
-    if method == "gradient" and mu is None:
-        mu = default_step(g)
+    step = 0.0 if method == "newton" else default_step(g) if mu is None else mu
     r = rotation_base_from_platform(rpy)
     t = np.array(g.home_translation if t0 is None else t0, dtype=float)
     start = time.perf_counter()
@@ -123,13 +126,12 @@ def adjust(
     it = 0
     while np.max(np.abs(err)) >= eps:
         if it >= max_iter:
-            raise ConvergenceError(f"adjustment ({method})", float(np.max(np.abs(err))), eps,
-                                   it)
+            raise ConvergenceError(f"adjustment ({method})", float(np.max(np.abs(err))), eps, it)
         n_f = jacobians(g, t, r)[0][FINE, :3]
         if method == "newton":
             t = t - np.linalg.solve(n_f, err)
         else:
-            t = t - mu * (n_f.T @ err)
+            t = t - step * (n_f.T @ err)
         err = _fine_residual(g, t, r)
         it += 1
     seconds = time.perf_counter() - start
@@ -137,8 +139,9 @@ def adjust(
     target = "rpy = (" + ", ".join(f"{np.degrees(a):.4f}" for a in rpy) + ") deg"
     if check:
         check_strokes(g, d, target)
-    return Adjustment(rpy=rpy, t=t, displacements=d, iterations=it, method=method, eps=eps,
-                      seconds=seconds)
+    return Adjustment(
+        rpy=rpy, t=t, displacements=d, iterations=it, method=method, eps=eps, seconds=seconds
+    )
 
 
 def adjust_path(g: Geometry, rpy_path: ArrayLike, **kwargs: object) -> list[Adjustment]:

@@ -13,9 +13,11 @@ from pathlib import Path
 
 from psm.errors import PsmError
 
-SHIPPED_URDFS = (("reference", None, "psm_reference.urdf"),
-                 ("reference", "light", "psm_reference_lsm.urdf"),
-                 ("ideal", None, "psm_ideal.urdf"))
+SHIPPED_URDFS = (
+    ("reference", None, "psm_reference.urdf"),
+    ("reference", "light", "psm_reference_lsm.urdf"),
+    ("ideal", None, "psm_ideal.urdf"),
+)
 
 
 def _design(path: str | None):  # type: ignore[no-untyped-def]
@@ -60,8 +62,10 @@ def cmd_adjust(args: argparse.Namespace) -> int:
     a = adjust(Geometry.from_design(design), rpy, method=args.method, eps=args.eps)
     unit = "rad" if args.rad else "deg"
     shown = rpy if args.rad else np.degrees(rpy)
-    print(f"target roll, pitch, yaw = {', '.join(f'{x:.6g}' for x in shown)} {unit} "
-          f"({args.method}, {a.iterations} iterations, fine residual {a.fine_residual:.1e} m)")
+    print(
+        f"target roll, pitch, yaw = {', '.join(f'{x:.6g}' for x in shown)} {unit} "
+        f"({args.method}, {a.iterations} iterations, fine residual {a.fine_residual:.1e} m)"
+    )
     for leg, d in zip(design.legs[:3], a.coarse, strict=True):
         print(f"  coarse leg {leg.index} ({leg.name}): d = {d * 1e3:+.6f} mm")
     print(f"  platform origin t = ({', '.join(f'{x * 1e3:.6f}' for x in a.t)}) mm in B")
@@ -74,12 +78,13 @@ def cmd_workspace(args: argparse.Namespace) -> int:
 
     design = _design(args.design)
     result = traverse_workspace(Geometry.from_design(design), step=args.step * 1e-3)
-    print(f"workspace of '{design.name}': {len(result.coarse)} boundary points, "
-          f"{args.step:g} mm steps, fine legs at zero")
+    print(
+        f"workspace of '{design.name}': {len(result.coarse)} boundary points, "
+        f"{args.step:g} mm steps, fine legs at zero"
+    )
     for ax, (lo, hi) in result.limits_deg().items():
         plo, phi = PAPER_TABLE1_DEG[ax]
-        print(f"  {ax:5s} {lo:+9.4f} .. {hi:+9.4f} deg   (paper Table 1: {plo:+.4f} .. "
-              f"{phi:+.4f})")
+        print(f"  {ax:5s} {lo:+9.4f} .. {hi:+9.4f} deg   (paper Table 1: {plo:+.4f} .. {phi:+.4f})")
     return 0
 
 
@@ -93,6 +98,11 @@ def cmd_calibrate(args: argparse.Namespace) -> int:
     names = ("roll min", "roll max", "pitch min", "pitch max", "yaw min", "yaw max")
     for name, lim, res in zip(names, result.limits_deg, result.residuals_deg, strict=True):
         print(f"  {name:9s} {lim:+9.4f} deg  residual {res:+.4f} deg")
+    print(
+        "  stroke margins at the test orientations: "
+        + ", ".join(f"{m * 1e3:.2f} mm" for m in result.stroke_margins)
+    )
+    print(f"  smallest distance between leg axes at home: {result.leg_clearance * 1e3:.1f} mm")
     return 0
 
 
@@ -115,8 +125,14 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=cmd_urdf)
 
     p = with_design(sub.add_parser("adjust", help="coarse displacements for an orientation"))
-    p.add_argument("--rpy", nargs=3, type=float, required=True, metavar=("R", "P", "Y"),
-                   help="target roll, pitch, yaw (deg unless --rad)")
+    p.add_argument(
+        "--rpy",
+        nargs=3,
+        type=float,
+        required=True,
+        metavar=("R", "P", "Y"),
+        help="target roll, pitch, yaw (deg unless --rad)",
+    )
     p.add_argument("--rad", action="store_true", help="angles in radians")
     p.add_argument("--method", choices=("newton", "gradient"), default="newton")
     p.add_argument("--eps", type=float, default=None, help="stop at max |d_f| < EPS [m]")

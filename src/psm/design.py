@@ -259,8 +259,9 @@ class _Table:
         value = self._get(key, default)
         if not isinstance(value, list) or len(value) != n:
             raise DesignError(self._p(key), value, f"expected a list of {n} values")
-        return np.array([parse_quantity(v, dim, f"{self._p(key)}[{i}]")
-                         for i, v in enumerate(value)])
+        return np.array(
+            [parse_quantity(v, dim, f"{self._p(key)}[{i}]") for i, v in enumerate(value)]
+        )
 
     def integer(self, key: str, default: Any = _REQUIRED) -> int:
         value = self._get(key, default)
@@ -329,26 +330,38 @@ def check_part(part: RigidPart, path: str, *, may_be_massless: bool) -> None:
         if not may_be_massless:
             raise DesignError(f"{path}.mass", 0.0, "this part must have a positive mass")
         if np.any(inertia != 0.0):
-            raise DesignError(f"{path}.inertia", inertia.tolist(),
-                              "a massless part must have zero inertia")
+            raise DesignError(
+                f"{path}.inertia", inertia.tolist(), "a massless part must have zero inertia"
+            )
         return
     moments, axes = np.linalg.eigh(inertia)
     tol = INERTIA_RTOL * scale
     if part.thin:
         if moments[0] < -tol or moments[1] <= tol:
-            raise DesignError(f"{path}.inertia", inertia.tolist(),
-                              "a thin part needs two positive moments and a zero one")
+            raise DesignError(
+                f"{path}.inertia",
+                inertia.tolist(),
+                "a thin part needs two positive moments and a zero one",
+            )
         if moments[0] > tol or abs(abs(axes[2, 0]) - 1.0) > 1e-9:
-            raise DesignError(f"{path}.inertia", inertia.tolist(),
-                              "a thin part has zero inertia about its own axis (part z) only")
+            raise DesignError(
+                f"{path}.inertia",
+                inertia.tolist(),
+                "a thin part has zero inertia about its own axis (part z) only",
+            )
     elif moments[0] <= tol:
-        raise DesignError(f"{path}.inertia", inertia.tolist(),
-                          f"inertia must be positive definite (smallest principal moment "
-                          f"{moments[0]:.3e} kg*m^2)")
+        raise DesignError(
+            f"{path}.inertia",
+            inertia.tolist(),
+            f"inertia must be positive definite (smallest principal moment "
+            f"{moments[0]:.3e} kg*m^2)",
+        )
     if moments[2] > moments[0] + moments[1] + tol:
-        raise DesignError(f"{path}.inertia", inertia.tolist(),
-                          f"principal moments {moments.tolist()} violate the triangle "
-                          f"inequality I3 <= I1 + I2")
+        raise DesignError(
+            f"{path}.inertia",
+            inertia.tolist(),
+            f"principal moments {moments.tolist()} violate the triangle inequality I3 <= I1 + I2",
+        )
 
 
 def _unit(v: Array, path: str) -> Array:
@@ -371,35 +384,55 @@ def _read_array_joint(t: _Table) -> ArrayJoint:
         raise DesignError(f"{t.path}.frequency", frequency, "a mode frequency must be positive")
     if damping_ratio < 0.0:
         raise DesignError(f"{t.path}.damping_ratio", damping_ratio, "must not be negative")
-    return ArrayJoint(name=name, parent=parent, origin=origin, axis=axis, part=part,
-                      frequency=frequency, damping_ratio=damping_ratio)
+    return ArrayJoint(
+        name=name,
+        parent=parent,
+        origin=origin,
+        axis=axis,
+        part=part,
+        frequency=frequency,
+        damping_ratio=damping_ratio,
+    )
 
 
 def _read_support(t: _Table, name: str) -> SupportModule:
     body = _read_part(t.table("body"), name, may_be_massless=False)
     mount_position = t.vector("mount_position", "length", 3)
     mount_rpy = t.vector("mount_rpy", "angle", 3, default=[0.0, 0.0, 0.0])
-    joints = tuple(_read_array_joint(j) for j in t.tables("array_joints")) \
-        if t.has("array_joints") else ()
+    joints = (
+        tuple(_read_array_joint(j) for j in t.tables("array_joints"))
+        if t.has("array_joints")
+        else ()
+    )
     t.finish()
     names = {"support_module"}
     for i, j in enumerate(joints):
         if j.parent not in names:
-            raise DesignError(f"{t.path}.array_joints[{i}].parent", j.parent,
-                              f"parent must be 'support_module' or an earlier array joint "
-                              f"({sorted(names)})")
+            raise DesignError(
+                f"{t.path}.array_joints[{i}].parent",
+                j.parent,
+                f"parent must be 'support_module' or an earlier array joint ({sorted(names)})",
+            )
         if j.name in names:
             raise DesignError(f"{t.path}.array_joints[{i}].name", j.name, "duplicate name")
         names.add(j.name)
-    return SupportModule(name=name, body=body, mount_position=mount_position,
-                         mount_rpy=mount_rpy, array_joints=joints)
+    return SupportModule(
+        name=name,
+        body=body,
+        mount_position=mount_position,
+        mount_rpy=mount_rpy,
+        array_joints=joints,
+    )
 
 
 def _read_stroke(t: _Table, key: str) -> tuple[float, float]:
     lo, hi = t.vector(key, "length", 2)
     if not lo < 0.0 < hi:
-        raise DesignError(f"{t.path}.{key}", [lo, hi],
-                          "stroke must be [min, max] with min < 0 < max (home inside)")
+        raise DesignError(
+            f"{t.path}.{key}",
+            [lo, hi],
+            "stroke must be [min, max] with min < 0 < max (home inside)",
+        )
     return float(lo), float(hi)
 
 
@@ -420,16 +453,22 @@ def _read_legs(tables: list[_Table], home_height: float) -> tuple[Leg, ...]:
             raise DesignError(f"{t.path}.kind", kind, "must be 'coarse' or 'fine'")
         rb = t.vector("base_joint", "length", 3)
         rp = t.vector("platform_joint", "length", 3)
-        stated = t.quantity("nominal_length", "length", default=None) \
-            if t.has("nominal_length") else None
+        stated = (
+            t.quantity("nominal_length", "length", default=None)
+            if t.has("nominal_length")
+            else None
+        )
         u_axis = t.vector("u_axis", "ratio", 3) if t.has("u_axis") else None
         t.finish()
         raw.append((t.path, name, kind, rb, rp, stated, u_axis))
     n_coarse = sum(r[2] == "coarse" for r in raw)
     n_fine = sum(r[2] == "fine" for r in raw)
     if len(raw) != 6 or n_coarse != 3 or n_fine != 3:
-        raise DesignError("legs", f"{n_coarse} coarse, {n_fine} fine",
-                          "a 6-UPS needs exactly 3 coarse and 3 fine legs")
+        raise DesignError(
+            "legs",
+            f"{n_coarse} coarse, {n_fine} fine",
+            "a 6-UPS needs exactly 3 coarse and 3 fine legs",
+        )
     names = [r[1] for r in raw]
     dup = {n for n in names if names.count(n) > 1}
     if dup:
@@ -441,24 +480,42 @@ def _read_legs(tables: list[_Table], home_height: float) -> tuple[Leg, ...]:
         vec = t_home + rp - rb
         length = float(np.linalg.norm(vec))
         if vec[2] <= 0.0:
-            raise DesignError(f"{path}.platform_joint", rp.tolist(),
-                              "the S joint must lie above its U joint at home")
+            raise DesignError(
+                f"{path}.platform_joint",
+                rp.tolist(),
+                "the S joint must lie above its U joint at home",
+            )
         if stated is not None and abs(stated - length) > NOMINAL_LENGTH_TOLERANCE:
-            raise DesignError(f"{path}.nominal_length", stated,
-                              f"disagrees with the geometry |t_home + r_p - r_b| = "
-                              f"{length:.12g} m by {abs(stated - length):.3e} m "
-                              f"(> {NOMINAL_LENGTH_TOLERANCE:g} m)")
+            raise DesignError(
+                f"{path}.nominal_length",
+                stated,
+                f"disagrees with the geometry |t_home + r_p - r_b| = "
+                f"{length:.12g} m by {abs(stated - length):.3e} m "
+                f"(> {NOMINAL_LENGTH_TOLERANCE:g} m)",
+            )
         n = vec / length
         if u_axis is None:
             u = _default_u_axis(n)
         else:
             u = _unit(u_axis, f"{path}.u_axis")
             if abs(float(u @ n)) > U_AXIS_TOLERANCE:
-                raise DesignError(f"{path}.u_axis", u_axis.tolist(),
-                                  f"the first U-joint axis must be perpendicular to the leg at "
-                                  f"home (|u.n| = {abs(float(u @ n)):.3e})")
-        legs.append(Leg(index=index, name=name, kind=kind,  # type: ignore[arg-type]
-                        base_joint=rb, platform_joint=rp, u_axis=u, nominal_length=length))
+                raise DesignError(
+                    f"{path}.u_axis",
+                    u_axis.tolist(),
+                    f"the first U-joint axis must be perpendicular to the leg at "
+                    f"home (|u.n| = {abs(float(u @ n)):.3e})",
+                )
+        legs.append(
+            Leg(
+                index=index,
+                name=name,
+                kind=kind,  # type: ignore[arg-type]
+                base_joint=rb,
+                platform_joint=rp,
+                u_axis=u,
+                nominal_length=length,
+            )
+        )
     return tuple(legs)
 
 
@@ -468,31 +525,38 @@ def check_geometry(design: Design) -> None:
     Raises :class:`DesignError` for coincident joints, for three coarse (or fine) leg
     directions that are linearly dependent at home, and for a singular home pose.
     """
-    for label, pts in (("base_joint", design.base_points),
-                       ("platform_joint", design.platform_points)):
+    for label, pts in (
+        ("base_joint", design.base_points),
+        ("platform_joint", design.platform_points),
+    ):
         for i in range(6):
             for j in range(i + 1, 6):
                 dist = float(np.linalg.norm(pts[i] - pts[j]))
                 if dist < MIN_JOINT_SEPARATION:
                     raise DesignError(
-                        f"legs[{design.legs[j].name}].{label}", pts[j].tolist(),
+                        f"legs[{design.legs[j].name}].{label}",
+                        pts[j].tolist(),
                         f"coincides with leg {design.legs[i].name}: {dist:.3e} m apart, "
-                        f"below the minimum separation {MIN_JOINT_SEPARATION:g} m")
+                        f"below the minimum separation {MIN_JOINT_SEPARATION:g} m",
+                    )
     vec = design.home_translation + design.platform_points - design.base_points
     n = vec / np.linalg.norm(vec, axis=1, keepdims=True)
     for kind, rows in (("coarse", n[:3]), ("fine", n[3:])):
         smin = float(np.linalg.svd(rows, compute_uv=False)[-1])
         if smin < MIN_DIRECTION_SINGULAR_VALUE:
             raise DesignError(
-                f"legs ({kind})", np.round(rows, 6).tolist(),
+                f"legs ({kind})",
+                np.round(rows, 6).tolist(),
                 f"the three {kind} leg directions are linearly dependent at home "
-                f"(smallest singular value {smin:.3e} < {MIN_DIRECTION_SINGULAR_VALUE:g})")
+                f"(smallest singular value {smin:.3e} < {MIN_DIRECTION_SINGULAR_VALUE:g})",
+            )
     rho = design.platform_points  # R = I at home
     j_lp = np.hstack([n, np.cross(rho, n)])
     smin = float(np.linalg.svd(j_lp, compute_uv=False)[-1])
     if smin < MIN_DIRECTION_SINGULAR_VALUE * 1e-2:
-        raise DesignError("legs", "home pose",
-                          f"J_lp is singular at home (smallest singular value {smin:.3e})")
+        raise DesignError(
+            "legs", "home pose", f"J_lp is singular at home (smallest singular value {smin:.3e})"
+        )
 
 
 def _read_design(data: dict[str, Any], source: str | None, digest: str | None) -> Design:
@@ -525,16 +589,21 @@ def _read_design(data: dict[str, Any], source: str | None, digest: str | None) -
 
     pt = root.table("parts")
     massless_ok = {"u_cross", "s_ball", "s_socket"}
-    parts = Parts(**{
-        key: _read_part(pt.table(key), key, may_be_massless=key in massless_ok)
-        for key in Parts.__dataclass_fields__
-    })
+    parts = Parts(
+        **{
+            key: _read_part(pt.table(key), key, may_be_massless=key in massless_ok)
+            for key in Parts.__dataclass_fields__
+        }
+    )
     pt.finish()
     for key in ("coarse_lower", "coarse_upper", "fine_lower", "fine_upper"):
         part = getattr(parts, key)
         if part.thin and abs(part.com[0]) + abs(part.com[1]) > 0.0:
-            raise DesignError(f"parts.{key}.com", part.com.tolist(),
-                              "a thin leg part has its centre of mass on the leg axis")
+            raise DesignError(
+                f"parts.{key}.com",
+                part.com.tolist(),
+                "a thin leg part has its centre of mass on the leg axis",
+            )
 
     support = _read_support(root.table("support_module"), "support_module")
     support_light = _read_support(root.table("support_module_light"), "support_module_light")
@@ -571,15 +640,18 @@ def _read_design(data: dict[str, Any], source: str | None, digest: str | None) -
         raise DesignError("disturbance.band", band.tolist(), "need 0 < low < high")
     for key in ("force_rms", "torque_rms"):
         if getattr(disturbance, key) < 0.0:
-            raise DesignError(f"disturbance.{key}", getattr(disturbance, key),
-                              "must not be negative")
+            raise DesignError(
+                f"disturbance.{key}", getattr(disturbance, key), "must not be negative"
+            )
     for key in ("duration", "time_step"):
         if getattr(disturbance, key) <= 0.0:
-            raise DesignError(f"disturbance.{key}", getattr(disturbance, key),
-                              "must be positive")
+            raise DesignError(f"disturbance.{key}", getattr(disturbance, key), "must be positive")
     if disturbance.time_step > 0.5 / band[1]:
-        raise DesignError("disturbance.time_step", disturbance.time_step,
-                          f"must resolve the band: at most 1/(2 * {band[1]:g} Hz)")
+        raise DesignError(
+            "disturbance.time_step",
+            disturbance.time_step,
+            f"must resolve the band: at most 1/(2 * {band[1]:g} Hz)",
+        )
 
     opt = root.table("optics")
     optics = Optics(focal_length=opt.quantity("focal_length", "length"))
@@ -588,12 +660,28 @@ def _read_design(data: dict[str, Any], source: str | None, digest: str | None) -
         raise DesignError("optics.focal_length", optics.focal_length, "must be positive")
     root.finish()
 
-    design = Design(name=name, description=description, home_height=home_height, legs=legs,
-                    actuators=actuators, parts=parts, support_module=support,
-                    support_module_light=support_light, control=control,
-                    disturbance=disturbance, optics=optics, source=source, digest=digest)
+    design = Design(
+        name=name,
+        description=description,
+        home_height=home_height,
+        legs=legs,
+        actuators=actuators,
+        parts=parts,
+        support_module=support,
+        support_module_light=support_light,
+        control=control,
+        disturbance=disturbance,
+        optics=optics,
+        source=source,
+        digest=digest,
+    )
     check_geometry(design)
     return design
+
+
+def design_from_dict(data: dict[str, Any], source: str | None = None) -> Design:
+    """Check and build a design from the parsed TOML tables (what ``tomllib`` returns)."""
+    return _read_design(data, source, None)
 
 
 def load_design(path: str | Path) -> Design:
@@ -611,8 +699,7 @@ def loads_design(text: str, source: str | None = None) -> Design:
     try:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
-        raise DesignError("design file", source or "<text>", f"is not valid TOML: {exc}") \
-            from None
+        raise DesignError("design file", source or "<text>", f"is not valid TOML: {exc}") from None
     return _read_design(data, source, hashlib.sha256(text.encode("utf-8")).hexdigest())
 
 

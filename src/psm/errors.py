@@ -94,8 +94,9 @@ class EngineError(PsmError, RuntimeError):
     """An engine result that psm refuses to report: a closure error above its bound, a
     simulation that diverges, an engine call that failed."""
 
-    def __init__(self, engine: str, what: str, value: float | None = None,
-                 limit: float | None = None) -> None:
+    def __init__(
+        self, engine: str, what: str, value: float | None = None, limit: float | None = None
+    ) -> None:
         self.engine = engine
         self.what = what
         self.value = value

@@ -29,8 +29,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from psm.design import Design
-from psm.errors import ConvergenceError, FineStrokeError, SingularConfigurationError, \
-    WorkspaceError
+from psm.errors import ConvergenceError, FineStrokeError, SingularConfigurationError, WorkspaceError
 from psm.rotations import exp_so3, rotation_base_from_platform, rpy_from_rotation
 
 Array = NDArray[np.float64]
@@ -185,7 +184,7 @@ def partition(g: Geometry, t: ArrayLike, r: ArrayLike, *, check: bool = True) ->
         worst = float(np.max(cond))
         if not np.isfinite(worst) or worst > SINGULAR_CONDITION:
             raise SingularConfigurationError("J_lp", worst, SINGULAR_CONDITION)
-    return Partition(j_lp=j_lp, j_lb=j_lb, j_lp_inv=np.linalg.inv(j_lp))
+    return Partition(j_lp=j_lp, j_lb=j_lb, j_lp_inv=np.asarray(np.linalg.inv(j_lp), dtype=float))
 
 
 def homogenized_condition(g: Geometry, j_lp: ArrayLike) -> Array:
@@ -271,8 +270,9 @@ def forward_kinematics(
         j_lp, _ = jacobians(g, t, r)
         cond = homogenized_condition(g, j_lp)
         if not np.all(cond < SINGULAR_CONDITION):
-            raise SingularConfigurationError("J_lp (forward kinematics)", float(np.max(cond)),
-                                             SINGULAR_CONDITION)
+            raise SingularConfigurationError(
+                "J_lp (forward kinematics)", float(np.max(cond)), SINGULAR_CONDITION
+            )
         step = -np.linalg.solve(j_lp, err[..., None])[..., 0]
         t = t + step[..., :3]
         r = exp_so3(step[..., 3:]) @ r

@@ -9,6 +9,7 @@ adjustment's stroke check), and every point of the path is checked to be reachab
 
 from __future__ import annotations
 
+import itertools
 from dataclasses import dataclass
 
 import numpy as np
@@ -40,8 +41,9 @@ def reachable(g: Geometry, rpy: Array) -> bool:
     return True
 
 
-def reachable_extent(g: Geometry, direction: Array, *, upper: float = np.radians(45.0),
-                     tol: float = np.radians(1e-4)) -> float:
+def reachable_extent(
+    g: Geometry, direction: Array, *, upper: float = np.radians(45.0), tol: float = np.radians(1e-4)
+) -> float:
     """Largest ``s`` [rad] with ``s * direction`` reachable, by bisection."""
     lo, hi = 0.0, upper
     if reachable(g, hi * direction):
@@ -55,8 +57,9 @@ def reachable_extent(g: Geometry, direction: Array, *, upper: float = np.radians
     return lo
 
 
-def quadrilateral(g: Geometry, plane: str, points_per_edge: int = 10,
-                  fraction: float = VERTEX_FRACTION) -> Trajectory:
+def quadrilateral(
+    g: Geometry, plane: str, points_per_edge: int = 10, fraction: float = VERTEX_FRACTION
+) -> Trajectory:
     """Closed quadrilateral in ``plane`` through four vertices on its axes [rad]."""
     a, b = PLANES[plane]
     vertices = []
@@ -66,16 +69,16 @@ def quadrilateral(g: Geometry, plane: str, points_per_edge: int = 10,
         vertices.append(fraction * reachable_extent(g, e) * e)
     vertices.append(vertices[0])
     s = np.linspace(0.0, 1.0, points_per_edge, endpoint=False)
-    path = np.concatenate([v0 + s[:, None] * (v1 - v0)
-                           for v0, v1 in zip(vertices[:-1], vertices[1:], strict=True)])
+    path = np.concatenate([v0 + s[:, None] * (v1 - v0) for v0, v1 in itertools.pairwise(vertices)])
     path = np.vstack([path, vertices[0]])
     for p in path:  # a non-convex workspace could cut an edge: refuse, naming the leg
         adjust(g, p)
     return Trajectory(plane, path)
 
 
-def random_walk(g: Geometry, steps: int = 60, step: float = np.radians(1.5),
-                seed: int = 20230208) -> Trajectory:
+def random_walk(
+    g: Geometry, steps: int = 60, step: float = np.radians(1.5), seed: int = 20230208
+) -> Trajectory:
     """Seeded random walk from home: each step ``step`` [rad] in a uniformly random
     direction of (roll, pitch, yaw), redrawn until the new point is reachable."""
     rng = np.random.default_rng(seed)
@@ -92,8 +95,9 @@ def random_walk(g: Geometry, steps: int = 60, step: float = np.radians(1.5),
     return Trajectory("random walk", np.array(path))
 
 
-def paper_trajectories(g: Geometry, *, quick: bool = False, seed: int = 20230208) \
-        -> list[Trajectory]:
+def paper_trajectories(
+    g: Geometry, *, quick: bool = False, seed: int = 20230208
+) -> list[Trajectory]:
     """The paper's four test paths: three quadrilaterals and a random walk."""
     per_edge = 3 if quick else 10
     steps = 12 if quick else 60

@@ -52,8 +52,9 @@ def parse_quantity(value: Any, dimension: str, field: str) -> float:
         try:
             number = float(parts[0])
         except (ValueError, IndexError):
-            raise DesignError(field, value, f"expected '<number> <unit>' for a {dimension}") \
-                from None
+            raise DesignError(
+                field, value, f"expected '<number> <unit>' for a {dimension}"
+            ) from None
         unit = parts[1].replace(" ", "") if len(parts) > 1 else ""
         table = UNITS[dimension]
         if unit not in table:

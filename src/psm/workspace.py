@@ -22,8 +22,11 @@ Array = NDArray[np.float64]
 
 AXES = ("roll", "pitch", "yaw")
 #: Paper Table 1 [deg]: (min, max) of roll, pitch, yaw.
-PAPER_TABLE1_DEG = {"roll": (-8.97929, 9.60083), "pitch": (-10.6959, 9.7894),
-                    "yaw": (-14.4935, 16.6285)}
+PAPER_TABLE1_DEG = {
+    "roll": (-8.97929, 9.60083),
+    "pitch": (-10.6959, 9.7894),
+    "yaw": (-14.4935, 16.6285),
+}
 #: The paper's traversal step [m].
 PAPER_STEP = 2e-3
 
@@ -59,13 +62,14 @@ class WorkspaceResult:
     def limits_deg(self) -> dict[str, tuple[float, float]]:
         """(min, max) of roll, pitch and yaw [deg]."""
         deg = np.degrees(self.rpy)
-        return {ax: (float(deg[:, k].min()), float(deg[:, k].max()))
-                for k, ax in enumerate(AXES)}
+        return {ax: (float(deg[:, k].min()), float(deg[:, k].max())) for k, ax in enumerate(AXES)}
 
     def extreme_indices(self) -> dict[str, tuple[int, int]]:
         """Index of the boundary point reaching the (min, max) of each angle."""
-        return {ax: (int(np.argmin(self.rpy[:, k])), int(np.argmax(self.rpy[:, k])))
-                for k, ax in enumerate(AXES)}
+        return {
+            ax: (int(np.argmin(self.rpy[:, k])), int(np.argmax(self.rpy[:, k])))
+            for k, ax in enumerate(AXES)
+        }
 
 
 def traverse_workspace(g: Geometry, step: float = PAPER_STEP) -> WorkspaceResult:
@@ -73,8 +77,13 @@ def traverse_workspace(g: Geometry, step: float = PAPER_STEP) -> WorkspaceResult
     coarse = coarse_boundary_grid(g.coarse_stroke, step)
     d = np.concatenate([coarse, np.zeros_like(coarse)], axis=1)
     fk = forward_kinematics(g, d)
-    return WorkspaceResult(coarse=coarse, pose=fk.pose, rpy=fk.pose.rpy,
-                           fk_iterations=fk.iterations, fk_residual=fk.residual)
+    return WorkspaceResult(
+        coarse=coarse,
+        pose=fk.pose,
+        rpy=fk.pose.rpy,
+        fk_iterations=fk.iterations,
+        fk_residual=fk.residual,
+    )
 
 
 def workspace_conditioning(g: Geometry, result: WorkspaceResult) -> dict[str, Array]:

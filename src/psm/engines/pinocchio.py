@@ -70,15 +70,29 @@ class PinocchioModel:
                     raise UrdfError(f"closure {c.name}: Pinocchio model has no frame {link!r}")
                 body = self.model.frames[self.model.getFrameId(link)]
                 placement = body.placement * pin.SE3(np.eye(3), np.asarray(xyz, dtype=float))
-                fid = self.model.addFrame(pin.Frame(f"{c.name}_{link}_point", body.parentJoint,
-                                                    body.parentFrame, placement,
-                                                    pin.FrameType.OP_FRAME))
+                fid = self.model.addFrame(
+                    pin.Frame(
+                        f"{c.name}_{link}_point",
+                        body.parentJoint,
+                        body.parentFrame,
+                        placement,
+                        pin.FrameType.OP_FRAME,
+                    )
+                )
                 ids.append(fid)
             self._point_frames.append((ids[0], ids[1]))
             f1, f2 = (self.model.frames[i] for i in ids)
-            self.constraint_models.append(pin.RigidConstraintModel(
-                pin.ContactType.CONTACT_3D, self.model, f1.parentJoint, f1.placement,
-                f2.parentJoint, f2.placement, pin.ReferenceFrame.LOCAL))
+            self.constraint_models.append(
+                pin.RigidConstraintModel(
+                    pin.ContactType.CONTACT_3D,
+                    self.model,
+                    f1.parentJoint,
+                    f1.placement,
+                    f2.parentJoint,
+                    f2.placement,
+                    pin.ReferenceFrame.LOCAL,
+                )
+            )
         self.data = self.model.createData()
         self.base_frame = self.model.getFrameId("base")
         self.platform_frame = self.model.getFrameId("platform")
@@ -111,8 +125,12 @@ class PinocchioModel:
     def closure_residual(self, q: Array) -> Array:
         """World position of each leg tip minus its platform point [m], shape (6, 3)."""
         pin.framesForwardKinematics(self.model, self.data, q)
-        return np.array([self.data.oMf[a].translation - self.data.oMf[b].translation
-                         for a, b in self._point_frames])
+        return np.array(
+            [
+                self.data.oMf[a].translation - self.data.oMf[b].translation
+                for a, b in self._point_frames
+            ]
+        )
 
     def closure_jacobian(self, q: Array) -> Array:
         """Derivative of :meth:`closure_residual` (flattened, 18) by the velocity (nv)."""
@@ -126,8 +144,9 @@ class PinocchioModel:
             rows.append(ja - jb)
         return np.vstack(rows)
 
-    def solve_closed_loop(self, actuators: Array, q_guess: Array | None = None,
-                          max_iter: int = 50) -> ClosedLoopState:
+    def solve_closed_loop(
+        self, actuators: Array, q_guess: Array | None = None, max_iter: int = 50
+    ) -> ClosedLoopState:
         """Closed-loop configuration with the six prismatic joints at ``actuators`` [m].
 
         Newton on the 18 closure equations in the 18 passive velocities (12 U joints, the
@@ -148,14 +167,17 @@ class PinocchioModel:
             try:
                 step = np.linalg.solve(jac, -res)
             except np.linalg.LinAlgError:
-                raise EngineError(ENGINE, "closure Jacobian is singular (a singular "
-                                  "configuration of the closed loop)") from None
+                raise EngineError(
+                    ENGINE,
+                    "closure Jacobian is singular (a singular configuration of the closed loop)",
+                ) from None
             dv = np.zeros(self.model.nv)
             dv[self.passive_v] = step
             q = pin.integrate(self.model, q, dv)
         if err > CLOSURE_BOUND:
-            raise EngineError(ENGINE, f"closure error after {max_iter} Newton steps", err,
-                              CLOSURE_BOUND)
+            raise EngineError(
+                ENGINE, f"closure error after {max_iter} Newton steps", err, CLOSURE_BOUND
+            )
         if not np.isfinite(err):
             raise ConvergenceError("Pinocchio closed-loop projection", err, CLOSURE_BOUND, it)
         return ClosedLoopState(q=q, closure_error=err, iterations=it)
@@ -173,16 +195,24 @@ class PinocchioModel:
         return np.asarray(np.triu(m) + np.triu(m, 1).T)
 
 
-def mass_matrix(urdf_path: str | Path, joint_positions: dict[str, float], *,
-                free_base: bool, base_position: Array | None = None,
-                base_rotation: Array | None = None, order: list[str] | None = None) \
-        -> tuple[Array, list[str]]:
+def mass_matrix(
+    urdf_path: str | Path,
+    joint_positions: dict[str, float],
+    *,
+    free_base: bool,
+    base_position: Array | None = None,
+    base_rotation: Array | None = None,
+    order: list[str] | None = None,
+) -> tuple[Array, list[str]]:
     """``crba`` of a URDF in psm's convention: for a free base the free-flyer velocity
     ``[v; omega]`` of the root link in its own frame, then the joints in ``order``
     (default: Pinocchio's order), each at ``joint_positions[name]`` (default 0)."""
     try:
-        model = pin.buildModelFromUrdf(str(urdf_path), pin.JointModelFreeFlyer()) \
-            if free_base else pin.buildModelFromUrdf(str(urdf_path))
+        model = (
+            pin.buildModelFromUrdf(str(urdf_path), pin.JointModelFreeFlyer())
+            if free_base
+            else pin.buildModelFromUrdf(str(urdf_path))
+        )
     except (RuntimeError, ValueError) as exc:
         raise UrdfError(f"Pinocchio cannot load {urdf_path}: {exc}") from None
     data = model.createData()

@@ -35,13 +35,15 @@ from pathlib import Path
 import numpy as np
 from numpy.typing import NDArray
 
+from psm.errors import EngineError, UrdfError
+from psm.rotations import rotation_base_from_platform
+from psm.urdf import read_closures, read_springs, split_floating
+
 
 def _flush_c_stdio() -> None:
     """Flush C's stdout buffer, so that what C++ printed goes where fd 1 points now."""
-    try:
+    with contextlib.suppress(OSError, AttributeError):  # no libc symbol table
         ctypes.CDLL(None).fflush(None)
-    except (OSError, AttributeError):  # pragma: no cover - no libc symbol table
-        pass
 
 
 @contextlib.contextmanager
@@ -67,9 +69,6 @@ def _quiet() -> Iterator[None]:
 with _quiet():
     import pybullet as pb
 
-from psm.errors import EngineError, UrdfError
-from psm.rotations import rotation_base_from_platform
-from psm.urdf import read_closures, read_springs, split_floating
 
 Array = NDArray[np.float64]
 ENGINE = "pybullet"
@@ -97,18 +96,24 @@ SETTLE_MAX_TIME = 20.0
 
 def _quat_to_matrix(q: tuple[float, ...]) -> Array:
     x, y, z, w = q
-    return np.array([
-        [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
-        [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
-        [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
-    ])
+    return np.array(
+        [
+            [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
+            [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
+            [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
+        ]
+    )
 
 
 def _matrix_to_quat(r: Array) -> list[float]:
     w = np.sqrt(max(0.0, 1.0 + r[0, 0] + r[1, 1] + r[2, 2])) / 2.0
     if w > 1e-6:
-        return [(r[2, 1] - r[1, 2]) / (4 * w), (r[0, 2] - r[2, 0]) / (4 * w),
-                (r[1, 0] - r[0, 1]) / (4 * w), w]
+        return [
+            (r[2, 1] - r[1, 2]) / (4 * w),
+            (r[0, 2] - r[2, 0]) / (4 * w),
+            (r[1, 0] - r[0, 1]) / (4 * w),
+            w,
+        ]
     i = int(np.argmax(np.diag(r)))
     j, k = (i + 1) % 3, (i + 2) % 3
     s = np.sqrt(max(0.0, 1.0 + r[i, i] - r[j, j] - r[k, k])) * 2.0
@@ -138,8 +143,13 @@ class PyBulletModel:
     ``fixed_support`` clamps the support module (kinematic checks); otherwise it floats.
     """
 
-    def __init__(self, urdf_path: str | Path, *, time_step: float = SETTLE_TIME_STEP,
-                 fixed_support: bool = True) -> None:
+    def __init__(
+        self,
+        urdf_path: str | Path,
+        *,
+        time_step: float = SETTLE_TIME_STEP,
+        fixed_support: bool = True,
+    ) -> None:
         self.urdf_path = Path(urdf_path)
         self.time_step = time_step
         closures = read_closures(self.urdf_path)
@@ -159,35 +169,59 @@ class PyBulletModel:
             pb.setGravity(0, 0, 0, physicsClientId=c)
             with _quiet():
                 pb.setPhysicsEngineParameter(
-                    fixedTimeStep=time_step, numSubSteps=0,
+                    fixedTimeStep=time_step,
+                    numSubSteps=0,
                     constraintSolverType=pb.CONSTRAINT_SOLVER_LCP_DANTZIG,
-                    solverResidualThreshold=SOLVER_RESIDUAL, erp=0.8, physicsClientId=c)
+                    solverResidualThreshold=SOLVER_RESIDUAL,
+                    erp=0.8,
+                    physicsClientId=c,
+                )
             flags = pb.URDF_USE_INERTIA_FROM_FILE
-            self.tree = pb.loadURDF(str(tree_path), [0, 0, 0], [0, 0, 0, 1],
-                                    useFixedBase=fixed_support, flags=flags, physicsClientId=c)
+            self.tree = pb.loadURDF(
+                str(tree_path),
+                [0, 0, 0],
+                [0, 0, 0, 1],
+                useFixedBase=fixed_support,
+                flags=flags,
+                physicsClientId=c,
+            )
             self.joint_index = {
                 pb.getJointInfo(self.tree, j, physicsClientId=c)[1].decode(): j
-                for j in range(pb.getNumJoints(self.tree, physicsClientId=c))}
+                for j in range(pb.getNumJoints(self.tree, physicsClientId=c))
+            }
             self.link_index = {
                 pb.getJointInfo(self.tree, j, physicsClientId=c)[12].decode(): j
-                for j in range(pb.getNumJoints(self.tree, physicsClientId=c))}
+                for j in range(pb.getNumJoints(self.tree, physicsClientId=c))
+            }
             self.link_index[pb.getBodyInfo(self.tree, physicsClientId=c)[0].decode()] = -1
             base_pos, base_rot = self._link_frame(self.tree, self.link_index["base"])
             r0 = rotation_base_from_platform(rpy)
             p_pos = base_pos + base_rot @ xyz
             p_rot = base_rot @ r0
-            self.platform = pb.loadURDF(str(plat_path), p_pos.tolist(),
-                                        _matrix_to_quat(p_rot), useFixedBase=False,
-                                        flags=flags, physicsClientId=c)
+            self.platform = pb.loadURDF(
+                str(plat_path),
+                p_pos.tolist(),
+                _matrix_to_quat(p_rot),
+                useFixedBase=False,
+                flags=flags,
+                physicsClientId=c,
+            )
             # the loaded position is of the link frame; PyBullet puts the COM there: fix it
             self._set_body_link_pose(self.platform, p_pos, p_rot)
             for body in (self.tree, self.platform):
                 for link in range(-1, pb.getNumJoints(body, physicsClientId=c)):
-                    pb.changeDynamics(body, link, linearDamping=0.0, angularDamping=0.0,
-                                      jointDamping=0.0, physicsClientId=c)
+                    pb.changeDynamics(
+                        body,
+                        link,
+                        linearDamping=0.0,
+                        angularDamping=0.0,
+                        jointDamping=0.0,
+                        physicsClientId=c,
+                    )
             n = pb.getNumJoints(self.tree, physicsClientId=c)
-            pb.setJointMotorControlArray(self.tree, list(range(n)), pb.VELOCITY_CONTROL,
-                                         forces=[0.0] * n, physicsClientId=c)
+            pb.setJointMotorControlArray(
+                self.tree, list(range(n)), pb.VELOCITY_CONTROL, forces=[0.0] * n, physicsClientId=c
+            )
             self.leg_names = [cl.link1.removesuffix("_upper") for cl in closures]
             self.constraints = []
             for cl in closures:
@@ -196,10 +230,17 @@ class PyBulletModel:
                 parent_link = self.link_index[cl.link1]
                 pivot_parent = self._pivot_in_com(self.tree, parent_link, cl.xyz1)
                 pivot_child = self._pivot_in_com(self.platform, -1, cl.xyz2)
-                cid = pb.createConstraint(self.tree, parent_link, self.platform, -1,
-                                          pb.JOINT_POINT2POINT, [0, 0, 0],
-                                          pivot_parent.tolist(), pivot_child.tolist(),
-                                          physicsClientId=c)
+                cid = pb.createConstraint(
+                    self.tree,
+                    parent_link,
+                    self.platform,
+                    -1,
+                    pb.JOINT_POINT2POINT,
+                    [0, 0, 0],
+                    pivot_parent.tolist(),
+                    pivot_child.tolist(),
+                    physicsClientId=c,
+                )
                 pb.changeConstraint(cid, maxForce=CLOSURE_MAX_FORCE, physicsClientId=c)
                 self.constraints.append((cid, parent_link, cl.xyz1, cl.xyz2))
         except pb.error as exc:
@@ -208,8 +249,9 @@ class PyBulletModel:
         self.slide = [self.joint_index[f"{n}_slide"] for n in self.leg_names]
         self.coarse_joints = self.slide[:3]
         self.fine_joints = self.slide[3:]
-        self.spring_joints = [(self.joint_index[j], s.stiffness, s.reference)
-                              for j, s in self.springs.items()]
+        self.spring_joints = [
+            (self.joint_index[j], s.stiffness, s.reference) for j, s in self.springs.items()
+        ]
         self.steps = 0
 
     # -- frames -------------------------------------------------------------------------
@@ -241,8 +283,9 @@ class PyBulletModel:
         ip, ir = self._inertial(body, -1)
         com_rot = rot @ ir
         com_pos = pos + rot @ ip
-        pb.resetBasePositionAndOrientation(body, com_pos.tolist(), _matrix_to_quat(com_rot),
-                                           physicsClientId=self.client)
+        pb.resetBasePositionAndOrientation(
+            body, com_pos.tolist(), _matrix_to_quat(com_rot), physicsClientId=self.client
+        )
 
     def platform_pose(self) -> tuple[Array, Array]:
         """Platform origin [m] and rotation P->B in the manipulator base frame B."""
@@ -271,19 +314,25 @@ class PyBulletModel:
         forces = []
         for (j, k, q0), qi, qdi in zip(self.spring_joints, q, qd, strict=True):
             forces.append(-k * (qi - q0) - extra_damping.get(j, 0.0) * qdi)
-        pb.setJointMotorControlArray(self.tree, joints, pb.TORQUE_CONTROL, forces=forces,
-                                     physicsClientId=self.client)
+        pb.setJointMotorControlArray(
+            self.tree, joints, pb.TORQUE_CONTROL, forces=forces, physicsClientId=self.client
+        )
 
     def command_coarse(self, positions: Array) -> None:
         """Drive the coarse slides to ``positions`` [m] with PyBullet's position motors."""
         pb.setJointMotorControlArray(
-            self.tree, self.coarse_joints, pb.POSITION_CONTROL,
-            targetPositions=[float(x) for x in positions], targetVelocities=[0.0] * 3,
-            forces=[COARSE_MAX_FORCE] * 3, positionGains=[0.05] * 3, velocityGains=[1.0] * 3,
-            physicsClientId=self.client)
+            self.tree,
+            self.coarse_joints,
+            pb.POSITION_CONTROL,
+            targetPositions=[float(x) for x in positions],
+            targetVelocities=[0.0] * 3,
+            forces=[COARSE_MAX_FORCE] * 3,
+            positionGains=[0.05] * 3,
+            velocityGains=[1.0] * 3,
+            physicsClientId=self.client,
+        )
 
-    def settle(self, coarse: Array, *, damping: float, check_every: float = 0.05) \
-            -> SettledState:
+    def settle(self, coarse: Array, *, damping: float, check_every: float = 0.05) -> SettledState:
         """Command the coarse legs, let the platform come to rest, read its pose.
 
         ``damping`` [N*s/m] is the fine-leg damping used while settling. Raises
@@ -309,8 +358,13 @@ class PyBulletModel:
             if change < SETTLE_TOL and np.max(np.abs(qc - coarse)) < 1e-12:
                 break
         else:
-            raise EngineError(ENGINE, f"platform did not settle within {SETTLE_MAX_TIME} s "
-                              f"(last change {change:.3e} rad)", change, SETTLE_TOL)
+            raise EngineError(
+                ENGINE,
+                f"platform did not settle within {SETTLE_MAX_TIME} s "
+                f"(last change {change:.3e} rad)",
+                change,
+                SETTLE_TOL,
+            )
         err = self.closure_error()
         if err > CLOSURE_BOUND:
             raise EngineError(ENGINE, "closure error after settling", err, CLOSURE_BOUND)
@@ -355,10 +409,16 @@ def free_base_map(inertial_pos: Array, inertial_rot: Array) -> Array:
     return b
 
 
-def mass_matrix(urdf_path: str | Path, joint_positions: dict[str, float], *,
-                free_base: bool, base_position: Array | None = None,
-                base_rotation: Array | None = None, search_path: str | None = None,
-                order: list[str] | None = None) -> tuple[Array, list[str]]:
+def mass_matrix(
+    urdf_path: str | Path,
+    joint_positions: dict[str, float],
+    *,
+    free_base: bool,
+    base_position: Array | None = None,
+    base_rotation: Array | None = None,
+    search_path: str | None = None,
+    order: list[str] | None = None,
+) -> tuple[Array, list[str]]:
     """``calculateMassMatrix`` of a URDF in psm's convention.
 
     Coordinates: for a free base ``[v; omega]`` of the root link frame expressed in that
@@ -372,9 +432,14 @@ def mass_matrix(urdf_path: str | Path, joint_positions: dict[str, float], *,
         if search_path is not None:
             pb.setAdditionalSearchPath(search_path, physicsClientId=client)
         with _quiet():
-            body = pb.loadURDF(str(urdf_path), [0, 0, 0], [0, 0, 0, 1],
-                               useFixedBase=not free_base, flags=pb.URDF_USE_INERTIA_FROM_FILE,
-                               physicsClientId=client)
+            body = pb.loadURDF(
+                str(urdf_path),
+                [0, 0, 0],
+                [0, 0, 0, 1],
+                useFixedBase=not free_base,
+                flags=pb.URDF_USE_INERTIA_FROM_FILE,
+                physicsClientId=client,
+            )
         n = pb.getNumJoints(body, physicsClientId=client)
         info = [pb.getJointInfo(body, j, physicsClientId=client) for j in range(n)]
         movable = [j for j in range(n) if info[j][2] != pb.JOINT_FIXED]
@@ -387,9 +452,9 @@ def mass_matrix(urdf_path: str | Path, joint_positions: dict[str, float], *,
         if free_base:
             pos = np.zeros(3) if base_position is None else np.asarray(base_position)
             rot = np.eye(3) if base_rotation is None else np.asarray(base_rotation)
-            pb.resetBasePositionAndOrientation(body, (pos + rot @ ip).tolist(),
-                                               _matrix_to_quat(rot @ ir),
-                                               physicsClientId=client)
+            pb.resetBasePositionAndOrientation(
+                body, (pos + rot @ ip).tolist(), _matrix_to_quat(rot @ ir), physicsClientId=client
+            )
         m = np.array(pb.calculateMassMatrix(body, q, physicsClientId=client))
     except pb.error as exc:
         raise EngineError(ENGINE, f"mass matrix of {urdf_path}: {exc}") from None

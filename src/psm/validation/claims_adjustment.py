@@ -40,8 +40,10 @@ def _runs(ctx: Context) -> list[PathRun]:
     runs = []
     paths = paper_trajectories(g, quick=ctx.quick)
     for traj in paths:
-        ctx.progress(f"adjustment path '{traj.name}' ({len(traj.rpy)} targets): analytic, "
-                     f"Pinocchio, PyBullet")
+        ctx.progress(
+            f"adjustment path '{traj.name}' ({len(traj.rpy)} targets): analytic, "
+            f"Pinocchio, PyBullet"
+        )
         adj = adjust_path(g, traj.rpy)
         d = np.array([np.r_[a.coarse, 0.0, 0.0, 0.0] for a in adj])
         reached = {"analytic": forward_kinematics(g, d).pose.r}
@@ -51,8 +53,9 @@ def _runs(ctx: Context) -> list[PathRun]:
             q = state.q
             pin_r.append(ctx.pinocchio.platform_pose(q)[1])
         reached["pinocchio"] = np.array(pin_r)
-        reached["pybullet"] = np.array([ctx.pybullet.settle(di[:3], damping=ctx.settle_damping).r
-                                        for di in d])
+        reached["pybullet"] = np.array(
+            [ctx.pybullet.settle(di[:3], damping=ctx.settle_damping).r for di in d]
+        )
         errors = {s: _angle_errors(traj.rpy, r) for s, r in reached.items()}
         runs.append(PathRun(traj, adj, reached, errors))
     ctx.cache["adjustment_runs"] = runs
@@ -62,11 +65,18 @@ def _runs(ctx: Context) -> list[PathRun]:
 def error_max(ctx: Context) -> Record:
     gate = ctx.gates["adjustment.error_max_deg"]
     runs = _runs(ctx)
-    worst = {s: float(max(r.errors_deg[s].max() for r in runs))
-             for s in ("analytic", "pinocchio", "pybullet")}
-    dev = {s: float(np.degrees(max(rotation_angle_between(r.reached[s], r.reached["analytic"])
-                                   .max() for r in runs)))
-           for s in ("pinocchio", "pybullet")}
+    worst = {
+        s: float(max(r.errors_deg[s].max() for r in runs))
+        for s in ("analytic", "pinocchio", "pybullet")
+    }
+    dev = {
+        s: float(
+            np.degrees(
+                max(rotation_angle_between(r.reached[s], r.reached["analytic"]).max() for r in runs)
+            )
+        )
+        for s in ("pinocchio", "pybullet")
+    }
     agree = all(agreement_status(dev[s], gate.agreement_tol(s)) == "pass" for s in dev)
     assert gate.paper_bound is not None
     bound = gate.paper_bound
@@ -84,23 +94,38 @@ def error_max(ctx: Context) -> Record:
     figures.adjustment(runs, bound, path)
     n = sum(len(r.trajectory.rpy) for r in runs)
     return Record(
-        id=gate.id, kind="paper", unit="deg", paper=bound, values=worst, tolerance=bound,
-        status="not reproduced" if failing else "reproduced", expected=gate.expected,
+        id=gate.id,
+        kind="paper",
+        unit="deg",
+        paper=bound,
+        values=worst,
+        tolerance=bound,
+        status="not reproduced" if failing else "reproduced",
+        expected=gate.expected,
         detail=f"{n} targets on 3 quadrilaterals and a random walk, Newton to 1e-14 m: worst "
-               f"angle error analytic {worst['analytic']:.1e}, Pinocchio "
-               f"{worst['pinocchio']:.1e}, PyBullet {worst['pybullet']:.1e} deg"
-               + (f" (above the bound: {', '.join(failing)})" if failing else "")
-               + f". With the paper's gradient method stopped at eps = 1e-6 m the error is "
-               f"{grad_err:.1e} deg: the paper's 1e-9..1e-8 deg needs a tighter stop",
+        f"angle error analytic {worst['analytic']:.1e}, Pinocchio "
+        f"{worst['pinocchio']:.1e}, PyBullet {worst['pybullet']:.1e} deg"
+        + (f" (above the bound: {', '.join(failing)})" if failing else "")
+        + f". With the paper's gradient method stopped at eps = 1e-6 m the error is "
+        f"{grad_err:.1e} deg: the paper's 1e-9..1e-8 deg needs a tighter stop",
         figure=rel,
-        agreement={"status": "pass" if agree else "fail", "tolerance": gate.agreement_tolerance,
-                   "deviation": dev,
-                   "detail": f"reached orientation: |pinocchio - analytic| "
-                             f"{dev['pinocchio']:.1e} deg, |pybullet - analytic| "
-                             f"{dev['pybullet']:.1e} deg"},
-        extra={"targets": n, "gradient_eps_1e-6_error_deg": grad_err,
-               "paths": {r.trajectory.name: {s: float(e.max()) for s, e in r.errors_deg.items()}
-                         for r in runs}})
+        agreement={
+            "status": "pass" if agree else "fail",
+            "tolerance": gate.agreement_tolerance,
+            "deviation": dev,
+            "detail": f"reached orientation: |pinocchio - analytic| "
+            f"{dev['pinocchio']:.1e} deg, |pybullet - analytic| "
+            f"{dev['pybullet']:.1e} deg",
+        },
+        extra={
+            "targets": n,
+            "gradient_eps_1e-6_error_deg": grad_err,
+            "paths": {
+                r.trajectory.name: {s: float(e.max()) for s, e in r.errors_deg.items()}
+                for r in runs
+            },
+        },
+    )
 
 
 def _all_targets(ctx: Context) -> Array:
@@ -111,18 +136,22 @@ def fine_residual(ctx: Context) -> Record:
     gate = ctx.gates["adjustment.fine_residual_m"]
     g = ctx.geometry
     targets = _all_targets(ctx)
-    grad = max(adjust(g, rpy, method="gradient", eps=PAPER_EPS).fine_residual
-               for rpy in targets)
+    grad = max(adjust(g, rpy, method="gradient", eps=PAPER_EPS).fine_residual for rpy in targets)
     newton = max(adjust(g, rpy).fine_residual for rpy in targets)
     assert gate.paper_bound is not None
     return Record(
-        id=gate.id, kind="paper", unit="m", paper=gate.paper_bound,
-        values={"analytic": grad}, tolerance=gate.paper_bound,
+        id=gate.id,
+        kind="paper",
+        unit="m",
+        paper=gate.paper_bound,
+        values={"analytic": grad},
+        tolerance=gate.paper_bound,
         status="reproduced" if grad < gate.paper_bound else "not reproduced",
         expected=gate.expected,
         detail=f"largest fine displacement left over {len(targets)} targets: paper's gradient "
-               f"method at eps = 1e-6 m {grad:.2e} m; Newton to 1e-14 m {newton:.1e} m",
-        extra={"gradient": grad, "newton": newton})
+        f"method at eps = 1e-6 m {grad:.2e} m; Newton to 1e-14 m {newton:.1e} m",
+        extra={"gradient": grad, "newton": newton},
+    )
 
 
 def gradient_vs_newton(ctx: Context) -> Record:
@@ -135,8 +164,9 @@ def gradient_vs_newton(ctx: Context) -> Record:
         b = adjust(g, rpy, method="newton", eps=PAPER_EPS)
         n_f = jacobians(g, b.t, rotation_base_from_platform(rpy))[0][FINE, :3]
         smin = float(np.linalg.svd(n_f, compute_uv=False)[-1])
-        bound = (np.linalg.norm(a.displacements[FINE]) + np.linalg.norm(b.displacements[FINE])) \
-            / smin
+        bound = (
+            np.linalg.norm(a.displacements[FINE]) + np.linalg.norm(b.displacements[FINE])
+        ) / smin
         diff = float(np.linalg.norm(a.t - b.t))
         ratios.append(diff / bound if bound > 0 else (0.0 if diff == 0 else np.inf))
         it_g.append(a.iterations)
@@ -146,17 +176,30 @@ def gradient_vs_newton(ctx: Context) -> Record:
         dc.append(float(np.max(np.abs(a.coarse - b.coarse))))
     worst = float(max(ratios))
     ctx.timings["adjustment.gradient_vs_newton"] = {
-        "targets": len(targets), "gradient_total_s": sum(sec_g), "newton_total_s": sum(sec_n),
-        "speedup": sum(sec_g) / sum(sec_n)}
+        "targets": len(targets),
+        "gradient_total_s": sum(sec_g),
+        "newton_total_s": sum(sec_n),
+        "speedup": sum(sec_g) / sum(sec_n),
+    }
     return Record(
-        id=gate.id, kind="agreement", unit=gate.unit, paper=None, values={"analytic": worst},
+        id=gate.id,
+        kind="agreement",
+        unit=gate.unit,
+        paper=None,
+        values={"analytic": worst},
         tolerance=gate.tolerance,
         status=agreement_status(worst, gate.agreement_tol("analytic")),
         detail=f"{len(targets)} targets, both to eps = 1e-6 m: solutions differ by at most "
-               f"{max(dc):.1e} m in the coarse lengths, {worst:.2f} of the first-order bound; "
-               f"iterations gradient {np.mean(it_g):.1f} (max {max(it_g)}), Newton "
-               f"{np.mean(it_n):.1f} (max {max(it_n)}); times in timings.json",
-        extra={"iterations": {"gradient_mean": float(np.mean(it_g)), "gradient_max": max(it_g),
-                              "newton_mean": float(np.mean(it_n)), "newton_max": max(it_n)},
-               "coarse_difference_m": max(dc)})
-
+        f"{max(dc):.1e} m in the coarse lengths, {worst:.2f} of the first-order bound; "
+        f"iterations gradient {np.mean(it_g):.1f} (max {max(it_g)}), Newton "
+        f"{np.mean(it_n):.1f} (max {max(it_n)}); times in timings.json",
+        extra={
+            "iterations": {
+                "gradient_mean": float(np.mean(it_g)),
+                "gradient_max": max(it_g),
+                "newton_mean": float(np.mean(it_n)),
+                "newton_max": max(it_n),
+            },
+            "coarse_difference_m": max(dc),
+        },
+    )

@@ -59,8 +59,10 @@ def _cases(ctx: Context) -> list[Case]:
     platform_path = ctx.out_dir / "urdf" / "harness_platform.urdf"
     tree_path.write_text(tree, encoding="utf-8")
     platform_path.write_text(platform, encoding="utf-8")
-    cases = [Case("psm tree (free support module)", tree_path, True, None),
-             Case("psm platform with payload (free)", platform_path, True, None)]
+    cases = [
+        Case("psm tree (free support module)", tree_path, True, None),
+        Case("psm platform with payload (free)", platform_path, True, None),
+    ]
     robots = example_robot_data_dir()
     for name, rel, free in ROBOTS:
         path = robots / rel
@@ -75,23 +77,38 @@ def mass_matrix_engines(ctx: Context) -> Record:
     for case in _cases(ctx):
         ctx.progress(f"mass matrices: {case.name}")
         _, names = pin_engine.mass_matrix(case.urdf, {}, free_base=case.free_base)
-        q = {n: float(rng.uniform(-0.01, 0.01) if "slide" in n else rng.uniform(-0.5, 0.5))
-             for n in names}
+        q = {
+            n: float(rng.uniform(-0.01, 0.01) if "slide" in n else rng.uniform(-0.5, 0.5))
+            for n in names
+        }
         pos = rng.normal(size=3)
         rot = exp_so3(rng.normal(size=3))
-        m_p, _ = pin_engine.mass_matrix(case.urdf, q, free_base=case.free_base,
-                                        base_position=pos, base_rotation=rot)
-        m_b, _ = pb_engine.mass_matrix(case.urdf, q, free_base=case.free_base,
-                                       base_position=pos, base_rotation=rot,
-                                       search_path=case.search_path, order=names)
+        m_p, _ = pin_engine.mass_matrix(
+            case.urdf, q, free_base=case.free_base, base_position=pos, base_rotation=rot
+        )
+        m_b, _ = pb_engine.mass_matrix(
+            case.urdf,
+            q,
+            free_base=case.free_base,
+            base_position=pos,
+            base_rotation=rot,
+            search_path=case.search_path,
+            order=names,
+        )
         errors[case.name] = float(np.max(np.abs(m_p - m_b)) / np.max(np.abs(m_p)))
     worst = max(errors.values())
     path, rel = ctx.figure_path("harness.png")
     figures.harness(errors, gate.tolerance or 0.0, path)
     return Record(
-        id=gate.id, kind="agreement", unit=gate.unit, paper=None,
-        values={"pinocchio": 0.0, "pybullet": worst}, tolerance=gate.tolerance,
+        id=gate.id,
+        kind="agreement",
+        unit=gate.unit,
+        paper=None,
+        values={"pinocchio": 0.0, "pybullet": worst},
+        tolerance=gate.tolerance,
         status=agreement_status(worst, gate.agreement_tol("pybullet")),
         detail="largest |M_pinocchio - M_pybullet| / max |M_pinocchio| at a seeded random "
-               "configuration: " + ", ".join(f"{k} {v:.1e}" for k, v in errors.items()),
-        figure=rel, extra={"cases": errors})
+        "configuration: " + ", ".join(f"{k} {v:.1e}" for k, v in errors.items()),
+        figure=rel,
+        extra={"cases": errors},
+    )

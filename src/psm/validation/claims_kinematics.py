@@ -5,8 +5,14 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import NDArray
 
-from psm.kinematics import Pose, displacements, forward_kinematics, \
-    homogenized_condition, jacobians, partition
+from psm.kinematics import (
+    Pose,
+    displacements,
+    forward_kinematics,
+    homogenized_condition,
+    jacobians,
+    partition,
+)
 from psm.rotations import exp_so3, rotation_angle_between
 from psm.validation import figures
 from psm.validation.context import Context
@@ -42,8 +48,7 @@ def _fd_jacobians(ctx: Context, pose: Pose) -> tuple[Array, Array]:
             d_p = displacements(g, pose.t + dt, exp_so3(dw) @ pose.r)
             # the base moved by the twist (dt, dw) about its origin, the platform fixed:
             moved = g.base_points @ exp_so3(dw).T + dt
-            legs = pose.t[:, None, :] + np.einsum("nij,kj->nki", pose.r, g.platform_points) \
-                - moved
+            legs = pose.t[:, None, :] + np.einsum("nij,kj->nki", pose.r, g.platform_points) - moved
             d_b = np.linalg.norm(legs, axis=-1) - g.nominal_lengths
             if sign > 0:
                 plus = (d_p, d_b)
@@ -65,11 +70,17 @@ def jacobian_fd(ctx: Context) -> Record:
     worst = max(err_lp, err_lb)
     status = agreement_status(worst, gate.agreement_tol("analytic"))
     return Record(
-        id=gate.id, kind="agreement", unit=gate.unit, paper=None,
-        values={"analytic": worst}, tolerance=gate.tolerance, status=status,
+        id=gate.id,
+        kind="agreement",
+        unit=gate.unit,
+        paper=None,
+        values={"analytic": worst},
+        tolerance=gate.tolerance,
+        status=status,
         detail=f"J_lp {err_lp:.2e}, J_lb {err_lb:.2e} against central differences "
-               f"(h = {FD_STEP:g}) at {len(pose.t)} poses of the 2 mm coarse grid",
-        extra={"J_lp": err_lp, "J_lb": err_lb, "poses": len(pose.t)})
+        f"(h = {FD_STEP:g}) at {len(pose.t)} poses of the 2 mm coarse grid",
+        extra={"J_lp": err_lp, "J_lb": err_lb, "poses": len(pose.t)},
+    )
 
 
 def schur_identity(ctx: Context) -> Record:
@@ -81,22 +92,32 @@ def schur_identity(ctx: Context) -> Record:
     # rows reordered [fine; coarse] by three transpositions: det J_lp = -det N_f det S_c
     det_err_c = np.abs(det + np.linalg.det(p.n_f) * np.linalg.det(p.schur_coarse)) / np.abs(det)
     jf = p.j_theta_f
-    jf_err = np.linalg.norm(jf - np.linalg.inv(p.schur_fine), axis=(1, 2)) / \
-        np.linalg.norm(jf, axis=(1, 2))
+    jf_err = np.linalg.norm(jf - np.linalg.inv(p.schur_fine), axis=(1, 2)) / np.linalg.norm(
+        jf, axis=(1, 2)
+    )
     jc = p.j_theta_c
-    jc_err = np.linalg.norm(jc - np.linalg.inv(p.schur_coarse), axis=(1, 2)) / \
-        np.linalg.norm(jc, axis=(1, 2))
-    parts = {"det J_lp = det N_c det S_f": float(det_err.max()),
-             "det J_lp = -det N_f det S_c": float(det_err_c.max()),
-             "J_theta_f = S_f^-1": float(jf_err.max()),
-             "J_theta_c = S_c^-1": float(jc_err.max())}
+    jc_err = np.linalg.norm(jc - np.linalg.inv(p.schur_coarse), axis=(1, 2)) / np.linalg.norm(
+        jc, axis=(1, 2)
+    )
+    parts = {
+        "det J_lp = det N_c det S_f": float(det_err.max()),
+        "det J_lp = -det N_f det S_c": float(det_err_c.max()),
+        "J_theta_f = S_f^-1": float(jf_err.max()),
+        "J_theta_c = S_c^-1": float(jc_err.max()),
+    }
     worst = max(parts.values())
     return Record(
-        id=gate.id, kind="agreement", unit=gate.unit, paper=None, values={"analytic": worst},
-        tolerance=gate.tolerance, status=agreement_status(worst, gate.agreement_tol("analytic")),
+        id=gate.id,
+        kind="agreement",
+        unit=gate.unit,
+        paper=None,
+        values={"analytic": worst},
+        tolerance=gate.tolerance,
+        status=agreement_status(worst, gate.agreement_tol("analytic")),
         detail="worst relative residual of Eq. 12-13 (and the coarse counterparts) over "
-               f"{len(pose.t)} poses: " + ", ".join(f"{k}: {v:.1e}" for k, v in parts.items()),
-        extra=parts)
+        f"{len(pose.t)} poses: " + ", ".join(f"{k}: {v:.1e}" for k, v in parts.items()),
+        extra=parts,
+    )
 
 
 def conditioning(ctx: Context) -> Record:
@@ -114,14 +135,21 @@ def conditioning(ctx: Context) -> Record:
     path, rel = ctx.figure_path("conditioning.png")
     figures.conditioning(pose.rpy, cond, path)
     return Record(
-        id=gate.id, kind="paper", unit="-", paper="non-singular over the workspace",
-        values={"analytic": worst["J_lp"]}, tolerance=None,
-        status="reproduced" if ok else "not reproduced", expected=gate.expected,
+        id=gate.id,
+        kind="paper",
+        unit="-",
+        paper="non-singular over the workspace",
+        values={"analytic": worst["J_lp"]},
+        tolerance=None,
+        status="reproduced" if ok else "not reproduced",
+        expected=gate.expected,
         detail=f"worst condition numbers over {len(coarse)} grid poses: J_lp (homogenized by "
-               f"{ctx.geometry.characteristic_length:.3f} m) {worst['J_lp']:.2f}, J_theta_f "
-               f"{worst['J_theta_f']:.2f}, J_theta_c {worst['J_theta_c']:.2f}; det J_lp "
-               f"{'keeps one sign' if len(signs) == 1 else 'changes sign'}",
-        figure=rel, extra={"worst": worst, "det_sign": [float(s) for s in signs]})
+        f"{ctx.geometry.characteristic_length:.3f} m) {worst['J_lp']:.2f}, J_theta_f "
+        f"{worst['J_theta_f']:.2f}, J_theta_c {worst['J_theta_c']:.2f}; det J_lp "
+        f"{'keeps one sign' if len(signs) == 1 else 'changes sign'}",
+        figure=rel,
+        extra={"worst": worst, "det_sign": [float(s) for s in signs]},
+    )
 
 
 def fk_samples(ctx: Context) -> Array:
@@ -153,12 +181,21 @@ def fk_pinocchio(ctx: Context) -> Record:
         closure.append(state.closure_error)
     worst = max(max(dt), max(dr))
     return Record(
-        id=gate.id, kind="agreement", unit=gate.unit, paper=None,
+        id=gate.id,
+        kind="agreement",
+        unit=gate.unit,
+        paper=None,
         values={"analytic": fk.residual, "pinocchio": max(closure)},
-        tolerance=gate.tolerance, status=agreement_status(worst, gate.agreement_tol("pinocchio")),
+        tolerance=gate.tolerance,
+        status=agreement_status(worst, gate.agreement_tol("pinocchio")),
         detail=f"{len(d)} actuator sets (home, the 6 workspace extremes, random coarse and "
-               f"fine): platform position differs by at most {max(dt):.1e} m, orientation by "
-               f"{max(dr):.1e} rad; values are the analytic leg-length residual and the "
-               f"Pinocchio closure error [m]",
-        extra={"position_m": max(dt), "rotation_rad": max(dr), "samples": len(d),
-               "deviation": worst})
+        f"fine): platform position differs by at most {max(dt):.1e} m, orientation by "
+        f"{max(dr):.1e} rad; values are the analytic leg-length residual and the "
+        f"Pinocchio closure error [m]",
+        extra={
+            "position_m": max(dt),
+            "rotation_rad": max(dr),
+            "samples": len(d),
+            "deviation": worst,
+        },
+    )

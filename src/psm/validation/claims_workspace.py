@@ -34,18 +34,20 @@ def pinocchio_traversal(ctx: Context) -> Array:
     return rpy
 
 
-def pybullet_extremes(ctx: Context) -> dict[str, tuple[float, float]]:
-    """PyBullet's platform angles [rad] at the analytic traversal's extreme points."""
+def pybullet_extremes(ctx: Context) -> dict[str, Array]:
+    """PyBullet's roll, pitch, yaw [rad] at the analytic traversal's two extreme points of
+    each angle: ``{axis: array (2, 3)}`` (min point, max point)."""
     ws = ctx.workspace
     model = ctx.pybullet
     out = {}
     ctx.progress("PyBullet at the six workspace extremes")
-    for k, (ax, (imin, imax)) in enumerate(ws.extreme_indices().items()):
-        values = []
-        for i in (imin, imax):
-            state = model.settle(ws.coarse[i], damping=ctx.settle_damping)
-            values.append(float(rpy_from_rotation(state.r)[k]))
-        out[ax] = (values[0], values[1])
+    for ax, (imin, imax) in ws.extreme_indices().items():
+        out[ax] = np.array(
+            [
+                rpy_from_rotation(model.settle(ws.coarse[i], damping=ctx.settle_damping).r)
+                for i in (imin, imax)
+            ]
+        )
     return out
 
 
@@ -54,12 +56,15 @@ def workspace_limits(ctx: Context) -> list[Record]:
     limits_a = ws.limits_deg()
     rpy_p = pinocchio_traversal(ctx)
     deg_p = np.degrees(rpy_p)
-    limits_p = {ax: (float(deg_p[:, k].min()), float(deg_p[:, k].max()))
-                for k, ax in enumerate(AXES)}
-    limits_b = {ax: tuple(np.degrees(v)) for ax, v in pybullet_extremes(ctx).items()}
+    limits_p = {
+        ax: (float(deg_p[:, k].min()), float(deg_p[:, k].max())) for k, ax in enumerate(AXES)
+    }
+    extremes_b = {ax: np.degrees(v) for ax, v in pybullet_extremes(ctx).items()}
+    limits_b = {
+        ax: (float(v[0, k]), float(v[1, k])) for k, (ax, v) in enumerate(extremes_b.items())
+    }
     path, rel = ctx.figure_path("workspace.png")
-    figures.workspace(np.degrees(ws.rpy), deg_p, limits_b, ws.extreme_indices(),
-                      PAPER_TABLE1_DEG, path)
+    figures.workspace(np.degrees(ws.rpy), deg_p, extremes_b, PAPER_TABLE1_DEG, path)
     records = []
     for ax in AXES:
         for j, side in enumerate(("min", "max")):
@@ -71,22 +76,32 @@ def workspace_limits(ctx: Context) -> list[Record]:
             residual = a - paper
             assert gate.paper_tolerance is not None
             reproduced = abs(residual) <= gate.paper_tolerance
-            records.append(Record(
-                id=gate.id, kind="paper", unit="deg", paper=paper,
-                values={"analytic": a, "pinocchio": p, "pybullet": b},
-                tolerance=gate.paper_tolerance,
-                status="reproduced" if reproduced else "not reproduced",
-                expected=gate.expected, calibration_target=gate.calibration_target,
-                detail=f"{ax} {side} {a:.4f} deg against Table 1 {paper} deg (residual "
-                       f"{residual:+.4f} deg): a calibration target of the reference geometry, "
-                       f"not an independent reproduction; Pinocchio traversed the boundary "
-                       f"itself, PyBullet settled at the analytic extreme point",
-                figure=rel,
-                agreement={"status": "pass" if ok else "fail",
-                           "tolerance": gate.agreement_tolerance, "deviation": dev,
-                           "detail": f"|pinocchio - analytic| {dev['pinocchio']:.1e} deg, "
-                                     f"|pybullet - analytic| {dev['pybullet']:.1e} deg"},
-                extra={"residual_deg": residual, "grid_points": len(ws.coarse)}))
+            records.append(
+                Record(
+                    id=gate.id,
+                    kind="paper",
+                    unit="deg",
+                    paper=paper,
+                    values={"analytic": a, "pinocchio": p, "pybullet": b},
+                    tolerance=gate.paper_tolerance,
+                    status="reproduced" if reproduced else "not reproduced",
+                    expected=gate.expected,
+                    calibration_target=gate.calibration_target,
+                    detail=f"{ax} {side} {a:.4f} deg against Table 1 {paper} deg (residual "
+                    f"{residual:+.4f} deg): a calibration target of the reference geometry, "
+                    f"not an independent reproduction; Pinocchio traversed the boundary "
+                    f"itself, PyBullet settled at the analytic extreme point",
+                    figure=rel,
+                    agreement={
+                        "status": "pass" if ok else "fail",
+                        "tolerance": gate.agreement_tolerance,
+                        "deviation": dev,
+                        "detail": f"|pinocchio - analytic| {dev['pinocchio']:.1e} deg, "
+                        f"|pybullet - analytic| {dev['pybullet']:.1e} deg",
+                    },
+                    extra={"residual_deg": residual, "grid_points": len(ws.coarse)},
+                )
+            )
     return records
 
 
@@ -107,9 +122,14 @@ def orientations_reachable(ctx: Context) -> Record:
         margins.append(margin)
         notes.append(f"{rpy_deg} deg: margin {margin:.2f} mm")
     return Record(
-        id=gate.id, kind="paper", unit="mm", paper="reachable",
-        values={"analytic": min(margins)}, tolerance=None,
-        status="reproduced" if reachable else "not reproduced", expected=gate.expected,
-        detail="smallest coarse stroke margin left at each test orientation: "
-               + "; ".join(notes),
-        extra={"margins_mm": margins})
+        id=gate.id,
+        kind="paper",
+        unit="mm",
+        paper="reachable",
+        values={"analytic": min(margins)},
+        tolerance=None,
+        status="reproduced" if reachable else "not reproduced",
+        expected=gate.expected,
+        detail="smallest coarse stroke margin left at each test orientation: " + "; ".join(notes),
+        extra={"margins_mm": margins},
+    )

@@ -52,8 +52,9 @@ class Context:
 
     def progress(self, message: str) -> None:
         if self.verbose:
-            print(f"[{time.perf_counter() - self._t0:6.1f} s] {message}", file=sys.stderr,
-                  flush=True)
+            print(
+                f"[{time.perf_counter() - self._t0:6.1f} s] {message}", file=sys.stderr, flush=True
+            )
 
     def rng(self, stream: int) -> np.random.Generator:
         """A seeded generator per use, so that results do not depend on claim order."""

@@ -12,12 +12,12 @@ from typing import TYPE_CHECKING, Any
 import matplotlib
 
 matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
-from matplotlib.figure import Figure  # noqa: E402
-from numpy.typing import NDArray  # noqa: E402
+import matplotlib.pyplot as plt
+import numpy as np
+from matplotlib.figure import Figure
+from numpy.typing import NDArray
 
-from psm.rotations import rpy_from_rotation  # noqa: E402
+from psm.rotations import rpy_from_rotation
 
 if TYPE_CHECKING:
     from psm.validation.claims_adjustment import PathRun
@@ -43,20 +43,24 @@ def _save(fig: Figure, path: Path) -> Figure:
     return fig
 
 
-def workspace(rpy_analytic: Array, rpy_pinocchio: Array,
-              limits_pybullet: dict[str, tuple[float, float]],
-              extremes: dict[str, tuple[int, int]],
-              table1: dict[str, tuple[float, float]], path: Path) -> Figure:
+def workspace(
+    rpy_analytic: Array,
+    rpy_pinocchio: Array,
+    extremes_pybullet: dict[str, Array],
+    table1: dict[str, tuple[float, float]],
+    path: Path,
+) -> Figure:
     """Workspace envelope [deg]: 3-D cloud and its three planar projections, with the
-    Table 1 limits as a dashed box, Pinocchio's traversal and PyBullet's extremes."""
+    Table 1 limits as a dashed box, Pinocchio's traversal and PyBullet at the extremes
+    (``extremes_pybullet[axis]``: the (min, max) points of that angle, shape (2, 3))."""
     fig = plt.figure(figsize=(12, 10))
     ax3 = fig.add_subplot(2, 2, 1, projection="3d")
     a = rpy_analytic
-    ax3.scatter(a[:, 0], a[:, 1], a[:, 2], s=2, c=STYLE["analytic"]["color"], alpha=0.3)
+    ax3.scatter(a[:, 0], a[:, 1], a[:, 2], s=3, c=a[:, 2], cmap="viridis", alpha=0.6)
     ax3.set_xlabel("roll [deg]")
     ax3.set_ylabel("pitch [deg]")
     ax3.set_zlabel("yaw [deg]")
-    ax3.set_title("workspace envelope (coarse boundary, 2 mm steps)")
+    ax3.set_title("workspace envelope (analytic, coarse boundary, 2 mm steps)", fontsize=10)
     lo = np.array([table1[x][0] for x in AXES])
     hi = np.array([table1[x][1] for x in AXES])
     for i, j, k in ((0, 1, 2), (1, 2, 0), (2, 0, 1)):
@@ -66,28 +70,51 @@ def workspace(rpy_analytic: Array, rpy_pinocchio: Array,
                 p[:, i] = [lo[i], hi[i]]
                 p[:, j] = u
                 p[:, k] = v
-                ax3.plot(p[:, 0], p[:, 1], p[:, 2], **{**STYLE["paper"], "label": None},
-                         linewidth=0.8)
+                ax3.plot(
+                    p[:, 0], p[:, 1], p[:, 2], **{**STYLE["paper"], "label": None}, linewidth=0.8
+                )
     for n, (i, j) in enumerate(PLANES, start=2):
         ax = fig.add_subplot(2, 2, n)
-        ax.scatter(a[:, i], a[:, j], s=3, alpha=0.25, color=STYLE["analytic"]["color"],
-                   label=STYLE["analytic"]["label"])
+        ax.scatter(
+            a[:, i],
+            a[:, j],
+            s=3,
+            alpha=0.3,
+            color=STYLE["analytic"]["color"],
+            label=STYLE["analytic"]["label"],
+        )
         b = rpy_pinocchio
-        ax.scatter(b[::7, i], b[::7, j], s=12, facecolors="none",
-                   edgecolors=STYLE["pinocchio"]["color"], linewidths=0.6,
-                   label=STYLE["pinocchio"]["label"] + " (every 7th point)")
-        for k, ax_name in enumerate(AXES):
-            for side, idx in enumerate(extremes[ax_name]):
-                point = a[idx]
-                value = limits_pybullet[ax_name][side]
-                shown = point.copy()
-                shown[k] = value
-                ax.plot(shown[i], shown[j], linestyle="none", marker="^", markersize=8,
-                        color=STYLE["pybullet"]["color"],
-                        label=STYLE["pybullet"]["label"] + " (at the extremes)"
-                        if (k, side) == (0, 0) else None)
-        ax.add_patch(plt.Rectangle((lo[i], lo[j]), hi[i] - lo[i], hi[j] - lo[j], fill=False,
-                                   **{**STYLE["paper"], "label": "paper Table 1 limits"}))
+        ax.scatter(
+            b[::5, i],
+            b[::5, j],
+            s=14,
+            facecolors="none",
+            edgecolors=STYLE["pinocchio"]["color"],
+            linewidths=0.6,
+            label=STYLE["pinocchio"]["label"] + " (every 5th point)",
+        )
+        shown = [extremes_pybullet[AXES[k]] for k in (i, j)]
+        pts = np.vstack(shown)
+        ax.plot(
+            pts[:, i],
+            pts[:, j],
+            linestyle="none",
+            marker="^",
+            markersize=9,
+            markerfacecolor="none",
+            markeredgewidth=1.5,
+            color=STYLE["pybullet"]["color"],
+            label=STYLE["pybullet"]["label"] + " (at the extremes)",
+        )
+        ax.add_patch(
+            plt.Rectangle(
+                (lo[i], lo[j]),
+                hi[i] - lo[i],
+                hi[j] - lo[j],
+                fill=False,
+                **{**STYLE["paper"], "label": "paper Table 1 limits"},
+            )
+        )
         ax.set_xlabel(f"{AXES[i]} [deg]")
         ax.set_ylabel(f"{AXES[j]} [deg]")
         ax.set_aspect("equal", adjustable="datalim")
@@ -101,21 +128,28 @@ def workspace(rpy_analytic: Array, rpy_pinocchio: Array,
 def adjustment(runs: list[PathRun], bound: float, path: Path) -> Figure:
     """Paper Fig. 7: each test path in its plane (targets and what each source reached),
     and the angle error per target on a log scale per source."""
-    fig, axes = plt.subplots(len(runs), 2, figsize=(12, 3.4 * len(runs)),
-                             gridspec_kw={"width_ratios": [1, 1.6]})
-    planes = {"roll-pitch": (0, 1), "pitch-yaw": (1, 2), "yaw-roll": (2, 0),
-              "random walk": (0, 1)}
+    fig, axes = plt.subplots(
+        len(runs), 2, figsize=(12, 3.4 * len(runs)), gridspec_kw={"width_ratios": [1, 1.6]}
+    )
+    planes = {"roll-pitch": (0, 1), "pitch-yaw": (1, 2), "yaw-roll": (2, 0), "random walk": (0, 1)}
     for row, run in zip(np.atleast_2d(axes), runs, strict=True):
         i, j = planes.get(run.trajectory.name, (0, 1))
         target = np.degrees(run.trajectory.rpy)
         ax = row[0]
-        ax.plot(target[:, i], target[:, j], "-", color="0.6", linewidth=3,
-                label="target", zorder=1)
+        ax.plot(target[:, i], target[:, j], "-", color="0.6", linewidth=3, label="target", zorder=1)
         for source in ("analytic", "pinocchio", "pybullet"):
             reached = np.degrees(rpy_from_rotation(run.reached[source]))
             st = STYLE[source]
-            ax.plot(reached[:, i], reached[:, j], linestyle="none", marker=st["marker"],
-                    markersize=4, markerfacecolor="none", color=st["color"], label=st["label"])
+            ax.plot(
+                reached[:, i],
+                reached[:, j],
+                linestyle="none",
+                marker=st["marker"],
+                markersize=4,
+                markerfacecolor="none",
+                color=st["color"],
+                label=st["label"],
+            )
         ax.set_xlabel(f"{AXES[i]} [deg]")
         ax.set_ylabel(f"{AXES[j]} [deg]")
         ax.set_title(run.trajectory.name)
@@ -126,8 +160,15 @@ def adjustment(runs: list[PathRun], bound: float, path: Path) -> Figure:
         for source in ("analytic", "pinocchio", "pybullet"):
             st = STYLE[source]
             err = np.maximum(run.errors_deg[source].max(axis=1), LOG_FLOOR)
-            ax.semilogy(k, err, marker=st["marker"], markersize=3, color=st["color"],
-                        label=st["label"], linewidth=0.8)
+            ax.semilogy(
+                k,
+                err,
+                marker=st["marker"],
+                markersize=3,
+                color=st["color"],
+                label=st["label"],
+                linewidth=0.8,
+            )
         ax.axhline(bound, **{**STYLE["paper"], "label": f"paper: below {bound:g} deg"})
         ax.set_xlabel("target index")
         ax.set_ylabel("largest angle error [deg]")

@@ -113,8 +113,11 @@ class Record:
     def gate_failed(self) -> bool:
         if self.status == "fail":
             return True
-        if self.status in ("reproduced", "not reproduced") and self.expected is not None \
-                and self.status != self.expected:
+        if (
+            self.status in ("reproduced", "not reproduced")
+            and self.expected is not None
+            and self.status != self.expected
+        ):
             return True
         return bool(self.agreement is not None and self.agreement.get("status") == "fail")
 
@@ -143,6 +146,14 @@ def agreement_status(deviation: float, tolerance: float) -> str:
 
 def error_record(gate: Gate, exc: Exception) -> Record:
     """The record of a claim whose computation raised: a failed gate, with the error."""
-    return Record(id=gate.id, kind=gate.kind.split("+")[0], unit=gate.unit, paper=None,
-                  values={}, tolerance=gate.tolerance, status="fail",
-                  detail=f"not computed: {type(exc).__name__}: {exc}", expected=gate.expected)
+    return Record(
+        id=gate.id,
+        kind=gate.kind.split("+")[0],
+        unit=gate.unit,
+        paper=None,
+        values={},
+        tolerance=gate.tolerance,
+        status="fail",
+        detail=f"not computed: {type(exc).__name__}: {exc}",
+        expected=gate.expected,
+    )

@@ -36,9 +36,11 @@ def _fmt(x: Any) -> str:
 
 def _gate_cell(claim: dict[str, Any]) -> str:
     status = claim["status"]
-    failed = status == "fail" or ("expected" in claim and status in
-                                  ("reproduced", "not reproduced")
-                                  and status != claim["expected"])
+    failed = status == "fail" or (
+        "expected" in claim
+        and status in ("reproduced", "not reproduced")
+        and status != claim["expected"]
+    )
     agreement = claim.get("agreement")
     if agreement is not None:
         status += f"; agreement {agreement['status']}"
@@ -49,24 +51,41 @@ def _gate_cell(claim: dict[str, Any]) -> str:
 def _rows(claims: list[dict[str, Any]]) -> list[list[str]]:
     rows = []
     for c in claims:
-        rows.append([c["id"], c["kind"], _gate_cell(c), _fmt(c.get("paper")),
-                     *(_fmt(c["values"].get(s)) for s in SOURCES), c["unit"],
-                     _fmt(c.get("tolerance"))])
+        rows.append(
+            [
+                c["id"],
+                c["kind"],
+                _gate_cell(c),
+                _fmt(c.get("paper")),
+                *(_fmt(c["values"].get(s)) for s in SOURCES),
+                c["unit"],
+                _fmt(c.get("tolerance")),
+            ]
+        )
     return rows
 
 
-HEADER = ["claim", "kind", "status", "paper", "analytic", "Pinocchio", "PyBullet", "unit",
-          "tolerance"]
+HEADER = [
+    "claim",
+    "kind",
+    "status",
+    "paper",
+    "analytic",
+    "Pinocchio",
+    "PyBullet",
+    "unit",
+    "tolerance",
+]
 
 
 def markdown(payload: dict[str, Any], gates: dict[str, Gate]) -> str:
     d = payload["design"]
     out = [f"# psm validation report: design '{d['name']}' ({payload['mode']} run)", ""]
-    out.append(f"Design file: `{d['source']}` (sha256 `{(d['sha256'] or '')[:16]}`). "
-               "Environment: " + ", ".join(f"{k} {v}" for k, v in payload["environment"]
-                                           .items()) + ".")
-    out += ["", "## Summary", "", "| " + " | ".join(HEADER) + " |",
-            "|" + "---|" * len(HEADER)]
+    out.append(
+        f"Design file: `{d['source']}` (sha256 `{(d['sha256'] or '')[:16]}`). "
+        "Environment: " + ", ".join(f"{k} {v}" for k, v in payload["environment"].items()) + "."
+    )
+    out += ["", "## Summary", "", "| " + " | ".join(HEADER) + " |", "|" + "---|" * len(HEADER)]
     out += ["| " + " | ".join(r) + " |" for r in _rows(payload["claims"])]
     for prefix, title in SECTIONS:
         claims = [c for c in payload["claims"] if c["id"].startswith(prefix + ".")]
@@ -79,8 +98,11 @@ def markdown(payload: dict[str, Any], gates: dict[str, Gate]) -> str:
         for c in claims:
             out += [f"### `{c['id']}`: {_gate_cell(c)}", "", c["detail"], ""]
             if c.get("agreement"):
-                out += [f"Agreement: {c['agreement']['detail']} (tolerance "
-                        f"{_fmt(c['agreement']['tolerance'])}).", ""]
+                out += [
+                    f"Agreement: {c['agreement']['detail']} (tolerance "
+                    f"{_fmt(c['agreement']['tolerance'])}).",
+                    "",
+                ]
             gate = gates.get(c["id"])
             if gate is not None:
                 out += [f"*Gate:* {gate.why}", ""]
@@ -93,23 +115,24 @@ def markdown(payload: dict[str, Any], gates: dict[str, Gate]) -> str:
 def html_report(payload: dict[str, Any], gates: dict[str, Gate]) -> str:
     d = payload["design"]
     e = html.escape
-    parts = ["<!DOCTYPE html><html><head><meta charset='utf-8'>",
-             f"<title>psm validation: {e(d['name'])}</title>",
-             "<style>body{font-family:sans-serif;max-width:1200px;margin:auto;padding:1em}"
-             "table{border-collapse:collapse;font-size:0.85em}td,th{border:1px solid #ccc;"
-             "padding:3px 6px}th{background:#eee}.fail{background:#fdd}.ok{background:#efe}"
-             ".note{background:#ffd;padding:0.5em;border-left:4px solid #cc0}"
-             "img{max-width:100%}code{background:#f4f4f4}</style></head><body>",
-             f"<h1>psm validation report: design '{e(d['name'])}' ({e(payload['mode'])} run)"
-             "</h1>",
-             f"<p>Design file <code>{e(str(d['source']))}</code>, sha256 "
-             f"<code>{e((d['sha256'] or '')[:16])}</code>. Environment: "
-             + e(", ".join(f"{k} {v}" for k, v in payload["environment"].items())) + ".</p>",
-             "<h2>Summary</h2><table><tr>" + "".join(f"<th>{h}</th>" for h in HEADER) + "</tr>"]
+    parts = [
+        "<!DOCTYPE html><html><head><meta charset='utf-8'>",
+        f"<title>psm validation: {e(d['name'])}</title>",
+        "<style>body{font-family:sans-serif;max-width:1200px;margin:auto;padding:1em}"
+        "table{border-collapse:collapse;font-size:0.85em}td,th{border:1px solid #ccc;"
+        "padding:3px 6px}th{background:#eee}.fail{background:#fdd}.ok{background:#efe}"
+        ".note{background:#ffd;padding:0.5em;border-left:4px solid #cc0}"
+        "img{max-width:100%}code{background:#f4f4f4}</style></head><body>",
+        f"<h1>psm validation report: design '{e(d['name'])}' ({e(payload['mode'])} run)</h1>",
+        f"<p>Design file <code>{e(str(d['source']))}</code>, sha256 "
+        f"<code>{e((d['sha256'] or '')[:16])}</code>. Environment: "
+        + e(", ".join(f"{k} {v}" for k, v in payload["environment"].items()))
+        + ".</p>",
+        "<h2>Summary</h2><table><tr>" + "".join(f"<th>{h}</th>" for h in HEADER) + "</tr>",
+    ]
     for row in _rows(payload["claims"]):
         cls = "fail" if row[2].startswith("FAIL") else "ok"
-        parts.append(f"<tr class='{cls}'>" + "".join(f"<td>{e(x)}</td>" for x in row)
-                     + "</tr>")
+        parts.append(f"<tr class='{cls}'>" + "".join(f"<td>{e(x)}</td>" for x in row) + "</tr>")
     parts.append("</table>")
     for prefix, title in SECTIONS:
         claims = [c for c in payload["claims"] if c["id"].startswith(prefix + ".")]
@@ -120,11 +143,14 @@ def html_report(payload: dict[str, Any], gates: dict[str, Gate]) -> str:
             parts.append(f"<p class='note'>{e(CALIBRATION_NOTE)}</p>")
         shown: set[str] = set()
         for c in claims:
-            parts.append(f"<h3><code>{e(c['id'])}</code>: {e(_gate_cell(c))}</h3>"
-                         f"<p>{e(c['detail'])}</p>")
+            parts.append(
+                f"<h3><code>{e(c['id'])}</code>: {e(_gate_cell(c))}</h3><p>{e(c['detail'])}</p>"
+            )
             if c.get("agreement"):
-                parts.append(f"<p>Agreement: {e(c['agreement']['detail'])} (tolerance "
-                             f"{e(_fmt(c['agreement']['tolerance']))}).</p>")
+                parts.append(
+                    f"<p>Agreement: {e(c['agreement']['detail'])} (tolerance "
+                    f"{e(_fmt(c['agreement']['tolerance']))}).</p>"
+                )
             gate = gates.get(c["id"])
             if gate is not None:
                 parts.append(f"<p><i>Gate:</i> {e(gate.why)}</p>")

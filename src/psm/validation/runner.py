@@ -45,8 +45,17 @@ CLAIMS: tuple[tuple[tuple[str, ...], ClaimFunction], ...] = (
     (("harness.mass_matrix_engines",), har.mass_matrix_engines),
 )
 
-ENV_PACKAGES = ("numpy", "scipy", "matplotlib", "pin", "pybullet", "yourdfpy",
-                "example-robot-data", "lxml", "psm")
+ENV_PACKAGES = (
+    "numpy",
+    "scipy",
+    "matplotlib",
+    "pin",
+    "pybullet",
+    "yourdfpy",
+    "example-robot-data",
+    "lxml",
+    "psm",
+)
 
 
 def environment() -> dict[str, str]:
@@ -99,20 +108,25 @@ def selected(only: str | None) -> list[tuple[tuple[str, ...], ClaimFunction]]:
     return chosen
 
 
-def run(design: Design, out_dir: Path, *, quick: bool = False, only: str | None = None,
-        verbose: bool = True) -> RunResult:
+def run(
+    design: Design,
+    out_dir: Path,
+    *,
+    quick: bool = False,
+    only: str | None = None,
+    verbose: bool = True,
+) -> RunResult:
     start = time.perf_counter()
     ctx = Context(design=design, out_dir=out_dir, quick=quick, verbose=verbose)
     records: list[Record] = []
     try:
         for ids, fn in selected(only):
-            ctx.progress(f"claim {ids[0]}" + (f" (+{len(ids) - 1} more)" if len(ids) > 1
-                                                else ""))
+            ctx.progress(f"claim {ids[0]}" + (f" (+{len(ids) - 1} more)" if len(ids) > 1 else ""))
             t0 = time.perf_counter()
             try:
                 out = fn(ctx)
                 produced = out if isinstance(out, list) else [out]
-            except Exception as exc:  # noqa: BLE001 - recorded as a failed gate, never hidden
+            except Exception as exc:
                 produced = [error_record(ctx.gates[i], exc) for i in ids]
             ctx.timings.setdefault("claim_seconds", {})[ids[0]] = time.perf_counter() - t0
             if only:
@@ -122,14 +136,17 @@ def run(design: Design, out_dir: Path, *, quick: bool = False, only: str | None 
         ctx.close()
     seconds = time.perf_counter() - start
     result = RunResult(records=records, out_dir=out_dir, seconds=seconds)
-    payload = {"design": design_summary(design), "environment": environment(),
-               "mode": "quick" if quick else "full",
-               "claims": [r.to_json() for r in records]}
-    (out_dir / "results.json").write_text(json.dumps(payload, indent=2) + "\n",
-                                          encoding="utf-8")
+    payload = {
+        "design": design_summary(design),
+        "environment": environment(),
+        "mode": "quick" if quick else "full",
+        "claims": [r.to_json() for r in records],
+    }
+    (out_dir / "results.json").write_text(json.dumps(payload, indent=2) + "\n", encoding="utf-8")
     ctx.timings["total_seconds"] = seconds
-    (out_dir / "timings.json").write_text(json.dumps(ctx.timings, indent=2) + "\n",
-                                          encoding="utf-8")
+    (out_dir / "timings.json").write_text(
+        json.dumps(ctx.timings, indent=2) + "\n", encoding="utf-8"
+    )
     write_reports(payload, ctx.gates, out_dir)
     return result
 
@@ -137,16 +154,27 @@ def run(design: Design, out_dir: Path, *, quick: bool = False, only: str | None 
 def summary_table(result: RunResult) -> str:
     rows = [("claim", "kind", "status", "gate", "analytic", "pinocchio", "pybullet", "paper")]
     for r in result.records:
+
         def fmt(x: Any) -> str:
             if isinstance(x, float):
                 return f"{x:.4g}"
             return "" if x is None else str(x)[:24]
+
         status = r.status
         if r.agreement is not None:
             status += f" / agreement {r.agreement.get('status')}"
-        rows.append((r.id, r.kind, status, "FAIL" if r.gate_failed() else "ok",
-                     fmt(r.values.get("analytic")), fmt(r.values.get("pinocchio")),
-                     fmt(r.values.get("pybullet")), fmt(r.paper)))
+        rows.append(
+            (
+                r.id,
+                r.kind,
+                status,
+                "FAIL" if r.gate_failed() else "ok",
+                fmt(r.values.get("analytic")),
+                fmt(r.values.get("pinocchio")),
+                fmt(r.values.get("pybullet")),
+                fmt(r.paper),
+            )
+        )
     widths = [max(len(row[k]) for row in rows) for k in range(len(rows[0]))]
     lines = ["  ".join(c.ljust(w) for c, w in zip(row, widths, strict=True)) for row in rows]
     lines.insert(1, "  ".join("-" * w for w in widths))
@@ -157,8 +185,10 @@ def main_validate(design: Design, out_dir: Path, *, quick: bool, only: str | Non
     result = run(design, out_dir, quick=quick, only=only)
     print(summary_table(result))
     failed = result.failed
-    print(f"\n{len(result.records)} claims in {result.seconds:.1f} s; results in "
-          f"{out_dir / 'results.json'}, report in {out_dir / 'report.html'}")
+    print(
+        f"\n{len(result.records)} claims in {result.seconds:.1f} s; results in "
+        f"{out_dir / 'results.json'}, report in {out_dir / 'report.html'}"
+    )
     if failed:
         print(f"{len(failed)} gate(s) failed:", file=sys.stderr)
         for r in failed:

@@ -1,0 +1,86 @@
+"""The large-scale adjustment of Sec. 2.3: gradient and Newton, refusals."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from hypothesis import given
+from hypothesis import strategies as st
+
+from psm.adjustment import PAPER_EPS, adjust, adjust_path, default_step
+from psm.errors import ConvergenceError, FineStrokeError, WorkspaceError
+from psm.kinematics import FINE, displacements, forward_kinematics, jacobians
+from psm.rotations import rotation_base_from_platform
+
+# +-0.1 rad (5.7 deg) per angle: the solver's range, past the stroke in some corners, so
+# the stroke check is off where the solver alone is tested
+targets = st.lists(st.floats(-0.1, 0.1), min_size=3, max_size=3)
+
+
+@given(targets)
+def test_newton_puts_the_fine_legs_at_zero(geometry, rpy):
+    rpy = np.array(rpy)
+    a = adjust(geometry, rpy, check=False)
+    assert a.fine_residual < 1e-14
+    # the coarse lengths with the fine legs at zero point the platform at the target
+    fk = forward_kinematics(geometry, np.r_[a.coarse, 0.0, 0.0, 0.0])
+    np.testing.assert_allclose(fk.pose.rpy, rpy, atol=1e-12)
+    np.testing.assert_allclose(fk.pose.t, a.t, atol=1e-12)
+
+
+@given(targets)
+def test_gradient_and_newton_agree_within_the_eps_bound(geometry, rpy):
+    rpy = np.array(rpy)
+    g = adjust(geometry, rpy, method="gradient", eps=PAPER_EPS, check=False)
+    n = adjust(geometry, rpy, check=False)
+    assert g.fine_residual < PAPER_EPS
+    # at the same eps Newton never needs more steps than steepest descent
+    assert adjust(geometry, rpy, eps=PAPER_EPS, check=False).iterations <= g.iterations
+    n_f = jacobians(geometry, n.t, rotation_base_from_platform(rpy))[0][FINE, :3]
+    bound = np.linalg.norm(g.displacements[FINE]) / np.linalg.svd(n_f, compute_uv=False)[-1]
+    # first-order bound, second order O(eps^2 / L) ~ 4e-12 m
+    assert np.linalg.norm(g.t - n.t) <= bound * (1 + 1e-4) + 1e-11
+
+
+def test_gradient_to_tight_eps_reaches_the_newton_solution(geometry):
+    rpy = np.radians([5.0, -3.0, 8.0])
+    g = adjust(geometry, rpy, method="gradient", eps=1e-13)
+    n = adjust(geometry, rpy)
+    np.testing.assert_allclose(g.coarse, n.coarse, atol=1e-12)
+
+
+def test_default_step_is_inside_the_stability_limit(geometry):
+    n_f = jacobians(geometry, geometry.home_translation, np.eye(3))[0][FINE, :3]
+    lam = np.linalg.eigvalsh(n_f.T @ n_f)
+    assert 0.0 < default_step(geometry) < 2.0 / lam[-1]
+
+
+def test_target_outside_the_workspace_names_the_leg(geometry):
+    with pytest.raises(WorkspaceError) as info:
+        adjust(geometry, np.radians([0.0, 0.0, 25.0]))
+    err = info.value
+    assert 1 <= err.leg <= 3
+    assert err.excess > 0.0
+    assert f"coarse leg {err.leg}" in str(err) and "beyond its stroke end" in str(err)
+
+
+def test_eps_beyond_the_fine_stroke_is_refused(geometry):
+    with pytest.raises(FineStrokeError, match="adjustment tolerance eps"):
+        adjust(geometry, np.zeros(3), method="gradient", eps=2e-3)
+
+
+def test_bad_arguments(geometry):
+    with pytest.raises(ValueError, match="rpy"):
+        adjust(geometry, np.zeros(2))
+    with pytest.raises(ValueError, match="method"):
+        adjust(geometry, np.zeros(3), method="simplex")  # type: ignore[arg-type]
+    with pytest.raises(ConvergenceError, match="gradient"):
+        adjust(geometry, np.radians([5.0, 0.0, 0.0]), method="gradient", max_iter=2)
+
+
+def test_path_is_warm_started(geometry):
+    path = np.radians([[0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [2.0, 0.0, 0.0]])
+    out = adjust_path(geometry, path)
+    assert out[0].iterations == 0
+    d = displacements(geometry, out[-1].t, rotation_base_from_platform(path[-1]))
+    np.testing.assert_allclose(d[FINE], 0.0, atol=1e-14)

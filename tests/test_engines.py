@@ -1,0 +1,104 @@
+"""Engine adapters: Pinocchio's closed loop and PyBullet's settling against the analytic
+model, free-base conventions, refusals."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from psm.engines import pinocchio as pin_engine
+from psm.engines import pybullet as pb_engine
+from psm.errors import EngineError
+from psm.kinematics import forward_kinematics
+from psm.rotations import exp_so3, rotation_angle_between
+from psm.urdf import split_floating, write_urdf
+
+
+@pytest.fixture(scope="module")
+def urdf(tmp_path_factory, reference) -> Path:
+    return write_urdf(reference, tmp_path_factory.mktemp("urdf") / "ref.urdf")
+
+
+@pytest.fixture(scope="module")
+def pin_model(urdf):
+    return pin_engine.PinocchioModel(urdf)
+
+
+def test_pinocchio_closed_loop_matches_forward_kinematics(pin_model, geometry):
+    rng = np.random.default_rng(11)
+    for _ in range(5):
+        d = np.r_[rng.uniform(*geometry.coarse_stroke, 3), rng.uniform(*geometry.fine_stroke, 3)]
+        state = pin_model.solve_closed_loop(d)
+        assert state.closure_error <= pin_engine.NEWTON_TOL
+        t, r = pin_model.platform_pose(state.q)
+        fk = forward_kinematics(geometry, d)
+        # both Newton to ~1e-15 m; round-off amplified by cond(J_lp) < 20 (gates.toml)
+        np.testing.assert_allclose(t, fk.pose.t, atol=1e-11)
+        assert rotation_angle_between(r, fk.pose.r) < 1e-11
+
+
+def test_pinocchio_refuses_an_open_loop(pin_model):
+    with pytest.raises(EngineError, match="closure"):
+        pin_model.solve_closed_loop(np.array([0.5, 0.0, 0.0, 0.0, 0.0, 0.0]))
+
+
+def test_pinocchio_home_closes(pin_model):
+    np.testing.assert_allclose(pin_model.closure_residual(pin_model.neutral()), 0.0, atol=1e-15)
+
+
+def test_pybullet_settles_on_the_analytic_pose(urdf, geometry):
+    with pb_engine.PyBulletModel(urdf) as model:
+        assert model.closure_error() < 1e-15
+        coarse = np.array([0.01, -0.008, 0.012])
+        state = model.settle(coarse, damping=3000.0)
+        fk = forward_kinematics(geometry, np.r_[coarse, 0.0, 0.0, 0.0])
+        # at rest the closures hold to ~1e-15 m; the settling test stops at 1e-13 rad
+        assert state.closure_error < 1e-12
+        assert rotation_angle_between(state.r, fk.pose.r) < 1e-12
+        np.testing.assert_allclose(state.t, fk.pose.t, atol=1e-12)
+        np.testing.assert_allclose(state.fine, 0.0, atol=1e-12)
+
+
+def test_free_base_map_preserves_kinetic_energy():
+    """A single body: Pinocchio's [v_L; omega_L] at the link origin and PyBullet's
+    [omega_I; v_I] at the principal centre-of-mass frame give one kinetic energy."""
+    rng = np.random.default_rng(5)
+    c = rng.normal(size=3) * 0.1
+    r_i = exp_so3(rng.normal(size=3))
+    m, inertia_diag = 2.0, np.array([0.1, 0.2, 0.25])
+    v_l, w_l = rng.normal(size=3), rng.normal(size=3)
+    # energy from the link-frame twist, inertia about the COM in link axes
+    i_link = r_i @ np.diag(inertia_diag) @ r_i.T
+    v_com = v_l + np.cross(w_l, c)
+    energy = 0.5 * m * v_com @ v_com + 0.5 * w_l @ i_link @ w_l
+    u = pb_engine.free_base_map(c, r_i) @ np.r_[v_l, w_l]
+    m_pyb = np.zeros((6, 6))
+    m_pyb[:3, :3] = np.diag(inertia_diag)
+    m_pyb[3:, 3:] = m * np.eye(3)
+    np.testing.assert_allclose(0.5 * u @ m_pyb @ u, energy, rtol=1e-14)
+
+
+def test_mass_matrices_agree_on_the_platform_body(urdf):
+    _, platform, *_ = split_floating(urdf)
+    path = urdf.parent / "platform_only.urdf"
+    path.write_text(platform, encoding="utf-8")
+    pos, rot = np.array([0.3, -0.1, 0.2]), exp_so3([0.2, -0.4, 0.1])
+    m_p, names = pin_engine.mass_matrix(
+        path, {}, free_base=True, base_position=pos, base_rotation=rot
+    )
+    m_b, _ = pb_engine.mass_matrix(
+        path, {}, free_base=True, base_position=pos, base_rotation=rot, order=names
+    )
+    # the platform's inertias are diagonal, so Bullet's re-diagonalization is exact
+    np.testing.assert_allclose(m_b, m_p, atol=1e-13 * np.abs(m_p).max())
+
+
+def test_engine_load_errors_are_psm_errors(tmp_path):
+    bad = tmp_path / "bad.urdf"
+    bad.write_text("<robot name='x'><link name='a'/></robot>", encoding="utf-8")
+    from psm.errors import PsmError
+
+    with pytest.raises(PsmError):
+        pin_engine.PinocchioModel(bad)

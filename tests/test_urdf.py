@@ -1,0 +1,101 @@
+"""The generated URDF: committed files up to date, loadable, closures read and checked."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yourdfpy
+from lxml import etree
+
+from psm.cli import SHIPPED_URDFS
+from psm.design import loads_design, shipped_design_text
+from psm.errors import UrdfError
+from psm.urdf import array_joint_stiffness, build_urdf, read_closures, read_springs, split_floating
+
+URDF_DIR = Path(__file__).resolve().parents[1] / "urdf"
+
+
+@pytest.mark.parametrize(("name", "support", "filename"), SHIPPED_URDFS)
+def test_committed_urdf_is_regenerated_byte_for_byte(name, support, filename):
+    design = loads_design(shipped_design_text(name))
+    sm = design.support_module_light if support == "light" else None
+    committed = (URDF_DIR / filename).read_text(encoding="utf-8")
+    assert build_urdf(design, sm) == committed, (
+        f"urdf/{filename} is stale: run `psm urdf` and commit the result"
+    )
+
+
+@pytest.mark.parametrize("filename", [f for _, _, f in SHIPPED_URDFS])
+def test_yourdfpy_loads_and_validates(filename):
+    robot = yourdfpy.URDF.load(str(URDF_DIR / filename), build_scene_graph=False, load_meshes=False)
+    assert robot.validate()
+    names = set(robot.joint_map)
+    for leg in ("c1", "c2", "c3", "f4", "f5", "f6"):
+        assert {f"{leg}_u1", f"{leg}_u2", f"{leg}_slide"} <= names
+    assert robot.joint_map["platform_float"].type == "floating"
+
+
+def test_closures_and_springs(reference):
+    text = build_urdf(reference)
+    closures = read_closures(text)
+    assert [c.name for c in closures] == [f"{leg.name}_s" for leg in reference.legs]
+    for c, leg in zip(closures, reference.legs, strict=True):
+        assert c.kind == "spherical"
+        assert c.link1 == f"{leg.name}_upper" and c.link2 == "platform"
+        np.testing.assert_array_equal(c.xyz2, leg.platform_joint)
+    springs = {s.joint: s.stiffness for s in read_springs(text)}
+    for leg in reference.legs[3:]:
+        assert springs[f"{leg.name}_slide"] == reference.actuators.k_f
+    for joint, k in array_joint_stiffness(reference.support_module).items():
+        assert springs[joint] == pytest.approx(k, rel=1e-15)
+
+
+def test_array_stiffness_gives_the_cantilever_frequency(reference):
+    """A single joint carrying one body: k = (2 pi f)^2 (I_axis + m r^2)."""
+    sm = reference.support_module
+    twist = next(j for j in sm.array_joints if j.name == "wing_left_twist")
+    r = twist.part.com
+    arm = np.cross(r, twist.axis)
+    inertia = twist.axis @ twist.part.inertia @ twist.axis + twist.part.mass * arm @ arm
+    k = array_joint_stiffness(sm)["wing_left_twist"]
+    np.testing.assert_allclose(np.sqrt(k / inertia) / (2 * np.pi), twist.frequency, rtol=1e-14)
+
+
+def _drop(text: str, xpath: str) -> str:
+    root = etree.fromstring(text.encode())
+    for el in root.xpath(xpath):
+        el.getparent().remove(el)
+    return etree.tostring(root).decode()
+
+
+def test_missing_closure_is_an_error(reference):
+    text = _drop(build_urdf(reference), "//loop_joint[@name='f5_s']")
+    with pytest.raises(UrdfError, match="'f5_upper' has no <loop_joint>"):
+        read_closures(text)
+
+
+def test_closure_naming_a_missing_link_is_an_error(reference):
+    text = build_urdf(reference).replace('link2 link="platform"', 'link2 link="platfrom"', 1)
+    with pytest.raises(UrdfError, match="names link 'platfrom'"):
+        read_closures(text)
+
+
+def test_spring_naming_a_missing_joint_is_an_error(reference):
+    text = build_urdf(reference).replace('spring joint="f4_slide"', 'spring joint="f4_slid"')
+    with pytest.raises(UrdfError, match="f4_slid"):
+        read_springs(text)
+
+
+def test_split_at_the_floating_joint(reference):
+    tree, platform, xyz, _rpy, parent = split_floating(build_urdf(reference))
+    assert parent == "base"
+    np.testing.assert_array_equal(xyz, reference.home_translation)
+    tree_links = {el.get("name") for el in etree.fromstring(tree.encode()).findall("link")}
+    plat_links = {el.get("name") for el in etree.fromstring(platform.encode()).findall("link")}
+    assert "platform" in plat_links and "payload" in plat_links and "c1_socket" in plat_links
+    assert "platform" not in tree_links and "c1_upper" in tree_links
+    assert not tree_links & plat_links
+    with pytest.raises(UrdfError, match="no floating joint"):
+        split_floating(tree)

@@ -1,0 +1,103 @@
+"""The quick validation run: every gate green, every claim with every source, and the
+same inputs give the same results.json."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Any
+
+import pytest
+
+from psm.design import reference_design
+from psm.validation.gates import load_gates
+from psm.validation.runner import CLAIMS, run
+
+#: Claim ids of CLAIMS.md sections "Kinematics and workspace" and the harness, with the
+#: sources CLAIMS.md names for each (A analytic, P Pinocchio, B PyBullet).
+SOURCES = {"A": "analytic", "P": "pinocchio", "B": "pybullet"}
+REQUIRED = {
+    "kinematics.jacobian_fd": "A",
+    "kinematics.schur_identity": "A",
+    "kinematics.conditioning": "A",
+    "kinematics.fk_pinocchio": "AP",
+    **{
+        f"workspace.{ax}_{side}_deg": "APB"
+        for ax in ("roll", "pitch", "yaw")
+        for side in ("min", "max")
+    },
+    "workspace.test_orientations_reachable": "A",
+    "adjustment.error_max_deg": "APB",
+    "adjustment.fine_residual_m": "A",
+    "adjustment.gradient_vs_newton": "A",
+    "harness.mass_matrix_engines": "PB",
+}
+
+
+@pytest.fixture(scope="session")
+def quick_run(tmp_path_factory) -> tuple[Any, dict[str, Any], Path]:
+    out = tmp_path_factory.mktemp("validate")
+    result = run(reference_design(), out, quick=True, verbose=False)
+    payload = json.loads((out / "results.json").read_text(encoding="utf-8"))
+    return result, payload, out
+
+
+def test_no_gate_fails(quick_run):
+    result, _, _ = quick_run
+    failed = {r.id: r.gate_reason() for r in result.failed}
+    assert not failed, failed
+
+
+def test_every_claim_has_every_source(quick_run):
+    _, payload, out = quick_run
+    claims = {c["id"]: c for c in payload["claims"]}
+    assert set(REQUIRED) <= set(claims)
+    for cid, letters in REQUIRED.items():
+        record = claims[cid]
+        for letter in letters:
+            value = record["values"].get(SOURCES[letter])
+            assert value is not None, f"{cid} has no {SOURCES[letter]} value"
+        for key in (
+            "id",
+            "kind",
+            "unit",
+            "paper",
+            "values",
+            "tolerance",
+            "status",
+            "detail",
+            "figure",
+        ):
+            assert key in record, f"{cid} lacks {key}"
+        assert record["kind"] in ("agreement", "paper")
+        assert record["status"] in ("pass", "fail", "reproduced", "not reproduced")
+        if record["figure"]:
+            assert (out / record["figure"]).is_file()
+
+
+def test_report_and_environment(quick_run):
+    _, payload, out = quick_run
+    assert (out / "report.html").is_file() and (out / "report.md").is_file()
+    assert payload["environment"]["pin"] != "not installed"
+    assert payload["design"]["name"] == "reference"
+    md = (out / "report.md").read_text(encoding="utf-8")
+    assert "calibration target" in md
+
+
+def test_gates_cover_every_claim():
+    gates = load_gates()
+    produced = {i for ids, _ in CLAIMS for i in ids}
+    assert produced <= set(gates)
+    for gate in gates.values():
+        assert gate.why.strip()
+        if "agreement" in gate.kind:
+            assert gate.tolerance is not None or gate.agreement_tolerance
+
+
+def test_same_inputs_same_results(quick_run, tmp_path):
+    """Deterministic: rerunning the engine claims gives byte-identical records."""
+    _, payload, _ = quick_run
+    run(reference_design(), tmp_path, quick=True, only="workspace.", verbose=False)
+    again = json.loads((tmp_path / "results.json").read_text(encoding="utf-8"))
+    first = [c for c in payload["claims"] if c["id"].startswith("workspace.")]
+    assert again["claims"] == first
