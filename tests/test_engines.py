@@ -102,3 +102,24 @@ def test_engine_load_errors_are_psm_errors(tmp_path):
 
     with pytest.raises(PsmError):
         pin_engine.PinocchioModel(bad)
+
+
+def test_pybullet_refuses_a_diverging_simulation(urdf):
+    """Negative fine-leg damping pumps energy in: the run must end in an EngineError
+    (diverged, unsettled or closures torn open), never in a number."""
+    with pb_engine.PyBulletModel(urdf) as model, pytest.raises(EngineError):
+        model.settle(np.array([0.01, -0.008, 0.012]), damping=-5e3)
+
+
+def test_check_urdf_refuses_a_broken_file(tmp_path, urdf):
+    from psm.errors import UrdfError
+    from psm.urdf import check_urdf
+
+    text = urdf.read_text(encoding="utf-8").replace(
+        '<child link="c2_cross"/>', '<child link="c2_crosss"/>'
+    )
+    bad = tmp_path / "bad.urdf"
+    bad.write_text(text, encoding="utf-8")
+    with pytest.raises(UrdfError):
+        check_urdf(bad)
+    check_urdf(urdf)

@@ -1,0 +1,84 @@
+"""psm: the pointing and stabilizing manipulator of Zhang et al. (2023), checked.
+
+The analytic model (no engine imported here)::
+
+    import numpy as np
+    import psm
+
+    design = psm.reference_design()          # or psm.load_design("my_design.toml")
+    g = psm.Geometry.from_design(design)
+    a = psm.adjust(g, np.radians([8.5, 0.0, 0.0]))   # coarse displacements a.coarse [m]
+    ws = psm.traverse_workspace(g)                   # ws.limits_deg()
+
+Engines live in :mod:`psm.engines.pinocchio` and :mod:`psm.engines.pybullet`; the
+validation suite in :mod:`psm.validation` (``psm validate``).
+"""
+
+from psm.adjustment import Adjustment, adjust, adjust_path
+from psm.design import Design, design_from_dict, ideal_design, load_design, reference_design
+from psm.errors import (
+    ConvergenceError,
+    DesignError,
+    EngineError,
+    FineStrokeError,
+    PsmError,
+    SingularConfigurationError,
+    StrokeError,
+    UrdfError,
+    WorkspaceError,
+)
+from psm.kinematics import (
+    Geometry,
+    Partition,
+    Pose,
+    check_strokes,
+    conditioning,
+    displacements,
+    forward_kinematics,
+    inverse_kinematics,
+    jacobians,
+    partition,
+)
+from psm.rotations import rotation_base_from_platform, rpy_from_rotation
+from psm.trajectories import paper_trajectories
+from psm.urdf import build_urdf, read_closures, write_urdf
+from psm.workspace import traverse_workspace
+
+__version__ = "0.1.0"
+
+__all__ = [
+    "Adjustment",
+    "ConvergenceError",
+    "Design",
+    "DesignError",
+    "EngineError",
+    "FineStrokeError",
+    "Geometry",
+    "Partition",
+    "Pose",
+    "PsmError",
+    "SingularConfigurationError",
+    "StrokeError",
+    "UrdfError",
+    "WorkspaceError",
+    "adjust",
+    "adjust_path",
+    "build_urdf",
+    "check_strokes",
+    "conditioning",
+    "design_from_dict",
+    "displacements",
+    "forward_kinematics",
+    "ideal_design",
+    "inverse_kinematics",
+    "jacobians",
+    "load_design",
+    "paper_trajectories",
+    "partition",
+    "read_closures",
+    "reference_design",
+    "rotation_base_from_platform",
+    "rpy_from_rotation",
+    "traverse_workspace",
+    "write_urdf",
+]

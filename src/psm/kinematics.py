@@ -73,6 +73,19 @@ class Geometry:
         return float(np.sqrt(np.mean(np.sum(self.platform_points**2, axis=1))))
 
 
+def _cross(a: Array, b: Array) -> Array:
+    """Cross product over the last axis (numpy's ``cross`` is several times slower on the
+    small stacks used here)."""
+    return np.stack(
+        [
+            a[..., 1] * b[..., 2] - a[..., 2] * b[..., 1],
+            a[..., 2] * b[..., 0] - a[..., 0] * b[..., 2],
+            a[..., 0] * b[..., 1] - a[..., 1] * b[..., 0],
+        ],
+        axis=-1,
+    )
+
+
 def leg_vectors(g: Geometry, t: ArrayLike, r: ArrayLike) -> Array:
     """``l_i = t + R r_p,i - r_b,i`` in B [m], shape (..., 6, 3)."""
     t = np.asarray(t, dtype=float)
@@ -98,8 +111,8 @@ def jacobians(g: Geometry, t: ArrayLike, r: ArrayLike) -> tuple[Array, Array]:
     legs = leg_vectors(g, t, r)
     n = legs / np.linalg.norm(legs, axis=-1, keepdims=True)
     rho = np.einsum("...jk,ik->...ij", r, g.platform_points)
-    j_lp = np.concatenate([n, np.cross(rho, n)], axis=-1)
-    j_lb = np.concatenate([n, np.cross(np.broadcast_to(g.base_points, n.shape), n)], axis=-1)
+    j_lp = np.concatenate([n, _cross(rho, n)], axis=-1)
+    j_lb = np.concatenate([n, _cross(np.broadcast_to(g.base_points, n.shape), n)], axis=-1)
     return j_lp, j_lb
 
 

@@ -441,6 +441,24 @@ def read_springs(path_or_text: str | Path) -> list[Spring]:
     return out
 
 
+def check_urdf(path: str | Path) -> None:
+    """Load with yourdfpy and validate (names, joints, tree), then read the closures.
+
+    Raises :class:`UrdfError` if yourdfpy cannot load or validate the file, or if a
+    closure is missing or names a missing link.
+    """
+    import yourdfpy
+
+    try:
+        robot = yourdfpy.URDF.load(str(path), load_meshes=False)  # the scene graph checks
+        valid = robot.validate()  # that every joint's links exist and form a tree
+    except Exception as exc:  # noqa: BLE001 - yourdfpy raises many types
+        raise UrdfError(f"yourdfpy cannot load {path}: {exc}") from None
+    if not valid:
+        raise UrdfError(f"yourdfpy does not validate {path}: {robot.errors}")
+    read_closures(path)
+
+
 def split_floating(
     path_or_text: str | Path, joint: str = "platform_float"
 ) -> tuple[str, str, np.ndarray, np.ndarray, str]:

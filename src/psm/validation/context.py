@@ -18,7 +18,7 @@ import numpy as np
 
 from psm.design import Design
 from psm.kinematics import Geometry
-from psm.urdf import write_urdf
+from psm.urdf import check_urdf, write_urdf
 from psm.validation.gates import Gate, load_gates
 from psm.workspace import WorkspaceResult, traverse_workspace
 
@@ -66,7 +66,11 @@ class Context:
 
     @cached_property
     def urdf_path(self) -> Path:
-        return write_urdf(self.design, self.out_dir / "urdf" / f"psm_{self.design.name}.urdf")
+        """The design's URDF, generated into the output folder and checked (yourdfpy
+        loads and validates it, every leg has its closure)."""
+        path = write_urdf(self.design, self.out_dir / "urdf" / f"psm_{self.design.name}.urdf")
+        check_urdf(path)
+        return path
 
     @cached_property
     def workspace(self) -> WorkspaceResult:

@@ -126,7 +126,7 @@ def run(
             try:
                 out = fn(ctx)
                 produced = out if isinstance(out, list) else [out]
-            except Exception as exc:
+            except Exception as exc:  # noqa: BLE001 - recorded as a failed gate, not hidden
                 produced = [error_record(ctx.gates[i], exc) for i in ids]
             ctx.timings.setdefault("claim_seconds", {})[ids[0]] = time.perf_counter() - t0
             if only:
