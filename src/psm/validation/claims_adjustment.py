@@ -13,7 +13,7 @@ from psm.rotations import rotation_angle_between, rotation_base_from_platform, r
 from psm.trajectories import Trajectory, paper_trajectories
 from psm.validation import figures
 from psm.validation.context import Context
-from psm.validation.gates import Record, agreement_status
+from psm.validation.gates import Record, agreement_record, agreement_status
 
 Array = NDArray[np.float64]
 
@@ -181,14 +181,10 @@ def gradient_vs_newton(ctx: Context) -> Record:
         "newton_total_s": sum(sec_n),
         "speedup": sum(sec_g) / sum(sec_n),
     }
-    return Record(
-        id=gate.id,
-        kind="agreement",
-        unit=gate.unit,
-        paper=None,
+    return agreement_record(
+        gate,
         values={"analytic": worst},
-        tolerance=gate.tolerance,
-        status=agreement_status(worst, gate.agreement_tol("analytic")),
+        deviation=worst,
         detail=f"{len(targets)} targets, both to eps = 1e-6 m: solutions differ by at most "
         f"{max(dc):.1e} m in the coarse lengths, {worst:.2f} of the first-order bound; "
         f"iterations gradient {np.mean(it_g):.1f} (max {max(it_g)}), Newton "

@@ -22,7 +22,7 @@ from psm.rotations import exp_so3
 from psm.urdf import split_floating
 from psm.validation import figures
 from psm.validation.context import Context
-from psm.validation.gates import Record, agreement_status
+from psm.validation.gates import Record, agreement_record
 
 #: Robots of example-robot-data: (name, path below robots/, free base).
 ROBOTS = (
@@ -99,16 +99,14 @@ def mass_matrix_engines(ctx: Context) -> Record:
     worst = max(errors.values())
     path, rel = ctx.figure_path("harness.png")
     figures.harness(errors, gate.tolerance or 0.0, path)
-    return Record(
-        id=gate.id,
-        kind="agreement",
-        unit=gate.unit,
-        paper=None,
+    return agreement_record(
+        gate,
         values={"pinocchio": 0.0, "pybullet": worst},
-        tolerance=gate.tolerance,
-        status=agreement_status(worst, gate.agreement_tol("pybullet")),
-        detail="largest |M_pinocchio - M_pybullet| / max |M_pinocchio| at a seeded random "
-        "configuration: " + ", ".join(f"{k} {v:.1e}" for k, v in errors.items()),
+        deviation=worst,
+        source="pybullet",
+        detail="Pinocchio is the reference (0); largest |M_pinocchio - M_pybullet| / "
+        "max |M_pinocchio| at a seeded random configuration: "
+        + ", ".join(f"{k} {v:.1e}" for k, v in errors.items()),
         figure=rel,
         extra={"cases": errors},
     )

@@ -16,7 +16,7 @@ from psm.kinematics import (
 from psm.rotations import exp_so3, rotation_angle_between
 from psm.validation import figures
 from psm.validation.context import Context
-from psm.validation.gates import Record, agreement_status
+from psm.validation.gates import Record, agreement_record
 from psm.workspace import stroke_samples
 
 Array = NDArray[np.float64]
@@ -68,15 +68,10 @@ def jacobian_fd(ctx: Context) -> Record:
     err_lp = float(np.max(np.abs(j_lp - fd_lp)) / np.max(np.abs(j_lp)))
     err_lb = float(np.max(np.abs(j_lb - fd_lb)) / np.max(np.abs(j_lb)))
     worst = max(err_lp, err_lb)
-    status = agreement_status(worst, gate.agreement_tol("analytic"))
-    return Record(
-        id=gate.id,
-        kind="agreement",
-        unit=gate.unit,
-        paper=None,
+    return agreement_record(
+        gate,
         values={"analytic": worst},
-        tolerance=gate.tolerance,
-        status=status,
+        deviation=worst,
         detail=f"J_lp {err_lp:.2e}, J_lb {err_lb:.2e} against central differences "
         f"(h = {FD_STEP:g}) at {len(pose.t)} poses of the 2 mm coarse grid",
         extra={"J_lp": err_lp, "J_lb": err_lb, "poses": len(pose.t)},
@@ -106,14 +101,10 @@ def schur_identity(ctx: Context) -> Record:
         "J_theta_c = S_c^-1": float(jc_err.max()),
     }
     worst = max(parts.values())
-    return Record(
-        id=gate.id,
-        kind="agreement",
-        unit=gate.unit,
-        paper=None,
+    return agreement_record(
+        gate,
         values={"analytic": worst},
-        tolerance=gate.tolerance,
-        status=agreement_status(worst, gate.agreement_tol("analytic")),
+        deviation=worst,
         detail="worst relative residual of Eq. 12-13 (and the coarse counterparts) over "
         f"{len(pose.t)} poses: " + ", ".join(f"{k}: {v:.1e}" for k, v in parts.items()),
         extra=parts,
@@ -180,14 +171,11 @@ def fk_pinocchio(ctx: Context) -> Record:
         dr.append(float(rotation_angle_between(r, fk.pose.r[i])))
         closure.append(state.closure_error)
     worst = max(max(dt), max(dr))
-    return Record(
-        id=gate.id,
-        kind="agreement",
-        unit=gate.unit,
-        paper=None,
+    return agreement_record(
+        gate,
         values={"analytic": fk.residual, "pinocchio": max(closure)},
-        tolerance=gate.tolerance,
-        status=agreement_status(worst, gate.agreement_tol("pinocchio")),
+        deviation=worst,
+        source="pinocchio",
         detail=f"{len(d)} actuator sets (home, the 6 workspace extremes, random coarse and "
         f"fine): platform position differs by at most {max(dt):.1e} m, orientation by "
         f"{max(dr):.1e} rad; values are the analytic leg-length residual and the "

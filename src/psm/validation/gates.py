@@ -144,6 +144,31 @@ def agreement_status(deviation: float, tolerance: float) -> str:
     return "pass" if math.isfinite(deviation) and deviation <= tolerance else "fail"
 
 
+def agreement_record(
+    gate: Gate,
+    *,
+    values: dict[str, Any],
+    deviation: float,
+    detail: str,
+    source: str = "analytic",
+    **fields: Any,
+) -> Record:
+    """The record of an agreement claim: ``deviation`` against the gate's tolerance for
+    ``source``."""
+    tol = gate.agreement_tol(source)
+    return Record(
+        id=gate.id,
+        kind="agreement",
+        unit=gate.unit,
+        paper=None,
+        values=values,
+        tolerance=tol,
+        status=agreement_status(deviation, tol),
+        detail=detail,
+        **fields,
+    )
+
+
 def error_record(gate: Gate, exc: Exception) -> Record:
     """The record of a claim whose computation raised: a failed gate, with the error."""
     return Record(
