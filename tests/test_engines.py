@@ -123,3 +123,17 @@ def test_check_urdf_refuses_a_broken_file(tmp_path, urdf):
     with pytest.raises(UrdfError):
         check_urdf(bad)
     check_urdf(urdf)
+
+
+def test_pinocchio_constraint_models_match_the_closure_jacobian(pin_model):
+    """The RigidConstraintModel closures (used by Pinocchio's constrained dynamics) and
+    psm's own point-closure Jacobian admit the same motions."""
+    from scipy.linalg import null_space
+
+    state = pin_model.solve_closed_loop(np.array([0.01, -0.008, 0.012, 1e-3, -5e-4, 3e-4]))
+    j_pin = pin_model.constraint_jacobian(state.q)
+    j_own = pin_model.closure_jacobian(state.q)
+    assert j_pin.shape == j_own.shape == (18, pin_model.model.nv)
+    # same null space (16 = 34 - 18 motions), to round-off of unit-scale Jacobians
+    np.testing.assert_allclose(j_pin @ null_space(j_own), 0.0, atol=1e-12)
+    np.testing.assert_allclose(j_own @ null_space(j_pin), 0.0, atol=1e-12)

@@ -10,8 +10,12 @@ from __future__ import annotations
 import argparse
 import sys
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from psm.errors import PsmError
+
+if TYPE_CHECKING:
+    from psm.design import Design
 
 SHIPPED_URDFS = (
     ("reference", None, "psm_reference.urdf"),
@@ -20,7 +24,7 @@ SHIPPED_URDFS = (
 )
 
 
-def _design(path: str | None):  # type: ignore[no-untyped-def]
+def _design(path: str | None) -> Design:
     from psm.design import load_design, reference_design
 
     return reference_design() if path is None else load_design(path)

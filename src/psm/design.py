@@ -27,7 +27,7 @@ import difflib
 import hashlib
 import tomllib
 from collections.abc import Iterator
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 from importlib import resources
 from pathlib import Path
 from typing import Any, Literal
@@ -210,10 +210,6 @@ class Design:
     def home_translation(self) -> Array:
         """Platform origin in B at home [m]."""
         return np.array([0.0, 0.0, self.home_height])
-
-    def with_changes(self, **changes: Any) -> Design:
-        """A copy with some top-level fields replaced (legs are not re-checked)."""
-        return replace(self, **changes)
 
 
 # --------------------------------------------------------------------------------------

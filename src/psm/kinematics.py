@@ -209,8 +209,7 @@ def homogenized_condition(g: Geometry, j_lp: ArrayLike) -> Array:
 @dataclass(frozen=True)
 class Conditioning:
     """Condition numbers [-] at a stack of poses: homogenized ``J_lp``, ``J_theta_f`` and
-    ``J_theta_c`` (both 3x3 in rad/m, so unit-free condition numbers), and the Schur
-    identity residuals of Eq. 12-13."""
+    ``J_theta_c`` (both 3x3 in rad/m, so unit-free condition numbers)."""
 
     j_lp: Array
     j_theta_f: Array

@@ -16,7 +16,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from psm.kinematics import Geometry, Pose, conditioning, forward_kinematics
+from psm.kinematics import Geometry, Pose, forward_kinematics
 
 Array = NDArray[np.float64]
 
@@ -85,8 +85,3 @@ def traverse_workspace(g: Geometry, step: float = PAPER_STEP) -> WorkspaceResult
         fk_residual=fk.residual,
     )
 
-
-def workspace_conditioning(g: Geometry, result: WorkspaceResult) -> dict[str, Array]:
-    """Condition numbers of J_lp (homogenized), J_theta_f, J_theta_c at every boundary pose."""
-    c = conditioning(g, result.pose.t, result.pose.r)
-    return {"J_lp": c.j_lp, "J_theta_f": c.j_theta_f, "J_theta_c": c.j_theta_c}

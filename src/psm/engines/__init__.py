@@ -1,0 +1,1 @@
+"""Engine adapters: one module per engine, each importing only its engine and the core."""

@@ -9,9 +9,10 @@ joints frozen; the closure error is computed here (Pinocchio's own ``contact_pla
 stays zero) and a configuration whose closure error exceeds :data:`CLOSURE_BOUND` is
 refused.
 
-Conventions: Pinocchio's free-flyer velocity is ``[v; omega]`` of the joint frame in the
-joint frame (LOCAL); positions here are world positions of points; a platform pose is
-returned in the manipulator base frame B, as the analytic model uses.
+Gravity is zero (the model is in orbit). Conventions: Pinocchio's free-flyer velocity is
+``[v; omega]`` of the joint frame in the joint frame (LOCAL); positions here are world
+positions of points; a platform pose is returned in the manipulator base frame B, as the
+analytic model uses.
 """
 
 from __future__ import annotations
@@ -93,7 +94,14 @@ class PinocchioModel:
                     pin.ReferenceFrame.LOCAL,
                 )
             )
+        self.model.gravity = pin.Motion.Zero()  # in orbit: no gravity anywhere in psm
         self.data = self.model.createData()
+        self.constraint_datas = pin.StdVec_RigidConstraintData()
+        for cm in self.constraint_models:
+            self.constraint_datas.append(cm.createData())
+        pin.initConstraintDynamics(
+            self.model, self.data, self.constraint_models, self.constraint_datas
+        )
         self.base_frame = self.model.getFrameId("base")
         self.platform_frame = self.model.getFrameId("platform")
         self.slide_v = np.array([self._v(f"{n}_slide") for n in self.leg_names])
@@ -143,6 +151,26 @@ class PinocchioModel:
             jb = pin.getFrameJacobian(self.model, self.data, b, frame)[:3]
             rows.append(ja - jb)
         return np.vstack(rows)
+
+    def constraint_jacobian(self, q: Array) -> Array:
+        """Jacobian (18 x nv) of the six ``RigidConstraintModel`` closures, from
+        Pinocchio's own constraint machinery (LOCAL frames of the contact points)."""
+        v = np.zeros(self.model.nv)
+        pin.constraintDynamics(
+            self.model,
+            self.data,
+            q,
+            v,
+            v,
+            self.constraint_models,
+            self.constraint_datas,
+            pin.ProximalSettings(1e-12, 1e-12, 1),
+        )
+        return np.array(
+            pin.getConstraintsJacobian(
+                self.model, self.data, self.constraint_models, self.constraint_datas
+            )
+        )
 
     def solve_closed_loop(
         self, actuators: Array, q_guess: Array | None = None, max_iter: int = 50
