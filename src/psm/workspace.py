@@ -84,4 +84,3 @@ def traverse_workspace(g: Geometry, step: float = PAPER_STEP) -> WorkspaceResult
         fk_iterations=fk.iterations,
         fk_residual=fk.residual,
     )
-
