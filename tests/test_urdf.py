@@ -12,7 +12,8 @@ from lxml import etree
 from psm.cli import SHIPPED_URDFS
 from psm.design import loads_design, shipped_design_text
 from psm.errors import UrdfError
-from psm.urdf import array_joint_stiffness, build_urdf, read_closures, read_springs, split_floating
+from psm.support import array_stiffness
+from psm.urdf import build_urdf, read_closures, read_springs, split_floating
 
 URDF_DIR = Path(__file__).resolve().parents[1] / "urdf"
 
@@ -48,8 +49,9 @@ def test_closures_and_springs(reference):
     springs = {s.joint: s.stiffness for s in read_springs(text)}
     for leg in reference.legs[3:]:
         assert springs[f"{leg.name}_slide"] == reference.actuators.k_f
-    for joint, k in array_joint_stiffness(reference.support_module).items():
-        assert springs[joint] == pytest.approx(k, rel=1e-15)
+    sm = reference.support_module
+    for joint, k in zip(sm.array_joints, array_stiffness(sm), strict=True):
+        assert springs[joint.name] == k
 
 
 def test_array_stiffness_gives_the_cantilever_frequency(reference):
@@ -59,7 +61,7 @@ def test_array_stiffness_gives_the_cantilever_frequency(reference):
     r = twist.part.com
     arm = np.cross(r, twist.axis)
     inertia = twist.axis @ twist.part.inertia @ twist.axis + twist.part.mass * arm @ arm
-    k = array_joint_stiffness(sm)["wing_left_twist"]
+    k = array_stiffness(sm)[[j.name for j in sm.array_joints].index("wing_left_twist")]
     np.testing.assert_allclose(np.sqrt(k / inertia) / (2 * np.pi), twist.frequency, rtol=1e-14)
 
 

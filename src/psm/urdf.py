@@ -37,6 +37,7 @@ from lxml import etree
 from psm.design import ArrayJoint, Design, Leg, RigidPart, SupportModule
 from psm.errors import UrdfError
 from psm.rotations import rpy_from_rotation
+from psm.support import array_damping, array_stiffness
 
 #: Range written for the passive U joints [rad]; far beyond any pose of the workspace.
 U_JOINT_LIMIT = np.pi / 2
@@ -127,44 +128,6 @@ def array_link_name(joint: ArrayJoint) -> str:
     return f"{joint.name}_body"
 
 
-def array_joint_positions(support: SupportModule) -> dict[str, np.ndarray]:
-    """Origin of every array joint in S [m] (array frames are translations of S)."""
-    pos: dict[str, np.ndarray] = {"support_module": np.zeros(3)}
-    for j in support.array_joints:
-        pos[j.name] = pos[j.parent] + j.origin
-    return pos
-
-
-def array_joint_stiffness(support: SupportModule) -> dict[str, float]:
-    """Stiffness [N*m/rad] of each array joint from its cantilever frequency: the
-    inertia it carries about its axis (its own part and every part further out, the
-    other array joints locked) times ``(2 pi f)^2``."""
-    pos = array_joint_positions(support)
-    out = {}
-    for j in support.array_joints:
-        carried = 0.0
-        for k in support.array_joints:
-            chain = k.name
-            while chain != "support_module" and chain != j.name:
-                chain = next(a.parent for a in support.array_joints if a.name == chain)
-            if chain != j.name:
-                continue
-            c = pos[k.name] + k.part.com - pos[j.name]
-            arm = np.cross(c, j.axis)
-            carried += float(j.axis @ k.part.inertia @ j.axis) + k.part.mass * float(arm @ arm)
-        out[j.name] = j.stiffness(carried)
-    return out
-
-
-def array_joint_damping(support: SupportModule) -> dict[str, float]:
-    """Viscous damping [N*m*s/rad] from each joint's damping ratio: 2 zeta sqrt(k J)."""
-    k = array_joint_stiffness(support)
-    return {
-        j.name: 2.0 * j.damping_ratio * k[j.name] / (2.0 * np.pi * j.frequency)
-        for j in support.array_joints
-    }
-
-
 def build_urdf(design: Design, support: SupportModule | None = None) -> str:
     """URDF text of ``design`` on ``support`` (default: the design's support module)."""
     support = design.support_module if support is None else support
@@ -175,8 +138,10 @@ def build_urdf(design: Design, support: SupportModule | None = None) -> str:
     )
 
     _link(robot, "support_module", support.body)
-    stiffness = array_joint_stiffness(support)
-    damping = array_joint_damping(support)
+    stiffness = dict(
+        zip((j.name for j in support.array_joints), array_stiffness(support), strict=True)
+    )
+    damping = dict(zip((j.name for j in support.array_joints), array_damping(support), strict=True))
     for j in support.array_joints:
         parent = (
             "support_module"

@@ -25,7 +25,7 @@ import pinocchio as pin
 from numpy.typing import NDArray
 
 from psm.errors import ConvergenceError, EngineError, UrdfError
-from psm.urdf import read_closures
+from psm.urdf import LoopClosure, read_closures, read_springs
 
 Array = NDArray[np.float64]
 ENGINE = "pinocchio"
@@ -36,6 +36,10 @@ ENGINE = "pinocchio"
 CLOSURE_BOUND = 1e-10
 #: Newton stops at this closure error [m] (round-off of ~0.3 m positions is ~6e-17 m).
 NEWTON_TOL = 1e-14
+
+
+def _point_frame(closure: str, link: str) -> str:
+    return f"{closure}_{link}_point"
 
 
 @dataclass(frozen=True)
@@ -56,37 +60,43 @@ class PinocchioModel:
         self.urdf_path = Path(urdf_path)
         closures = read_closures(self.urdf_path)
         try:
-            self.model = pin.buildModelFromUrdf(str(self.urdf_path), pin.JointModelFreeFlyer())
+            model = pin.buildModelFromUrdf(str(self.urdf_path), pin.JointModelFreeFlyer())
         except (RuntimeError, ValueError) as exc:
             raise UrdfError(f"Pinocchio cannot load {self.urdf_path}: {exc}") from None
-        self.data = self.model.createData()
-        self.leg_names = [c.link1.removesuffix("_upper") for c in closures]
-        self._closures = closures
-        self.constraint_models = pin.StdVec_RigidConstraintModel()
-        self._point_frames: list[tuple[int, int]] = []
         for c in closures:
-            ids = []
             for link, xyz in ((c.link1, c.xyz1), (c.link2, c.xyz2)):
-                if not self.model.existFrame(link):
+                if not model.existFrame(link):
                     raise UrdfError(f"closure {c.name}: Pinocchio model has no frame {link!r}")
-                body = self.model.frames[self.model.getFrameId(link)]
+                body = model.frames[model.getFrameId(link)]
                 placement = body.placement * pin.SE3(np.eye(3), np.asarray(xyz, dtype=float))
-                fid = self.model.addFrame(
+                model.addFrame(
                     pin.Frame(
-                        f"{c.name}_{link}_point",
+                        _point_frame(c.name, link),
                         body.parentJoint,
                         body.parentFrame,
                         placement,
                         pin.FrameType.OP_FRAME,
                     )
                 )
-                ids.append(fid)
+        model.gravity = pin.Motion.Zero()  # in orbit: no gravity anywhere in psm
+        self.springs = {sp.joint: sp for sp in read_springs(self.urdf_path)}
+        self._setup(model, closures)
+
+    def _setup(self, model: pin.Model, closures: list[LoopClosure]) -> None:
+        """Constraint models from the closure point frames, and the joint indices."""
+        self.model = model
+        self._closures = closures
+        self.leg_names = [c.link1.removesuffix("_upper") for c in closures]
+        self.constraint_models = pin.StdVec_RigidConstraintModel()
+        self._point_frames: list[tuple[int, int]] = []
+        for c in closures:
+            ids = tuple(model.getFrameId(_point_frame(c.name, link)) for link in (c.link1, c.link2))
             self._point_frames.append((ids[0], ids[1]))
-            f1, f2 = (self.model.frames[i] for i in ids)
+            f1, f2 = (model.frames[i] for i in ids)
             self.constraint_models.append(
                 pin.RigidConstraintModel(
                     pin.ContactType.CONTACT_3D,
-                    self.model,
+                    model,
                     f1.parentJoint,
                     f1.placement,
                     f2.parentJoint,
@@ -94,20 +104,38 @@ class PinocchioModel:
                     pin.ReferenceFrame.LOCAL,
                 )
             )
-        self.model.gravity = pin.Motion.Zero()  # in orbit: no gravity anywhere in psm
-        self.data = self.model.createData()
+        self.data = model.createData()
         self.constraint_datas = pin.StdVec_RigidConstraintData()
         for cm in self.constraint_models:
             self.constraint_datas.append(cm.createData())
-        pin.initConstraintDynamics(
-            self.model, self.data, self.constraint_models, self.constraint_datas
-        )
-        self.base_frame = self.model.getFrameId("base")
-        self.platform_frame = self.model.getFrameId("platform")
-        self.slide_v = np.array([self._v(f"{n}_slide") for n in self.leg_names])
-        self.slide_q = np.array([self._q(f"{n}_slide") for n in self.leg_names])
+        pin.initConstraintDynamics(model, self.data, self.constraint_models, self.constraint_datas)
+        self.base_frame = model.getFrameId("base")
+        self.platform_frame = model.getFrameId("platform")
+        slides = [f"{n}_slide" for n in self.leg_names]
+        self.slides = [j for j in slides if model.existJointName(j)]  # absent when locked
+        self.slide_v = np.array([self._v(j) for j in self.slides], dtype=int)
+        self.slide_q = np.array([self._q(j) for j in self.slides], dtype=int)
         passive = [f"{n}_u{k}" for n in self.leg_names for k in (1, 2)] + ["platform_float"]
         self.passive_v = np.concatenate([self._v_range(j) for j in passive])
+
+    def locked(self, joints: list[str], q: Array) -> tuple[PinocchioModel, Array]:
+        """This model with ``joints`` locked at their positions in ``q``
+        (``buildReducedModel``), closures rebuilt from their frames; and the reduced
+        configuration."""
+        ids = [self._joint(j) for j in joints]
+        reduced = pin.buildReducedModel(self.model, ids, q)
+        keep = [k for k in range(1, self.model.njoints) if k not in ids]
+        q_red = np.concatenate(
+            [
+                q[self.model.joints[k].idx_q : self.model.joints[k].idx_q + self.model.joints[k].nq]
+                for k in keep
+            ]
+        )
+        out = object.__new__(PinocchioModel)
+        out.urdf_path = self.urdf_path
+        out.springs = {j: s for j, s in self.springs.items() if j not in joints}
+        out._setup(reduced, self._closures)
+        return out, q_red
 
     # -- indices ------------------------------------------------------------------------
     def _joint(self, name: str) -> int:
@@ -181,6 +209,8 @@ class PinocchioModel:
         platform free-flyer). Refused (:class:`EngineError`) if the closure error stays
         above :data:`CLOSURE_BOUND`.
         """
+        if len(self.slides) != 6:
+            raise EngineError(ENGINE, "solve_closed_loop needs all six actuators unlocked")
         q = self.neutral() if q_guess is None else np.array(q_guess, dtype=float)
         q[self.slide_q] = np.asarray(actuators, dtype=float)
         err = np.inf

@@ -208,6 +208,11 @@ class PyBulletModel:
             )
             # the loaded position is of the link frame; PyBullet puts the COM there: fix it
             self._set_body_link_pose(self.platform, p_pos, p_rot)
+            # the URDF's joint damping, applied by psm itself from here on
+            self.urdf_damping = {
+                j: float(pb.getJointInfo(self.tree, j, physicsClientId=c)[6])
+                for j in range(pb.getNumJoints(self.tree, physicsClientId=c))
+            }
             for body in (self.tree, self.platform):
                 for link in range(-1, pb.getNumJoints(body, physicsClientId=c)):
                     pb.changeDynamics(
@@ -253,6 +258,35 @@ class PyBulletModel:
             (self.joint_index[j], s.stiffness, s.reference) for j, s in self.springs.items()
         ]
         self.steps = 0
+        self.fixed_support = fixed_support
+        self._hold: int | None = None
+
+    def set_time_step(self, dt: float) -> None:
+        self.time_step = dt
+        pb.setPhysicsEngineParameter(fixedTimeStep=dt, physicsClientId=self.client)
+
+    def hold_support(self, hold: bool) -> None:
+        """Clamp a free support module to the world (a fixed constraint) or release it."""
+        if self.fixed_support:
+            return
+        if hold and self._hold is None:
+            pos, orn = pb.getBasePositionAndOrientation(self.tree, physicsClientId=self.client)
+            self._hold = pb.createConstraint(
+                self.tree,
+                -1,
+                -1,
+                -1,
+                pb.JOINT_FIXED,
+                [0, 0, 0],
+                [0, 0, 0],
+                pos,
+                childFrameOrientation=orn,
+                physicsClientId=self.client,
+            )
+            pb.changeConstraint(self._hold, maxForce=CLOSURE_MAX_FORCE, physicsClientId=self.client)
+        elif not hold and self._hold is not None:
+            pb.removeConstraint(self._hold, physicsClientId=self.client)
+            self._hold = None
 
     # -- frames -------------------------------------------------------------------------
     def _inertial(self, body: int, link: int) -> tuple[Array, Array]:
@@ -308,12 +342,14 @@ class PyBulletModel:
         return np.array([s[0] for s in states]), np.array([s[1] for s in states])
 
     # -- stepping -----------------------------------------------------------------------
-    def _apply_springs(self, extra_damping: dict[int, float]) -> None:
+    def _apply_springs(self, damping: dict[int, float]) -> None:
+        """Spring and damper torques ``-k (q - q0) - c qd`` on every sprung joint, ``c``
+        from ``damping`` (joint index -> N*s/m or N*m*s/rad, default 0)."""
         joints = [j for j, _, _ in self.spring_joints]
         q, qd = self.joint_positions(joints)
         forces = []
         for (j, k, q0), qi, qdi in zip(self.spring_joints, q, qd, strict=True):
-            forces.append(-k * (qi - q0) - extra_damping.get(j, 0.0) * qdi)
+            forces.append(-k * (qi - q0) - damping.get(j, 0.0) * qdi)
         pb.setJointMotorControlArray(
             self.tree, joints, pb.TORQUE_CONTROL, forces=forces, physicsClientId=self.client
         )
@@ -339,6 +375,7 @@ class PyBulletModel:
         :class:`EngineError` if it does not settle within :data:`SETTLE_MAX_TIME` or if the
         closure error exceeds :data:`CLOSURE_BOUND`.
         """
+        self.hold_support(True)
         self.command_coarse(coarse)
         extra = dict.fromkeys(self.fine_joints, damping)
         per_check = max(1, round(check_every / self.time_step))

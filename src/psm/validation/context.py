@@ -16,7 +16,7 @@ from typing import Any
 
 import numpy as np
 
-from psm.design import Design
+from psm.design import Design, SupportModule
 from psm.kinematics import Geometry
 from psm.urdf import check_urdf, write_urdf
 from psm.validation.gates import Gate, load_gates
@@ -83,6 +83,27 @@ class Context:
 
         self.progress("loading the closed-loop model in Pinocchio")
         return PinocchioModel(self.urdf_path)
+
+    def urdf_for(self, design: Design, support: SupportModule | None = None, tag: str = "") -> Path:
+        """URDF of another design or support module, written once per tag and checked."""
+        name = f"psm_{design.name}{'_' + tag if tag else ''}.urdf"
+        key = f"urdf:{name}"
+        if key not in self.cache:
+            path = write_urdf(design, self.out_dir / "urdf" / name, support)
+            check_urdf(path)
+            self.cache[key] = path
+        return Path(self.cache[key])
+
+    def pinocchio_for(
+        self, design: Design, support: SupportModule | None = None, tag: str = ""
+    ) -> Any:
+        """The Pinocchio model of another design or support module (cached per tag)."""
+        from psm.engines.pinocchio import PinocchioModel
+
+        key = f"pinocchio:{design.name}:{tag}"
+        if key not in self.cache:
+            self.cache[key] = PinocchioModel(self.urdf_for(design, support, tag))
+        return self.cache[key]
 
     @cached_property
     def pybullet(self) -> Any:

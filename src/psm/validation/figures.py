@@ -209,3 +209,135 @@ def harness(errors: dict[str, float], tolerance: float, path: Path) -> Figure:
     ax.grid(alpha=0.3, which="both", axis="x")
     fig.tight_layout()
     return _save(fig, path)
+
+
+def appendix_a_error(
+    rpy_deg: Array,
+    errors: Array,
+    blocks: tuple[str, ...],
+    per_orientation: dict[str, dict[str, float]],
+    causes: dict[str, float],
+    path: Path,
+) -> Figure:
+    """Appendix A against Pinocchio on the reference design: the relative error of each
+    leg block over the workspace (roll-pitch map), at the four test orientations, and
+    the error each Appendix A assumption causes on its own (log scale)."""
+    fig = plt.figure(figsize=(16, 9))
+    grid = fig.add_gridspec(2, 6)
+    for k, block in enumerate(blocks):
+        ax = fig.add_subplot(grid[0, 2 * k : 2 * k + 2])
+        sc = ax.scatter(rpy_deg[:, 0], rpy_deg[:, 1], c=100 * errors[:, k], s=12, cmap="magma")
+        fig.colorbar(sc, ax=ax, label="relative error [%]")
+        ax.set_title(f"{block}: Appendix A vs Pinocchio (workspace)")
+        ax.set_xlabel("roll [deg]")
+        ax.set_ylabel("pitch [deg]")
+        ax.grid(alpha=0.3)
+    ax = fig.add_subplot(grid[1, :3])
+    names = list(per_orientation)
+    x = np.arange(len(names))
+    width = 0.8 / len(blocks)
+    for k, block in enumerate(blocks):
+        ax.bar(x + k * width, [100 * per_orientation[o][block] for o in names], width, label=block)
+    ax.set_xticks(x + 0.4 - width / 2, names)
+    ax.set_xlabel("test orientation (roll, pitch, yaw) [deg]")
+    ax.set_ylabel("relative error [%]")
+    ax.legend(fontsize=8)
+    ax.grid(alpha=0.3, axis="y")
+    ax = fig.add_subplot(grid[1, 3:])
+    ax.barh(list(causes), [max(v, LOG_FLOOR) for v in causes.values()], color="0.4")
+    ax.set_xscale("log")
+    ax.set_xlabel("largest relative block error with only this departure from Appendix A")
+    ax.tick_params(axis="y", labelsize=8)
+    ax.grid(alpha=0.3, axis="x", which="both")
+    fig.tight_layout()
+    return _save(fig, path)
+
+
+def transmissibility(curves: list[Any], bound_fn: Any, coherence: float, path: Path) -> Figure:
+    """Paper Fig. 8 (passive): singular values of G_P at the four test orientations,
+    Appendix A, analytic on exact matrices, Pinocchio's linearization, and PyBullet's
+    identified points where every output's coherence exceeds ``coherence``."""
+    fig, axes = plt.subplots(2, 2, figsize=(13, 9), sharex=True)
+    for ax, c in zip(axes.ravel(), curves, strict=True):
+        for k in range(3):
+            first = k == 0
+            ax.semilogx(
+                c.freq,
+                20 * np.log10(c.appendix_a[:, k]),
+                color="#1f77b4",
+                linewidth=1.2,
+                label="analytic, Appendix A" if first else None,
+            )
+            ax.semilogx(
+                c.freq,
+                20 * np.log10(c.exact[:, k]),
+                color="#9467bd",
+                linestyle="--",
+                linewidth=1.0,
+                label="analytic, exact matrices" if first else None,
+            )
+            ax.semilogx(
+                c.freq,
+                20 * np.log10(c.pinocchio[:, k]),
+                color=STYLE["pinocchio"]["color"],
+                linestyle=":",
+                linewidth=1.6,
+                label="Pinocchio linearization" if first else None,
+            )
+        if c.pybullet is not None:
+            judged, _ = bound_fn(c)
+            sv = c.pybullet_sv
+            for k in range(3):
+                ax.semilogx(
+                    c.pybullet.freq[judged],
+                    20 * np.log10(sv[judged, k]),
+                    linestyle="none",
+                    marker="^",
+                    markersize=3,
+                    color=STYLE["pybullet"]["color"],
+                    label=f"PyBullet H1 (coherence > {coherence})" if k == 0 else None,
+                )
+        ax.axhline(0.0, xmax=0.2, **{**STYLE["paper"], "label": "paper: 0 dB at low frequency"})
+        ax.set_title(f"G_P singular values, orientation {c.rpy_deg} deg", fontsize=10)
+        ax.set_ylabel("[dB] (rad per m or rad)")
+        ax.grid(alpha=0.3, which="both")
+        ax.set_ylim(-40, 60)
+    for ax in axes[-1]:
+        ax.set_xlabel("frequency [Hz]")
+    axes[0, 0].legend(fontsize=7, loc="lower left")
+    fig.tight_layout()
+    return _save(fig, path)
+
+
+def transmissibility_cases(
+    freq: Array, series: dict[str, tuple[Array, Array]], path: Path
+) -> Figure:
+    """Paper Fig. 11: largest singular value of the passive G_P for the support modules
+    and damping cases, analytic on exact matrices (lines) and Pinocchio (markers)."""
+    fig, ax = plt.subplots(figsize=(9, 5))
+    colors = ("#1f77b4", "#d62728", "#2ca02c", "#9467bd")
+    for (name, (a, p)), color in zip(series.items(), colors, strict=False):
+        ax.semilogx(
+            freq,
+            20 * np.log10(a),
+            color=color,
+            label=f"{name} (analytic, exact)",
+            linestyle="--" if "LSM" in name else "-",
+        )
+        ax.semilogx(
+            freq[::25],
+            20 * np.log10(p[::25]),
+            linestyle="none",
+            marker="o",
+            markersize=3,
+            markerfacecolor="none",
+            color=color,
+            label=f"{name} (Pinocchio)",
+        )
+    ax.set_xlabel("frequency [Hz]")
+    ax.set_ylabel("largest singular value of G_P [dB]")
+    ax.set_title("passive transmissibility: OSM, LSM and the large-damping cases (0, 0, 0) deg")
+    ax.grid(alpha=0.3, which="both")
+    ax.legend(fontsize=7)
+    fig.tight_layout()
+    return _save(fig, path)

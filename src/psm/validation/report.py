@@ -14,6 +14,8 @@ SECTIONS = (
     ("workspace", "Workspace (paper Sec. 4.1, Table 1, Fig. 6)"),
     ("adjustment", "Large-scale adjustment (paper Sec. 2.3 and 4.1, Fig. 7)"),
     ("harness", "Engine harness"),
+    ("dynamics", "Dynamics: Appendix A and the effective masses (paper Sec. 3.1, App. A)"),
+    ("transmissibility", "Disturbance transmissibility (paper Eq. 29-46, Fig. 8, 11)"),
 )
 CALIBRATION_NOTE = (
     "The six workspace limits are a calibration target: the reference geometry and coarse "

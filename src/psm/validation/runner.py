@@ -19,8 +19,10 @@ from typing import Any
 
 from psm.design import Design
 from psm.validation import claims_adjustment as adj
+from psm.validation import claims_dynamics as dyn
 from psm.validation import claims_harness as har
 from psm.validation import claims_kinematics as kin
+from psm.validation import claims_transmissibility as trn
 from psm.validation import claims_workspace as ws
 from psm.validation.context import Context
 from psm.validation.gates import Record, error_record
@@ -43,6 +45,14 @@ CLAIMS: tuple[tuple[tuple[str, ...], ClaimFunction], ...] = (
     (("adjustment.fine_residual_m",), adj.fine_residual),
     (("adjustment.gradient_vs_newton",), adj.gradient_vs_newton),
     (("harness.mass_matrix_engines",), har.mass_matrix_engines),
+    (("dynamics.appendix_a_ideal",), dyn.appendix_a_ideal),
+    (("dynamics.appendix_a_error",), dyn.appendix_a_error),
+    (("dynamics.effective_mass",), dyn.effective_mass),
+    (("transmissibility.dc_gain_db",), trn.dc_gain),
+    (("transmissibility.engines_db",), trn.engines_db),
+    (("transmissibility.support_mode_invariance",), trn.support_mode_invariance),
+    (("transmissibility.feedthrough",), trn.feedthrough),
+    (("transmissibility.mobile_base_factor",), trn.mobile_base_factor),
 )
 
 ENV_PACKAGES = (

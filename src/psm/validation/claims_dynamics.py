@@ -1,0 +1,199 @@
+"""Claims ``dynamics.*``: Appendix A and the effective masses against Pinocchio."""
+
+from __future__ import annotations
+
+from dataclasses import replace
+
+import numpy as np
+from numpy.typing import NDArray
+
+from psm.appendix_a import LegMatrices, leg_matrices
+from psm.design import Design, Parts, RigidPart, ideal_design
+from psm.kinematics import forward_kinematics
+from psm.validation import figures
+from psm.validation.context import Context
+from psm.validation.dynamics_cases import TEST_ORIENTATIONS_DEG, PoseCase, exact_legs, pose_case
+from psm.validation.gates import Record, agreement_record
+
+Array = NDArray[np.float64]
+
+BLOCKS = ("M_a", "M_ab", "M_b'")
+EFFECTIVE = ("M_ef", "M_efb", "M_eb")
+#: The paper's feedforward claims 50 dB of attenuation; a feedforward built on matrices
+#: with relative error e cannot cancel better than about 1/e, so the effective matrices
+#: must be within 10^(-50/20) of the truth for that claim to stand.
+FIFTY_DB = 10.0 ** (-50.0 / 20.0)
+
+
+def rel(a: Array, b: Array) -> float:
+    """``max |a - b| / max |b|``."""
+    return float(np.max(np.abs(a - b)) / np.max(np.abs(b)))
+
+
+def leg_errors(analytic: LegMatrices, exact: LegMatrices) -> dict[str, float]:
+    return {
+        "M_a": rel(analytic.m_a, exact.m_a),
+        "M_ab": rel(analytic.m_ab, exact.m_ab),
+        "M_b'": rel(analytic.m_b, exact.m_b),
+    }
+
+
+def effective_errors(case: PoseCase) -> dict[str, float]:
+    a, e = case.analytic.linear, case.exact
+    return {
+        "M_ef": rel(a.m_ef, e.m_ef),
+        "M_efb": rel(a.m_efb, e.m_efb),
+        "M_eb": rel(a.m_eb, e.m_eb),
+    }
+
+
+def _per_orientation(ctx: Context, design: Design) -> dict[str, dict[str, float]]:
+    out = {}
+    for rpy in TEST_ORIENTATIONS_DEG:
+        case = pose_case(ctx, design, rpy)
+        errors = leg_errors(case.analytic.legs, exact_legs(case.pin, case.q))
+        errors.update(effective_errors(case))
+        out[str(rpy)] = errors
+    return out
+
+
+def appendix_a_ideal(ctx: Context) -> Record:
+    gate = ctx.gates["dynamics.appendix_a_ideal"]
+    ctx.progress("Appendix A on the ideal variant against Pinocchio (four orientations)")
+    per = _per_orientation(ctx, ideal_design())
+    worst = max(per[o][b] for o in per for b in BLOCKS)
+    return agreement_record(
+        gate,
+        values={"analytic": worst, "pinocchio": 0.0},
+        deviation=worst,
+        detail="ideal variant (thin axisymmetric legs on their axes, massless joints): "
+        "largest relative difference of the Appendix A leg blocks from Pinocchio's "
+        "exact leg-only reduced mass matrix in (q_p, q_b), coarse legs rigid: "
+        + ", ".join(f"{b} {max(per[o][b] for o in per):.1e}" for b in BLOCKS),
+        extra={"per_orientation": per},
+    )
+
+
+def _variant(name: str, parts: Parts) -> Design:
+    return replace(ideal_design(), name=f"ideal_{name}", parts=parts)
+
+
+def assumption_variants(reference: Design) -> dict[str, Design]:
+    """The ideal variant with one of the reference design's departures from Appendix A
+    put back at a time."""
+    ideal = ideal_design()
+    ip, rp = ideal.parts, reference.parts
+
+    def legs(fn: object) -> dict[str, RigidPart]:
+        return {
+            k: fn(getattr(ip, k), getattr(rp, k))  # type: ignore[operator]
+            for k in ("coarse_lower", "coarse_upper", "fine_lower", "fine_upper")
+        }
+
+    def with_com(i: RigidPart, r: RigidPart) -> RigidPart:
+        return replace(i, com=np.array([r.com[0], r.com[1], i.com[2]]))
+
+    def with_inertia(i: RigidPart, r: RigidPart) -> RigidPart:
+        return replace(i, inertia=r.inertia.copy(), thin=False)
+
+    return {
+        "joint masses (U crosses, S balls)": _variant(
+            "joints", replace(ip, u_cross=rp.u_cross, s_ball=rp.s_ball)
+        ),
+        "centres of mass off the leg axis": _variant("com", replace(ip, **legs(with_com))),
+        "leg inertia not mu E (axial spin, anisotropy)": _variant(
+            "inertia", replace(ip, **legs(with_inertia))
+        ),
+    }
+
+
+def workspace_errors(ctx: Context) -> tuple[Array, Array]:
+    """Roll-pitch-yaw [deg] and the three leg-block errors at workspace boundary poses."""
+    g = ctx.geometry
+    ws = ctx.workspace
+    step = 12 if ctx.quick else 3
+    idx = np.arange(0, len(ws.coarse), step)
+    pin = ctx.pinocchio
+    rpy, errs = [], []
+    q = None
+    for i in idx:
+        d = np.r_[ws.coarse[i], 0.0, 0.0, 0.0]
+        state = pin.solve_closed_loop(d, q)
+        q = state.q
+        pose = forward_kinematics(g, d).pose
+        analytic = leg_matrices(ctx.design, g, pose.t, pose.r)
+        e = leg_errors(analytic, exact_legs(pin, q))
+        rpy.append(np.degrees(pose.rpy))
+        errs.append([e[b] for b in BLOCKS])
+    return np.array(rpy), np.array(errs)
+
+
+def appendix_a_error(ctx: Context) -> Record:
+    gate = ctx.gates["dynamics.appendix_a_error"]
+    ctx.progress("Appendix A on the reference design: orientations, workspace, causes")
+    per = _per_orientation(ctx, ctx.design)
+    rpy, ws_err = workspace_errors(ctx)
+    causes = {}
+    for cause, variant in assumption_variants(ctx.design).items():
+        errs = []
+        for rpy_o in TEST_ORIENTATIONS_DEG:
+            case = pose_case(ctx, variant, rpy_o)
+            e = leg_errors(case.analytic.legs, exact_legs(case.pin, case.q))
+            errs.append(max(e.values()))
+        causes[cause] = max(errs)
+    main_cause = max(causes, key=lambda k: causes[k])
+    worst_blocks = {b: max(per[o][b] for o in per) for b in BLOCKS}
+    worst_ws = {b: float(ws_err[:, k].max()) for k, b in enumerate(BLOCKS)}
+    worst_eff = {b: max(per[o][b] for o in per) for b in ("M_ef", "M_efb")}
+    cap_db = -20.0 * np.log10(max(worst_eff.values()))
+    reproduced = max(worst_eff.values()) <= FIFTY_DB
+    path, figure = ctx.figure_path("appendix_a_error.png")
+    figures.appendix_a_error(rpy, ws_err, BLOCKS, per, causes, path)
+    return Record(
+        id=gate.id,
+        kind="paper",
+        unit="relative",
+        paper="adequate (used without error bound)",
+        values={"analytic": max(worst_blocks.values()), "pinocchio": 0.0},
+        tolerance=FIFTY_DB,
+        status="reproduced" if reproduced else "not reproduced",
+        expected=gate.expected,
+        detail="Appendix A against Pinocchio on the reference design: leg blocks at the four "
+        "orientations "
+        + ", ".join(f"{b} {v:.1%}" for b, v in worst_blocks.items())
+        + f"; over {len(rpy)} workspace poses up to "
+        + ", ".join(f"{b} {v:.1%}" for b, v in worst_ws.items())
+        + f"; effective M_ef {worst_eff['M_ef']:.2%}, M_efb {worst_eff['M_efb']:.2%}, "
+        f"which caps a feedforward built on them near {cap_db:.0f} dB (the paper "
+        f"claims > 50 dB). Largest cause: {main_cause} ({causes[main_cause]:.1%} "
+        "alone); " + ", ".join(f"{k} {v:.1%}" for k, v in causes.items()),
+        figure=figure,
+        extra={
+            "per_orientation": per,
+            "workspace_worst": worst_ws,
+            "causes": causes,
+            "attenuation_cap_db": cap_db,
+        },
+    )
+
+
+def effective_mass(ctx: Context) -> Record:
+    gate = ctx.gates["dynamics.effective_mass"]
+    ideal = _per_orientation(ctx, ideal_design())
+    ref = _per_orientation(ctx, ctx.design)
+    worst_ideal = max(ideal[o][b] for o in ideal for b in EFFECTIVE)
+    worst_ref = {b: max(ref[o][b] for o in ref) for b in EFFECTIVE}
+    return agreement_record(
+        gate,
+        values={"analytic": worst_ideal, "pinocchio": 0.0},
+        deviation=worst_ideal,
+        detail=f"Eq. 26-28 with Appendix A against Pinocchio's exact reduced mass matrix in "
+        f"(d_f, q_b, x_m), four orientations: ideal variant {worst_ideal:.1e} "
+        f"(agreement); reference design (finding) "
+        + ", ".join(f"{b} {v:.2%}" for b, v in worst_ref.items()),
+        extra={
+            "reference": worst_ref,
+            "ideal_per_orientation": ideal,
+            "reference_per_orientation": ref,
+        },
+    )

@@ -1,0 +1,375 @@
+"""Claims ``transmissibility.*``: ``G_P`` from the analytic model (Appendix A and exact
+matrices), Pinocchio's linearization and PyBullet's own time response (Fig. 8, 11)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, replace
+
+import numpy as np
+from numpy.typing import NDArray
+from scipy import signal
+
+from psm import transmissibility as tr
+from psm.design import SupportModule
+from psm.engines import pinocchio_dynamics as pd
+from psm.support import scaled_support
+from psm.validation import figures
+from psm.validation.context import Context
+from psm.validation.dynamics_cases import TEST_ORIENTATIONS_DEG, PoseCase, pose_case, state_space
+from psm.validation.gates import Record, agreement_record, agreement_status
+from psm.validation.identification import H1Estimate, h1
+
+Array = NDArray[np.float64]
+CArray = NDArray[np.complex128]
+
+#: Frequency band of the paper's Fig. 8 [Hz].
+BAND = (0.1, 1000.0)
+#: Coherence above which a PyBullet point is judged (the issue's gate).
+COHERENCE = 0.99
+#: Confidence multiple of the estimator's standard error in the PyBullet bound.
+SIGMAS = 3.0
+#: A frequency far above every mode, for the feedthrough limit [Hz]: the remainder
+#: G_P - A_ft falls as c_f / (2 pi f m) (damping, first order in 1/f) plus (f_n / f)^2,
+#: with c_f <= 1160 N*s/m, m >= 10 kg and f_n < 10 Hz: below 2e-8 at 1e9 Hz for the
+#: large damping and 4e-10 for the paper's 23.2 N*s/m.
+FAR = 1e9
+
+
+def grid(ctx: Context) -> Array:
+    return np.logspace(np.log10(BAND[0]), np.log10(BAND[1]), 400 if ctx.quick else 2000)
+
+
+@dataclass(frozen=True)
+class Curves:
+    """Singular values [-] of ``G_P`` per source on ``freq``; PyBullet on its own grid."""
+
+    rpy_deg: tuple[float, float, float]
+    freq: Array
+    appendix_a: Array  # (n, 3)
+    exact: Array
+    pinocchio: Array
+    pybullet: H1Estimate | None
+    pybullet_sv: Array | None  # (m, 3) on pybullet.freq
+    pinocchio_on_pybullet: Array | None
+
+
+def _pybullet_h1(ctx: Context, case: PoseCase) -> tuple[H1Estimate, Array]:
+    from psm.engines.pybullet import PyBulletModel
+    from psm.engines.pybullet_dynamics import run_free
+
+    dist = ctx.design.disturbance
+    dt = dist.time_step
+    duration = 4.0 if ctx.quick else 16.0
+    segment = 0.5 if ctx.quick else 1.0
+    n = round(duration / dt) + 2  # two samples go to the second differences
+    rng = ctx.rng(10 + TEST_ORIENTATIONS_DEG.index(case.rpy_deg))
+    sos = signal.butter(4, dist.band, btype="bandpass", fs=1.0 / dt, output="sos")
+    noise = signal.sosfilt(sos, rng.normal(size=(n, 6)), axis=0)
+    noise /= noise.std(axis=0)
+    wrench = noise * np.array([dist.force_rms] * 3 + [dist.torque_rms] * 3)
+    ctx.progress(f"PyBullet: {duration:g} s of free-floating response at {case.rpy_deg} deg")
+    model = PyBulletModel(ctx.urdf_path, fixed_support=False)
+    try:
+        resp = run_free(
+            model, case.analytic.coarse, wrench, dt=dt, settle_damping=ctx.settle_damping
+        )
+    finally:
+        model.close()
+    # The same filter on input and output leaves H unchanged: second differences
+    # (accelerations) flatten the 1/f^2 spectrum of the free-floating motion, so that the
+    # large low-frequency content cannot leak through the window into the high bins.
+    est = h1(
+        np.diff(resp.base, 2, axis=0),
+        np.diff(resp.platform, 2, axis=0),
+        fs=1.0 / dt,
+        nperseg=round(segment / dt),
+    )
+    band = (est.freq >= BAND[0]) & (est.freq <= BAND[1])
+    est = H1Estimate(
+        freq=est.freq[band],
+        h=est.h[band],
+        coherence=est.coherence[band],
+        averages=est.averages,
+        inputs=est.inputs,
+    )
+    return est, tr.singular_values(est.h)
+
+
+def curves(ctx: Context, rpy_deg: tuple[float, float, float], *, with_pybullet: bool) -> Curves:
+    key = f"curves:{rpy_deg}:{with_pybullet}"
+    if key in ctx.cache:
+        return ctx.cache[key]
+    f = grid(ctx)
+    case = pose_case(ctx, ctx.design, rpy_deg)
+    ss = state_space(ctx, case)
+    sv_a = tr.singular_values(tr.g_p(case.analytic.linear, f))
+    sv_e = tr.singular_values(tr.g_p(case.exact, f))
+    sv_p = tr.singular_values(pd.transmissibility(ss, f))
+    est = sv_b = sv_pb = None
+    if with_pybullet:
+        est, sv_b = _pybullet_h1(ctx, case)
+        sv_pb = tr.singular_values(pd.transmissibility(ss, est.freq))
+    out = Curves(rpy_deg, f, sv_a, sv_e, sv_p, est, sv_b, sv_pb)
+    ctx.cache[key] = out
+    return out
+
+
+def pybullet_orientations(ctx: Context) -> tuple[tuple[float, float, float], ...]:
+    return TEST_ORIENTATIONS_DEG[:1] if ctx.quick else TEST_ORIENTATIONS_DEG
+
+
+def all_curves(ctx: Context) -> list[Curves]:
+    with_b = pybullet_orientations(ctx)
+    return [curves(ctx, rpy, with_pybullet=rpy in with_b) for rpy in TEST_ORIENTATIONS_DEG]
+
+
+def pybullet_bound_db(c: Curves) -> tuple[Array, Array]:
+    """Per PyBullet frequency: the mask of points judged (every output's coherence above
+    :data:`COHERENCE`) and the bound [dB] on each singular value: Weyl's inequality
+    ``|sigma_i(H) - sigma_i(H_est)| <= ||dH||_2 <= ||dH||_F``, with each output row's
+    error ``SIGMAS * eps_j * |H_j|`` from the estimator's random error."""
+    assert c.pybullet is not None and c.pybullet_sv is not None
+    est = c.pybullet
+    eps = est.random_error()
+    row = np.linalg.norm(est.h, axis=2)
+    dh = SIGMAS * np.sqrt(np.sum((eps * row) ** 2, axis=1))
+    judged = np.all(est.coherence > COHERENCE, axis=1) & np.isfinite(dh)
+    with np.errstate(divide="ignore"):
+        lo = np.maximum(c.pybullet_sv - dh[:, None], 1e-300)
+        bound = np.maximum(
+            tr.db(c.pybullet_sv + dh[:, None]) - tr.db(c.pybullet_sv),
+            tr.db(c.pybullet_sv) - tr.db(lo),
+        )
+    return judged, bound
+
+
+def dc_gain(ctx: Context) -> Record:
+    from psm.engines.pybullet import PyBulletModel
+    from psm.engines.pybullet_dynamics import static_transmissibility
+
+    gate = ctx.gates["transmissibility.dc_gain_db"]
+    f0 = np.array([BAND[0]])
+    vals_a, vals_p, vals_b = [], [], []
+    model = PyBulletModel(ctx.urdf_path, fixed_support=False)
+    try:
+        for rpy in TEST_ORIENTATIONS_DEG:
+            case = pose_case(ctx, ctx.design, rpy)
+            vals_a.append(float(tr.db(tr.singular_values(tr.g_p(case.exact, f0))[0, 0])))
+            vals_p.append(
+                float(
+                    tr.db(tr.singular_values(pd.transmissibility(state_space(ctx, case), f0))[0, 0])
+                )
+            )
+            g0 = static_transmissibility(
+                model, case.analytic.coarse, settle_damping=ctx.settle_damping
+            )
+            vals_b.append(float(tr.db(np.linalg.svd(g0, compute_uv=False)[0])))
+    finally:
+        model.close()
+    values = {
+        "analytic": max(vals_a, key=abs),
+        "pinocchio": max(vals_p, key=abs),
+        "pybullet": max(vals_b, key=abs),
+    }
+    assert gate.paper_tolerance is not None
+    ok = all(abs(v) <= gate.paper_tolerance for v in values.values())
+    return Record(
+        id=gate.id,
+        kind="paper",
+        unit="dB",
+        paper=0.0,
+        values=values,
+        tolerance=gate.paper_tolerance,
+        status="reproduced" if ok else "not reproduced",
+        expected=gate.expected,
+        detail=f"largest singular value of G_P at {BAND[0]} Hz (analytic on exact matrices, "
+        f"Pinocchio's linearization) and at DC (PyBullet: platform rotation after a "
+        f"static 1e-6 move of the held support module along each base axis), worst "
+        f"of the four orientations: " + ", ".join(f"{k} {v:+.4f} dB" for k, v in values.items()),
+        extra={"analytic": vals_a, "pinocchio": vals_p, "pybullet": vals_b},
+    )
+
+
+def engines_db(ctx: Context) -> Record:
+    gate = ctx.gates["transmissibility.engines_db"]
+    cs = all_curves(ctx)
+    dev_e = max(float(np.max(np.abs(tr.db(c.exact) - tr.db(c.pinocchio)))) for c in cs)
+    dev_a = max(float(np.max(np.abs(tr.db(c.appendix_a) - tr.db(c.pinocchio)))) for c in cs)
+    ratios, dev_b, judged_n, total_n, lowest = [], 0.0, 0, 0, np.inf
+    for c in cs:
+        if c.pybullet is None:
+            continue
+        judged, bound = pybullet_bound_db(c)
+        assert c.pybullet_sv is not None and c.pinocchio_on_pybullet is not None
+        diff = np.abs(tr.db(c.pybullet_sv) - tr.db(c.pinocchio_on_pybullet))
+        judged_n += int(judged.sum())
+        total_n += len(judged)
+        if judged.any():
+            ratios.append(float(np.max(diff[judged] / bound[judged])))
+            dev_b = max(dev_b, float(np.max(diff[judged])))
+            lowest = min(lowest, float(c.pybullet.freq[judged].min()))
+    ratio = max(ratios) if ratios else np.inf
+    tol_e = gate.agreement_tol("analytic")
+    ok = agreement_status(dev_e, tol_e) == "pass" and agreement_status(ratio, 1.0) == "pass"
+    path, figure = ctx.figure_path("transmissibility.png")
+    figures.transmissibility(cs, pybullet_bound_db, COHERENCE, path)
+    return Record(
+        id=gate.id,
+        kind="agreement",
+        unit="dB",
+        paper=None,
+        values={"analytic": dev_e, "pinocchio": 0.0, "pybullet": dev_b},
+        tolerance=tol_e,
+        status="pass" if ok else "fail",
+        detail=f"singular values of G_P, {BAND[0]:g}-{BAND[1]:g} Hz, four orientations, "
+        f"against Pinocchio's linearization: analytic on exact matrices {dev_e:.1e} dB "
+        f"(tolerance {tol_e:g} dB); PyBullet identified from its own time response "
+        f"(multi-input H1 from base motion to platform rotation) at {judged_n} of "
+        f"{total_n} points with coherence > {COHERENCE} (from {lowest:.1f} Hz): up to "
+        f"{dev_b:.3f} dB, {ratio:.2f} of the estimator's {SIGMAS:g}-sigma bound; "
+        f"Appendix A (finding) differs by up to {dev_a:.2f} dB, at the suspension "
+        f"resonances",
+        figure=figure,
+        extra={
+            "pybullet_bound_ratio": ratio,
+            "appendix_a_db": dev_a,
+            "pybullet_points_judged": judged_n,
+            "pybullet_points": total_n,
+        },
+    )
+
+
+def support_variants(ctx: Context) -> dict[str, SupportModule | None]:
+    d = ctx.design
+    return {
+        "OSM": None,
+        "LSM": d.support_module_light,
+        "OSM, array modes x2": scaled_support(d.support_module, frequency=2.0, name="osm_f2"),
+        "OSM, array modes x0.5": scaled_support(d.support_module, frequency=0.5, name="osm_f05"),
+        "OSM, bus mass x0.1": scaled_support(d.support_module, mass=0.1, name="osm_m01"),
+        "OSM without arrays": replace(d.support_module, name="osm_rigid", array_joints=()),
+    }
+
+
+def support_mode_invariance(ctx: Context) -> Record:
+    gate = ctx.gates["transmissibility.support_mode_invariance"]
+    f = grid(ctx)
+    rpy = TEST_ORIENTATIONS_DEG[0]
+    sv_a, sv_p = [], []
+    for support in support_variants(ctx).values():
+        tag = "" if support is None else support.name
+        case = pose_case(ctx, ctx.design, rpy, support=support, tag=tag)
+        sv_a.append(tr.db(tr.singular_values(tr.g_p(case.exact, f))))
+        sv_p.append(tr.db(tr.singular_values(pd.transmissibility(state_space(ctx, case), f))))
+    dev = {
+        "analytic": max(float(np.max(np.abs(s - sv_a[0]))) for s in sv_a),
+        "pinocchio": max(float(np.max(np.abs(s - sv_p[0]))) for s in sv_p),
+    }
+    assert gate.paper_tolerance is not None
+    ok = all(v <= gate.paper_tolerance for v in dev.values())
+    return Record(
+        id=gate.id,
+        kind="paper",
+        unit="dB",
+        paper="independent of the support module",
+        values=dev,
+        tolerance=gate.paper_tolerance,
+        status="reproduced" if ok else "not reproduced",
+        expected=gate.expected,
+        figure=cases_figure(ctx),
+        detail="largest change of the singular values of G_P (0.1-1000 Hz, at (0, 0, 0) deg) "
+        "over six support modules (OSM, LSM, array modes x2 and x0.5, bus mass x0.1, "
+        "no arrays), each its own URDF: analytic on exact matrices "
+        f"{dev['analytic']:.1e} dB, Pinocchio's linearization {dev['pinocchio']:.1e} dB",
+        extra={"variants": list(support_variants(ctx))},
+    )
+
+
+def feedthrough(ctx: Context) -> Record:
+    gate = ctx.gates["transmissibility.feedthrough"]
+    far = np.array([FAR])
+    dev_a = dev_p = 0.0
+    sv_ft, sv_ft_a = [], []
+    for rpy in TEST_ORIENTATIONS_DEG:
+        case = pose_case(ctx, ctx.design, rpy)
+        a_ft = tr.feedthrough(case.exact)
+        scale = np.max(np.abs(a_ft))
+        dev_a = max(dev_a, float(np.max(np.abs(tr.g_p(case.exact, far)[0] - a_ft)) / scale))
+        g_pin = pd.transmissibility(state_space(ctx, case), far)[0]
+        dev_p = max(dev_p, float(np.max(np.abs(g_pin - a_ft)) / scale))
+        sv_ft.append(tr.db(np.linalg.svd(a_ft, compute_uv=False)))
+        sv_ft_a.append(tr.db(np.linalg.svd(tr.feedthrough(case.analytic.linear), compute_uv=False)))
+    worst = max(dev_a, dev_p)
+    top = max(float(s[0]) for s in sv_ft)
+    return agreement_record(
+        gate,
+        values={"analytic": dev_a, "pinocchio": dev_p},
+        deviation=worst,
+        detail=f"G_P at {FAR:g} Hz against A_ft of Eq. 40 (exact matrices), relative: "
+        f"analytic {dev_a:.1e}, Pinocchio {dev_p:.1e}. The feedthrough itself is large: "
+        f"its largest singular value is {top:.1f} dB (Appendix A "
+        f"{max(float(s[0]) for s in sv_ft_a):.1f} dB), above the 0 dB of low "
+        f"frequencies: passive isolation is poor, as the paper infers",
+        extra={"a_ft_db": [s.tolist() for s in sv_ft]},
+    )
+
+
+def mobile_base_factor(ctx: Context) -> Record:
+    gate = ctx.gates["transmissibility.mobile_base_factor"]
+    # dense enough to resolve the lightly damped array modes (0.5 % damping at ~0.5 Hz)
+    f = np.logspace(-2, 3, 5000 if ctx.quick else 20000)
+    rpy = TEST_ORIENTATIONS_DEG[0]
+    out: dict[str, dict[str, float]] = {}
+    dev = 0.0
+    for name, support in (("OSM", None), ("LSM", ctx.design.support_module_light)):
+        tag = "" if support is None else support.name
+        case = pose_case(ctx, ctx.design, rpy, support=support, tag=tag)
+        v_a = tr.mobile_base_factor(case.exact, f)
+        y_p = pd.mobility(state_space(ctx, case), f)
+        v_p = float(np.max(np.linalg.svd(y_p, compute_uv=False)))
+        out[name] = {
+            "v_analytic": v_a,
+            "v_pinocchio": v_p,
+            "estimate_exact": tr.mobile_base_estimate(case.exact),
+            "estimate_appendix_a": tr.mobile_base_estimate(case.analytic.linear),
+            "v_appendix_a": tr.mobile_base_factor(case.analytic.linear, f),
+        }
+        dev = max(dev, abs(v_a - v_p) / v_p)
+    return agreement_record(
+        gate,
+        values={"analytic": out["OSM"]["v_analytic"], "pinocchio": out["OSM"]["v_pinocchio"]},
+        deviation=dev,
+        detail="v = sup sigma(U22^-1 U21) (Eq. 41) on exact matrices against Pinocchio's "
+        f"linearization (relative {dev:.1e}): OSM {out['OSM']['v_analytic']:.4f}, "
+        f"LSM {out['LSM']['v_analytic']:.4f}. The estimate of Eq. 42 gives "
+        f"{out['OSM']['estimate_exact']:.4f} (OSM) and {out['LSM']['estimate_exact']:.4f}"
+        f" (LSM): it is the value below the array modes; the supremum sits at the "
+        f"lightly damped array mode near 0.5 Hz, "
+        f"{out['OSM']['v_analytic'] / out['OSM']['estimate_exact']:.0f}x (OSM) and "
+        f"{out['LSM']['v_analytic'] / out['LSM']['estimate_exact']:.0f}x (LSM) higher",
+        extra=out,
+    )
+
+
+def cases_figure(ctx: Context) -> str:
+    """Fig. 11: passive transmissibility for OSM, LSM, LDOSM, LDLSM at (0, 0, 0) deg."""
+    f = grid(ctx)
+    rpy = TEST_ORIENTATIONS_DEG[0]
+    big = ctx.design.actuators.c_f_large
+    series = {}
+    for name, support, c_f in (
+        ("OSM", None, None),
+        ("LSM", ctx.design.support_module_light, None),
+        ("LDOSM", None, big),
+        ("LDLSM", ctx.design.support_module_light, big),
+    ):
+        tag = "" if support is None else support.name
+        case = pose_case(ctx, ctx.design, rpy, support=support, tag=tag)
+        exact = case.exact if c_f is None else case.exact.with_damping(c_f)
+        series[name] = (
+            tr.singular_values(tr.g_p(exact, f))[:, 0],
+            tr.singular_values(pd.transmissibility(state_space(ctx, case, c_f=c_f), f))[:, 0],
+        )
+    path, rel = ctx.figure_path("transmissibility_cases.png")
+    figures.transmissibility_cases(f, series, path)
+    return rel
