@@ -137,3 +137,21 @@ def test_pinocchio_constraint_models_match_the_closure_jacobian(pin_model):
     # same null space (16 = 34 - 18 motions), to round-off of unit-scale Jacobians
     np.testing.assert_allclose(j_pin @ null_space(j_own), 0.0, atol=1e-12)
     np.testing.assert_allclose(j_own @ null_space(j_pin), 0.0, atol=1e-12)
+
+
+def test_pybullet_free_run_refuses_a_torn_closure(urdf, geometry):
+    """A wrench far beyond anything the joints can carry tears the closures open: the
+    run ends in an EngineError, not in a response."""
+    from psm.adjustment import adjust
+    from psm.engines.pybullet_dynamics import run_free
+
+    coarse = adjust(geometry, np.zeros(3)).coarse
+    wrench = np.zeros((600, 6))
+    wrench[:, 3] = 1e10  # N*m about x, on a 9 t bus
+    with (
+        pb_engine.PyBulletModel(urdf, fixed_support=False) as model,
+        pytest.raises(EngineError, match=r"closure|diverged"),
+    ):
+        run_free(model, coarse, wrench, dt=1e-4, settle_damping=3000.0)
+    with pb_engine.PyBulletModel(urdf) as model, pytest.raises(EngineError, match="free"):
+        run_free(model, coarse, wrench, dt=1e-4, settle_damping=3000.0)

@@ -13,8 +13,9 @@ from psm.design import reference_design
 from psm.validation.gates import load_gates
 from psm.validation.runner import CLAIMS, run
 
-#: Claim ids of CLAIMS.md sections "Kinematics and workspace" and the harness, with the
-#: sources CLAIMS.md names for each (A analytic, P Pinocchio, B PyBullet).
+#: Claim ids of CLAIMS.md sections "Kinematics and workspace" and "Dynamics and
+#: transmissibility", with the sources CLAIMS.md names for each (A analytic, P Pinocchio,
+#: B PyBullet).
 SOURCES = {"A": "analytic", "P": "pinocchio", "B": "pybullet"}
 REQUIRED = {
     "kinematics.jacobian_fd": "A",
@@ -31,6 +32,14 @@ REQUIRED = {
     "adjustment.fine_residual_m": "A",
     "adjustment.gradient_vs_newton": "A",
     "harness.mass_matrix_engines": "PB",
+    "dynamics.appendix_a_ideal": "AP",
+    "dynamics.appendix_a_error": "AP",
+    "dynamics.effective_mass": "AP",
+    "transmissibility.dc_gain_db": "APB",
+    "transmissibility.engines_db": "APB",
+    "transmissibility.support_mode_invariance": "AP",
+    "transmissibility.feedthrough": "AP",
+    "transmissibility.mobile_base_factor": "AP",
 }
 
 

@@ -17,8 +17,10 @@ joint rates. Then ``S^T M S`` with ``M`` from ``crba`` is the reduced mass matri
 coordinates: no approximation.
 
 ``bodies="legs"`` keeps only the leg inertias (U crosses, leg parts, S balls) to give the
-exact leg blocks of Eq. 21. With every actuator free, ``coarse="rigid"`` moves each coarse
-leg's upper part onto its lower part at the current length, so that a coarse leg is one
+exact leg blocks of Eq. 21; ``"platform"`` only platform, payload and sockets; ``"support"``
+only the support module (bus, base plate, arrays). With every actuator free,
+``coarse="rigid"`` moves each coarse leg's upper part onto its lower part at the current
+length, so that a coarse leg is one
 rigid body, as when it is locked; this is the exact counterpart of Appendix A's convention
 for the locked coarse legs (their energy depends only on the joint-point velocity
 perpendicular to the leg).
@@ -134,6 +136,12 @@ def velocity_basis(m: PinocchioModel, q: Array, coordinates: Coordinates) -> Bas
 def _inertia_variant(m: PinocchioModel, q: Array, bodies: str, coarse: str) -> pin.Model:
     model = m.model.copy()
     legs = {f"{n}_{j}" for n in m.leg_names for j in ("u1", "u2", "slide")}
+    keep = {
+        "all": None,
+        "legs": legs,
+        "platform": {"platform_float"},
+        "support": {"root_joint", *array_joints(m)},
+    }[bodies]
     if coarse == "rigid":
         data = model.createData()
         pin.forwardKinematics(model, data, q)
@@ -143,9 +151,9 @@ def _inertia_variant(m: PinocchioModel, q: Array, bodies: str, coarse: str) -> p
                 model.inertias[slide]
             )
             model.inertias[slide] = pin.Inertia.Zero()
-    if bodies == "legs":
+    if keep is not None:
         for k in range(1, model.njoints):
-            if model.names[k] not in legs:
+            if model.names[k] not in keep:
                 model.inertias[k] = pin.Inertia.Zero()
     return model
 

@@ -1,0 +1,160 @@
+"""The dynamic model: support module, Appendix A, effective masses, Pinocchio's exact
+matrices and linearization, frame conversions."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from psm.appendix_a import coarse_leg, fine_leg, leg_matrices
+from psm.dynamics import appendix_a_model, platform_mass
+from psm.engines import pinocchio_dynamics as pd
+from psm.engines.pinocchio import PinocchioModel
+from psm.errors import DesignError
+from psm.kinematics import Geometry
+from psm.support import scaled_support, support_matrices
+from psm.urdf import write_urdf
+
+RPY = np.radians([5.0, -3.0, 8.0])
+
+
+@pytest.fixture(scope="module")
+def pin_ref(tmp_path_factory, reference) -> PinocchioModel:
+    return PinocchioModel(write_urdf(reference, tmp_path_factory.mktemp("u") / "ref.urdf"))
+
+
+@pytest.fixture(scope="module")
+def pin_ideal(tmp_path_factory, ideal) -> PinocchioModel:
+    return PinocchioModel(write_urdf(ideal, tmp_path_factory.mktemp("u") / "ideal.urdf"))
+
+
+def _closed(pin: PinocchioModel, design, rpy=RPY):
+    pm = appendix_a_model(design, rpy)
+    return pm, pin.solve_closed_loop(np.r_[pm.coarse, 0.0, 0.0, 0.0]).q
+
+
+def _assert_spd(m: np.ndarray, semi: bool = False) -> None:
+    np.testing.assert_allclose(m, m.T, atol=1e-12 * np.abs(m).max())
+    lam = np.linalg.eigvalsh(m)
+    assert lam[0] >= -1e-12 * lam[-1] if semi else lam[0] > 0.0
+
+
+def test_mass_matrices_are_symmetric_positive(reference):
+    pm = appendix_a_model(reference, RPY)
+    sm = pm.linear.support
+    _assert_spd(pm.m_p)
+    _assert_spd(pm.legs.full(), semi=True)
+    _assert_spd(sm.m_b)
+    _assert_spd(sm.m_b22)
+    _assert_spd(np.block([[sm.m_b, sm.m_b12], [sm.m_b12.T, sm.m_b22]]))
+    lin = pm.linear
+    _assert_spd(lin.m_ef)
+    full = np.block(
+        [
+            [lin.m_ef, lin.m_efb, np.zeros((3, sm.modes))],
+            [lin.m_efb.T, lin.m_eb, sm.m_b12],
+            [np.zeros((sm.modes, 3)), sm.m_b12.T, sm.m_b22],
+        ]
+    )
+    _assert_spd(full)
+    assert np.all(np.diag(sm.k_bm) > 0.0)
+
+
+def test_appendix_a_against_a_direct_kinetic_energy(ideal):
+    """A17-A25 against the energy summed part by part: for thin legs every part's
+    velocity follows from the joint-point velocities (w = P (v_p - v_b) / l), and a spin
+    about the axis carries no energy."""
+    g = Geometry.from_design(ideal)
+    pm = appendix_a_model(ideal, RPY)
+    t, r = pm.pose.t, pm.pose.r
+    rng = np.random.default_rng(3)
+    qd_p, qd_b = rng.normal(size=6), rng.normal(size=6)
+    energy = 0.0
+    for i in range(6):
+        rho = r @ g.platform_points[i]
+        rb = g.base_points[i]
+        v_p = qd_p[:3] + np.cross(qd_p[3:], rho)
+        v_b = qd_b[:3] + np.cross(qd_b[3:], rb)
+        leg = t + rho - rb
+        length = np.linalg.norm(leg)
+        n = leg / length
+        w = (np.eye(3) - np.outer(n, n)) @ (v_p - v_b) / length  # omega x n
+        if i < 3:
+            c = coarse_leg(ideal, length)
+            v = v_b + c.rho * w
+            energy += 0.5 * c.m * v @ v + 0.5 * c.mu * w @ w
+        else:
+            f = fine_leg(ideal, length)
+            v_u, v_d = v_p - f.rho_u * w, v_b + f.rho_d * w
+            energy += 0.5 * (f.m_u * v_u @ v_u + f.m_d * v_d @ v_d + (f.mu_u + f.mu_d) * w @ w)
+    x = np.r_[qd_p, qd_b]
+    legs = leg_matrices(ideal, g, t, r)
+    np.testing.assert_allclose(0.5 * x @ legs.full() @ x, energy, rtol=1e-13)
+
+
+def test_frames_platform_and_support_blocks(pin_ref, reference):
+    """Pinocchio's reduced matrices of the platform body alone and of the support module
+    alone, in psm's twist coordinates, are Eq. 20 (M_p) and Eq. 22-23 (M_b, M_b12, M_b22)."""
+    pm, q = _closed(pin_ref, reference)
+    m_plat, basis = pd.reduced_mass_matrix(pin_ref, q, "platform", bodies="platform")
+    assert basis.labels[:6] == tuple(f"q_p{k}" for k in range(6))
+    np.testing.assert_allclose(
+        m_plat[:6, :6], platform_mass(reference, pm.pose.r), atol=1e-12 * np.abs(m_plat).max()
+    )
+    m_sup, _ = pd.reduced_mass_matrix(pin_ref, q, "fine", bodies="support")
+    sm = support_matrices(reference)
+    scale = np.abs(sm.m_b).max()
+    np.testing.assert_allclose(m_sup[3:9, 3:9], sm.m_b, atol=1e-13 * scale)
+    np.testing.assert_allclose(m_sup[3:9, 9:], sm.m_b12, atol=1e-13 * scale)
+    np.testing.assert_allclose(m_sup[9:, 9:], sm.m_b22, atol=1e-13 * scale)
+
+
+def test_ideal_variant_matches_pinocchio(pin_ideal, ideal):
+    pm, q = _closed(pin_ideal, ideal)
+    exact, _ = pd.reduced_mass_matrix(pin_ideal, q, "platform", bodies="legs", coarse="rigid")
+    np.testing.assert_allclose(pm.legs.full(), exact[:12, :12], atol=1e-13 * np.abs(exact).max())
+    reduced, _ = pd.reduced_mass_matrix(pin_ideal, q, "fine")
+    np.testing.assert_allclose(reduced[:3, :3], pm.linear.m_ef, rtol=1e-12)
+    np.testing.assert_allclose(
+        reduced[:3, 3:9], pm.linear.m_efb, atol=1e-12 * np.abs(pm.linear.m_efb).max()
+    )
+
+
+def test_linearization_has_the_modes_of_the_exact_matrices(pin_ref, reference):
+    """Pinocchio's constrained linearization and the quadratic eigenproblem of the exact
+    reduced matrices (M, C, K in (d_f, q_b, x_m)) have the same poles."""
+    pm, q = _closed(pin_ref, reference)
+    locked, ql = pin_ref.locked([f"{n}_slide" for n in pin_ref.leg_names[:3]], q)
+    ss = pd.linearize(locked, ql)
+    m, _ = pd.reduced_mass_matrix(pin_ref, q, "fine")
+    sm = pm.linear.support
+    k = np.zeros_like(m)
+    c = np.zeros_like(m)
+    k[:3, :3] = pm.linear.k_f
+    c[:3, :3] = pm.linear.c_f
+    k[9:, 9:] = sm.k_bm
+    c[9:, 9:] = sm.c_bm
+    n = m.shape[0]
+    a = np.block([[np.zeros((n, n)), np.eye(n)], [-np.linalg.solve(m, k), -np.linalg.solve(m, c)]])
+    poles = np.sort_complex(np.linalg.eigvals(a))
+    lin = np.sort_complex(np.linalg.eigvals(ss.a))
+    moving = np.abs(poles) > 1e-6  # the six rigid-body modes sit at 0 in both
+    np.testing.assert_allclose(lin[np.abs(lin) > 1e-6], poles[moving], rtol=1e-8)
+
+
+def test_scaled_support_refuses_non_positive_modes(reference):
+    sm = reference.support_module
+    with pytest.raises(DesignError, match="frequency scale"):
+        scaled_support(sm, frequency=0.0)
+    with pytest.raises(DesignError, match="mass scale"):
+        scaled_support(sm, mass=-1.0)
+    double = scaled_support(sm, frequency=2.0)
+    k0 = np.diag(support_matrices(reference).k_bm)
+    k2 = np.diag(support_matrices(reference, double).k_bm)
+    np.testing.assert_allclose(k2, 4.0 * k0, rtol=1e-14)
+
+
+def test_urdf_fixture_paths(pin_ref):
+    assert Path(pin_ref.urdf_path).is_file()
