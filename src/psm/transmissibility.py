@@ -71,13 +71,17 @@ class Blocks:
     u22: CArray  # (n, 6, 6)
 
 
+def _u11_u12(model: LinearModel, s: CArray) -> tuple[CArray, CArray]:
+    s2 = s * s
+    return s2 * model.m_ef + s * model.c_f + model.k_f, s2 * model.m_efb
+
+
 def blocks(model: LinearModel, freq_hz: ArrayLike) -> Blocks:
     """``U11, U12, U21, U22`` of Eq. 30 on the grid."""
     s = laplace(freq_hz)
     s2 = s * s
     sm = model.support
-    u11 = s2 * model.m_ef + s * model.c_f + model.k_f
-    u12 = s2 * model.m_efb
+    u11, u12 = _u11_u12(model, s)
     u21 = s2 * model.m_efb.T
     if sm.modes:
         z = s2 * sm.m_b22 + s * sm.c_bm + sm.k_bm
@@ -88,9 +92,10 @@ def blocks(model: LinearModel, freq_hz: ArrayLike) -> Blocks:
 
 
 def g_p(model: LinearModel, freq_hz: ArrayLike) -> CArray:
-    """``G_P(j w)`` (Eq. 38), shape (n, 3, 6): platform rotation per base motion."""
-    b = blocks(model, freq_hz)
-    return np.asarray(model.j_theta_b - model.j_theta_f @ np.linalg.solve(b.u11, b.u12))
+    """``G_P(j w)`` (Eq. 38), shape (n, 3, 6): platform rotation per base motion. Needs
+    only ``U11`` and ``U12``: the support module does not enter."""
+    u11, u12 = _u11_u12(model, laplace(freq_hz))
+    return np.asarray(model.j_theta_b - model.j_theta_f @ np.linalg.solve(u11, u12))
 
 
 def dc_gain(model: LinearModel) -> Array:

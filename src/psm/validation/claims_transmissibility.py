@@ -26,8 +26,10 @@ CArray = NDArray[np.complex128]
 BAND = (0.1, 1000.0)
 #: Coherence above which a PyBullet point is judged (the issue's gate).
 COHERENCE = 0.99
-#: Confidence multiple of the estimator's standard error in the PyBullet bound.
-SIGMAS = 3.0
+#: Family-wise probability that any one of the PyBullet comparisons exceeds its bound by
+#: chance: the bound per point is the estimator's standard error times the two-sided
+#: normal quantile of FAMILY_ALPHA / N over the N points compared (Bonferroni).
+FAMILY_ALPHA = 0.01
 #: A frequency far above every mode, for the feedthrough limit [Hz]: the remainder
 #: G_P - A_ft falls as c_f / (2 pi f m) (damping, first order in 1/f) plus (f_n / f)^2,
 #: with c_f <= 1160 N*s/m, m >= 10 kg and f_n < 10 Hz: below 2e-8 at 1e9 Hz for the
@@ -123,16 +125,24 @@ def all_curves(ctx: Context) -> list[Curves]:
     return [curves(ctx, rpy, with_pybullet=rpy in with_b) for rpy in TEST_ORIENTATIONS_DEG]
 
 
-def pybullet_bound_db(c: Curves) -> tuple[Array, Array]:
+def sigmas(comparisons: int) -> float:
+    """Multiple of the standard error that all ``comparisons`` stay within with
+    probability ``1 - FAMILY_ALPHA`` (two-sided, Bonferroni)."""
+    from scipy.stats import norm
+
+    return float(norm.isf(FAMILY_ALPHA / (2.0 * max(comparisons, 1))))
+
+
+def pybullet_bound_db(c: Curves, k_sigma: float = 3.0) -> tuple[Array, Array]:
     """Per PyBullet frequency: the mask of points judged (every output's coherence above
     :data:`COHERENCE`) and the bound [dB] on each singular value: Weyl's inequality
     ``|sigma_i(H) - sigma_i(H_est)| <= ||dH||_2 <= ||dH||_F``, with each output row's
-    error ``SIGMAS * eps_j * |H_j|`` from the estimator's random error."""
+    error ``k_sigma * eps_j * |H_j|`` from the estimator's random error."""
     assert c.pybullet is not None and c.pybullet_sv is not None
     est = c.pybullet
     eps = est.random_error()
     row = np.linalg.norm(est.h, axis=2)
-    dh = SIGMAS * np.sqrt(np.sum((eps * row) ** 2, axis=1))
+    dh = k_sigma * np.sqrt(np.sum((eps * row) ** 2, axis=1))
     judged = np.all(est.coherence > COHERENCE, axis=1) & np.isfinite(dh)
     with np.errstate(divide="ignore"):
         lo = np.maximum(c.pybullet_sv - dh[:, None], 1e-300)
@@ -195,12 +205,14 @@ def engines_db(ctx: Context) -> Record:
     cs = all_curves(ctx)
     dev_e = max(float(np.max(np.abs(tr.db(c.exact) - tr.db(c.pinocchio)))) for c in cs)
     dev_a = max(float(np.max(np.abs(tr.db(c.appendix_a) - tr.db(c.pinocchio)))) for c in cs)
+    with_b = [c for c in cs if c.pybullet is not None]
+    n_compared = 3 * sum(int(pybullet_bound_db(c)[0].sum()) for c in with_b)
+    k_sigma = sigmas(n_compared)
     ratios, dev_b, judged_n, total_n, lowest = [], 0.0, 0, 0, np.inf
-    for c in cs:
-        if c.pybullet is None:
-            continue
-        judged, bound = pybullet_bound_db(c)
-        assert c.pybullet_sv is not None and c.pinocchio_on_pybullet is not None
+    for c in with_b:
+        judged, bound = pybullet_bound_db(c, k_sigma)
+        assert c.pybullet is not None and c.pybullet_sv is not None
+        assert c.pinocchio_on_pybullet is not None
         diff = np.abs(tr.db(c.pybullet_sv) - tr.db(c.pinocchio_on_pybullet))
         judged_n += int(judged.sum())
         total_n += len(judged)
@@ -226,7 +238,8 @@ def engines_db(ctx: Context) -> Record:
         f"(tolerance {tol_e:g} dB); PyBullet identified from its own time response "
         f"(multi-input H1 from base motion to platform rotation) at {judged_n} of "
         f"{total_n} points with coherence > {COHERENCE} (from {lowest:.1f} Hz): up to "
-        f"{dev_b:.3f} dB, {ratio:.2f} of the estimator's {SIGMAS:g}-sigma bound; "
+        f"{dev_b:.3f} dB, {ratio:.2f} of the estimator's bound ({k_sigma:.2f} standard "
+        f"errors: a {FAMILY_ALPHA:g} chance over all {n_compared} comparisons); "
         f"Appendix A (finding) differs by up to {dev_a:.2f} dB, at the suspension "
         f"resonances",
         figure=figure,
