@@ -61,9 +61,11 @@ def main(argv: list[str] | None = None) -> int:
     t_ours = median_time(lambda: [tr.g_p(m, f) for m in models], args.repeats)
     blocks = [tr.blocks(m, f) for m in models]
     t_floor = median_time(lambda: [np.linalg.solve(b.u11, b.u12) for b in blocks], args.repeats)
-    rows = [("G_P, Eq. 38, 4 orientations x 2000 frequencies", f"{t_ours * 1e3:.2f} ms"),
-            ("floor: batched numpy.linalg.solve, same sizes", f"{t_floor * 1e3:.2f} ms"),
-            ("ratio to the floor", f"{t_ours / t_floor:.2f}")]
+    rows = [
+        ("G_P, Eq. 38, 4 orientations x 2000 frequencies", f"{t_ours * 1e3:.2f} ms"),
+        ("floor: batched numpy.linalg.solve, same sizes", f"{t_floor * 1e3:.2f} ms"),
+        ("ratio to the floor", f"{t_ours / t_floor:.2f}"),
+    ]
     try:
         import control
     except ImportError:
@@ -76,10 +78,13 @@ def main(argv: list[str] | None = None) -> int:
             err = np.max(np.abs(resp - ref)) / np.max(np.abs(ref))
             if err > 1e-9:
                 raise SystemExit(f"state-space realization disagrees with Eq. 38: {err:.1e}")
-        t_ctl = median_time(lambda: [s(2j * np.pi * f) for s in systems],
-                            max(3, args.repeats // 4))
-        rows.append((f"python-control {control.__version__} state-space response, same grid",
-                     f"{t_ctl * 1e3:.2f} ms ({t_ctl / t_ours:.1f}x ours)"))
+        t_ctl = median_time(lambda: [s(2j * np.pi * f) for s in systems], max(3, args.repeats // 4))
+        rows.append(
+            (
+                f"python-control {control.__version__} state-space response, same grid",
+                f"{t_ctl * 1e3:.2f} ms ({t_ctl / t_ours:.1f}x ours)",
+            )
+        )
     print("| what | time |\n|---|---|")
     for what, value in rows:
         print(f"| {what} | {value} |")
