@@ -166,7 +166,7 @@ def appendix_a_error(ctx: Context) -> Record:
         + f"; effective M_ef {worst_eff['M_ef']:.2%}, M_efb {worst_eff['M_efb']:.2%}, "
         f"which caps a feedforward built on them near {cap_db:.0f} dB (the paper "
         f"claims > 50 dB). Largest cause: {main_cause} ({causes[main_cause]:.1%} "
-        "alone); " + ", ".join(f"{k} {v:.1%}" for k, v in causes.items()),
+        "alone); each alone: " + ", ".join(f"{k} {v:.1e}" for k, v in causes.items()),
         figure=figure,
         extra={
             "per_orientation": per,
