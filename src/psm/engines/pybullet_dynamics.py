@@ -5,10 +5,11 @@ commanded lengths, fine legs at rest on their springs), then released: the coars
 stay locked by their position motors, the fine legs and the array joints carry their
 springs and dampers (``f = -k q - c qd``, explicit, each step), and a wrench history acts
 on the support module at its centre of mass (world axes, which are the base axes at the
-start). Every step records the pose of the base frame B and of the platform frame from
-PyBullet's exact centre-of-mass entries; the closure error and finiteness are checked
-along the way and a run whose closures open beyond the adapter's bound, or whose state
-stops being finite, is refused.
+start). A run whose fine legs leave their stroke (the URDF's joint limits) is refused as
+growing without bound. Every step records the pose of the base frame B and of the
+platform frame from PyBullet's exact centre-of-mass entries; the closure error and
+finiteness are checked along the way and a run whose closures open beyond the adapter's
+bound, or whose state stops being finite, is refused.
 """
 
 from __future__ import annotations
@@ -79,6 +80,12 @@ def run_free(
         by_index[model.joint_index[name]] = value
     base_link = model.link_index["base"]
     _, ir_p = model._inertial(model.platform, -1)
+    fine_limit = min(
+        min(abs(lo), abs(hi))
+        for lo, hi in (
+            pb.getJointInfo(model.tree, j, physicsClientId=c)[8:10] for j in model.fine_joints
+        )
+    )
     n = len(wrench)
     sup_pos = np.empty((n, 3))
     sup_quat = np.empty((n, 4))
@@ -111,6 +118,15 @@ def run_free(
             if err > CLOSURE_BOUND:
                 raise EngineError(
                     ENGINE, f"closure opened at t = {(k + 1) * dt:.4f} s", err, CLOSURE_BOUND
+                )
+            fine, _ = model.joint_positions(model.fine_joints)
+            if np.max(np.abs(fine)) > fine_limit:
+                raise EngineError(
+                    ENGINE,
+                    f"a fine leg left its stroke at t = {(k + 1) * dt:.4f} s: the motion grows "
+                    "without bound or beyond the linear range",
+                    float(np.max(np.abs(fine))),
+                    fine_limit,
                 )
     r_com = _rotations(sup_quat)
     r_b = r_com @ base_in_com[1]

@@ -3,6 +3,7 @@ matrices), Pinocchio's linearization and PyBullet's own time response (Fig. 8, 1
 
 from __future__ import annotations
 
+import itertools
 from dataclasses import dataclass, replace
 
 import numpy as np
@@ -153,6 +154,21 @@ def pybullet_bound_db(c: Curves, k_sigma: float = 3.0) -> tuple[Array, Array]:
     return judged, bound
 
 
+def _ranges(freqs: list[float]) -> str:
+    """Frequencies [Hz] as contiguous ranges, e.g. '1-9, 36 Hz'."""
+    if not freqs:
+        return "none"
+    out, start, prev = [], freqs[0], freqs[0]
+    step = min((b - a for a, b in itertools.pairwise(freqs)), default=1.0)
+    for f in freqs[1:]:
+        if f - prev > 1.5 * step:
+            out.append(f"{start:g}" if start == prev else f"{start:g}-{prev:g}")
+            start = f
+        prev = f
+    out.append(f"{start:g}" if start == prev else f"{start:g}-{prev:g}")
+    return ", ".join(out) + " Hz"
+
+
 def dc_gain(ctx: Context) -> Record:
     from psm.engines.pybullet import PyBulletModel
     from psm.engines.pybullet_dynamics import static_transmissibility
@@ -209,6 +225,7 @@ def engines_db(ctx: Context) -> Record:
     n_compared = 3 * sum(int(pybullet_bound_db(c)[0].sum()) for c in with_b)
     k_sigma = sigmas(n_compared)
     ratios, dev_b, judged_n, total_n, lowest = [], 0.0, 0, 0, np.inf
+    unjudged: set[float] = set()
     for c in with_b:
         judged, bound = pybullet_bound_db(c, k_sigma)
         assert c.pybullet is not None and c.pybullet_sv is not None
@@ -216,6 +233,7 @@ def engines_db(ctx: Context) -> Record:
         diff = np.abs(tr.db(c.pybullet_sv) - tr.db(c.pinocchio_on_pybullet))
         judged_n += int(judged.sum())
         total_n += len(judged)
+        unjudged.update(float(x) for x in c.pybullet.freq[~judged])
         if judged.any():
             ratios.append(float(np.max(diff[judged] / bound[judged])))
             dev_b = max(dev_b, float(np.max(diff[judged])))
@@ -237,7 +255,8 @@ def engines_db(ctx: Context) -> Record:
         f"against Pinocchio's linearization: analytic on exact matrices {dev_e:.1e} dB "
         f"(tolerance {tol_e:g} dB); PyBullet identified from its own time response "
         f"(multi-input H1 from base motion to platform rotation) at {judged_n} of "
-        f"{total_n} points with coherence > {COHERENCE} (from {lowest:.1f} Hz): up to "
+        f"{total_n} points with coherence > {COHERENCE} (from {lowest:.1f} Hz; too low to "
+        f"judge at {len(unjudged)} frequencies: {_ranges(sorted(unjudged))}): up to "
         f"{dev_b:.3f} dB, {ratio:.2f} of the estimator's bound ({k_sigma:.2f} standard "
         f"errors: a {FAMILY_ALPHA:g} chance over all {n_compared} comparisons); "
         f"Appendix A (finding) differs by up to {dev_a:.2f} dB, at the suspension "
