@@ -134,7 +134,7 @@ def sigmas(comparisons: int) -> float:
     return float(norm.isf(FAMILY_ALPHA / (2.0 * max(comparisons, 1))))
 
 
-def pybullet_bound_db(c: Curves, k_sigma: float = 3.0) -> tuple[Array, Array]:
+def pybullet_bound_db(c: Curves, k_sigma: float = 3.0) -> tuple[NDArray[np.bool_], Array]:
     """Per PyBullet frequency: the mask of points judged (every output's coherence above
     :data:`COHERENCE`) and the bound [dB] on each singular value: Weyl's inequality
     ``|sigma_i(H) - sigma_i(H_est)| <= ||dH||_2 <= ||dH||_F``, with each output row's
