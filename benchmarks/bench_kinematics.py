@@ -8,29 +8,19 @@ Run: ``python benchmarks/bench_kinematics.py [--validate]``. Prints a Markdown t
 from __future__ import annotations
 
 import argparse
-import statistics
 import subprocess
 import sys
 import tempfile
 import time
-from collections.abc import Callable
 
 import numpy as np
 
+from _common import median_time, print_table
 from psm.adjustment import PAPER_EPS, adjust
 from psm.design import reference_design
 from psm.kinematics import Geometry, forward_kinematics
 from psm.trajectories import paper_trajectories
 from psm.workspace import traverse_workspace
-
-
-def median_time(fn: Callable[[], object], repeats: int) -> float:
-    times = []
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        fn()
-        times.append(time.perf_counter() - t0)
-    return statistics.median(times)
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -97,9 +87,7 @@ def main(argv: list[str] | None = None) -> int:
                 ("psm validate --quick (reference design)", f"{time.perf_counter() - t0:.1f} s")
             )
 
-    print("| what | time |\n|---|---|")
-    for what, value in rows:
-        print(f"| {what} | {value} |")
+    print_table(rows)
     return 0
 
 

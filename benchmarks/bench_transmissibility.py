@@ -14,26 +14,15 @@ repeated runs). Speed is reported, never asserted.
 from __future__ import annotations
 
 import argparse
-import statistics
 import sys
-import time
-from collections.abc import Callable
 
 import numpy as np
 
+from _common import median_time, print_table
 from psm import transmissibility as tr
 from psm.calibration import TEST_ORIENTATIONS_DEG
 from psm.design import reference_design
 from psm.dynamics import LinearModel, appendix_a_model
-
-
-def median_time(fn: Callable[[], object], repeats: int) -> float:
-    times = []
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        fn()
-        times.append(time.perf_counter() - t0)
-    return statistics.median(times)
 
 
 def state_space(m: LinearModel) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
@@ -85,9 +74,7 @@ def main(argv: list[str] | None = None) -> int:
                 f"{t_ctl * 1e3:.2f} ms ({t_ctl / t_ours:.1f}x ours)",
             )
         )
-    print("| what | time |\n|---|---|")
-    for what, value in rows:
-        print(f"| {what} | {value} |")
+    print_table(rows)
     return 0
 
 

@@ -88,9 +88,6 @@ class LinearModel:
     j_theta_b: Array  # (3, 6) [-]
     support: SupportMatrices
 
-    def with_support(self, support: SupportMatrices, m_eb: Array) -> LinearModel:
-        return replace(self, support=support, m_eb=m_eb)
-
     def with_damping(self, c_f: float) -> LinearModel:
         return replace(self, c_f=c_f * np.eye(3))
 
