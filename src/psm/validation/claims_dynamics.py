@@ -155,7 +155,7 @@ def appendix_a_error(ctx: Context) -> Record:
         unit="relative",
         paper="adequate (used without error bound)",
         values={"analytic": max(worst_blocks.values()), "pinocchio": 0.0},
-        tolerance=FIFTY_DB,
+        tolerance=None,  # the gate is on the effective matrices: see extra["gated"]
         status="reproduced" if reproduced else "not reproduced",
         expected=gate.expected,
         detail="Appendix A against Pinocchio on the reference design: leg blocks at the four "
@@ -173,6 +173,7 @@ def appendix_a_error(ctx: Context) -> Record:
             "workspace_worst": worst_ws,
             "causes": causes,
             "attenuation_cap_db": cap_db,
+            "gated": {"M_ef, M_efb": max(worst_eff.values()), "bound": FIFTY_DB},
         },
     )
 
