@@ -158,3 +158,14 @@ def test_scaled_support_refuses_non_positive_modes(reference):
 
 def test_urdf_fixture_paths(pin_ref):
     assert Path(pin_ref.urdf_path).is_file()
+
+
+def test_idealize_gives_the_shipped_ideal_variant(reference, ideal):
+    from psm.appendix_a import idealize
+
+    made = idealize(reference).parts
+    for field in made.__dataclass_fields__:
+        a, b = getattr(made, field), getattr(ideal.parts, field)
+        assert a.mass == b.mass and a.thin == b.thin, field
+        np.testing.assert_array_equal(a.com, b.com)
+        np.testing.assert_allclose(a.inertia, b.inertia, rtol=1e-15, atol=0)

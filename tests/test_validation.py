@@ -110,3 +110,18 @@ def test_same_inputs_same_results(quick_run, tmp_path):
     again = json.loads((tmp_path / "results.json").read_text(encoding="utf-8"))
     first = [c for c in payload["claims"] if c["id"].startswith("workspace.")]
     assert again["claims"] == first
+
+
+def test_expected_outcomes_are_the_reference_designs(tmp_path):
+    """On another design (here the ideal variant) paper outcomes are findings: Appendix A
+    is exact there, reproduced, and that fails no gate."""
+    from psm.design import ideal_design
+
+    result = run(
+        ideal_design(), tmp_path, quick=True, only="dynamics.appendix_a_error", verbose=False
+    )
+    (record,) = result.records
+    assert record.status == "reproduced"
+    assert not record.gate_failed()
+    payload = json.loads((tmp_path / "results.json").read_text(encoding="utf-8"))
+    assert payload["expected_outcomes"].startswith("not checked")

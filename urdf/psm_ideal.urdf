@@ -97,7 +97,7 @@
     <inertial>
       <origin xyz="0 0 0.07" rpy="0 0 0"/>
       <mass value="0.9"/>
-      <inertia ixx="0.00161" ixy="0" ixz="0" iyy="0.00161" iyz="0" izz="0"/>
+      <inertia ixx="0.001655" ixy="0" ixz="0" iyy="0.001655" iyz="0" izz="0"/>
     </inertial>
     <visual>
       <origin xyz="0 0 0.07518274179258164" rpy="0 0 0"/>
@@ -163,7 +163,7 @@
     <inertial>
       <origin xyz="0 0 0.07" rpy="0 0 0"/>
       <mass value="0.9"/>
-      <inertia ixx="0.00161" ixy="0" ixz="0" iyy="0.00161" iyz="0" izz="0"/>
+      <inertia ixx="0.001655" ixy="0" ixz="0" iyy="0.001655" iyz="0" izz="0"/>
     </inertial>
     <visual>
       <origin xyz="0 0 0.07518273131810256" rpy="0 0 0"/>
@@ -229,7 +229,7 @@
     <inertial>
       <origin xyz="0 0 0.07" rpy="0 0 0"/>
       <mass value="0.9"/>
-      <inertia ixx="0.00161" ixy="0" ixz="0" iyy="0.00161" iyz="0" izz="0"/>
+      <inertia ixx="0.001655" ixy="0" ixz="0" iyy="0.001655" iyz="0" izz="0"/>
     </inertial>
     <visual>
       <origin xyz="0 0 0.075182676127749" rpy="0 0 0"/>
@@ -295,7 +295,7 @@
     <inertial>
       <origin xyz="0 0 0.05" rpy="0 0 0"/>
       <mass value="0.6"/>
-      <inertia ixx="0.00046" ixy="0" ixz="0" iyy="0.00046" iyz="0" izz="0"/>
+      <inertia ixx="0.000455" ixy="0" ixz="0" iyy="0.000455" iyz="0" izz="0"/>
     </inertial>
     <visual>
       <origin xyz="0 0 0.08719306361964808" rpy="0 0 0"/>
@@ -362,7 +362,7 @@
     <inertial>
       <origin xyz="0 0 0.05" rpy="0 0 0"/>
       <mass value="0.6"/>
-      <inertia ixx="0.00046" ixy="0" ixz="0" iyy="0.00046" iyz="0" izz="0"/>
+      <inertia ixx="0.000455" ixy="0" ixz="0" iyy="0.000455" iyz="0" izz="0"/>
     </inertial>
     <visual>
       <origin xyz="0 0 0.08719285725631429" rpy="0 0 0"/>
@@ -429,7 +429,7 @@
     <inertial>
       <origin xyz="0 0 0.05" rpy="0 0 0"/>
       <mass value="0.6"/>
-      <inertia ixx="0.00046" ixy="0" ixz="0" iyy="0.00046" iyz="0" izz="0"/>
+      <inertia ixx="0.000455" ixy="0" ixz="0" iyy="0.000455" iyz="0" izz="0"/>
     </inertial>
     <visual>
       <origin xyz="0 0 0.08719303831442049" rpy="0 0 0"/>

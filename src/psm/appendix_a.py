@@ -32,7 +32,7 @@ off-axis centre-of-mass offsets and inertia about the axis are dropped.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -164,3 +164,31 @@ def leg_matrices(design: Design, g: Geometry, t: ArrayLike, r: ArrayLike) -> Leg
             m_b += j_b.T @ (f.m_d * eye + f.m_b * p) @ j_b
             m_ab -= f.m_ab * (j_p.T @ p @ j_b)
     return LegMatrices(m_a=m_a, m_b=m_b, m_ab=m_ab)
+
+
+def idealize(design: Design, name: str | None = None) -> Design:
+    """The design reduced to every Appendix A assumption: each leg part a thin
+    axisymmetric rod on the leg axis (its mass, its axial centre of mass, radial inertia
+    the mean of its two radial moments, zero inertia about the axis), and the U-joint
+    crosses, S-joint balls and sockets massless. Geometry, strokes, springs, platform,
+    payload and support modules are kept."""
+    p = design.parts
+    massless = RigidPart(name="", mass=0.0, com=np.zeros(3), inertia=np.zeros((3, 3)))
+
+    def rod(part: RigidPart) -> RigidPart:
+        mu = 0.5 * float(part.inertia[0, 0] + part.inertia[1, 1])
+        return replace(
+            part, com=np.array([0.0, 0.0, part.com[2]]), inertia=np.diag([mu, mu, 0.0]), thin=True
+        )
+
+    parts = replace(
+        p,
+        coarse_lower=rod(p.coarse_lower),
+        coarse_upper=rod(p.coarse_upper),
+        fine_lower=rod(p.fine_lower),
+        fine_upper=rod(p.fine_upper),
+        u_cross=replace(massless, name="u_cross"),
+        s_ball=replace(massless, name="s_ball"),
+        s_socket=replace(massless, name="s_socket"),
+    )
+    return replace(design, name=name or f"{design.name}_ideal", parts=parts)

@@ -7,8 +7,8 @@ from dataclasses import replace
 import numpy as np
 from numpy.typing import NDArray
 
-from psm.appendix_a import LegMatrices, leg_matrices
-from psm.design import Design, Parts, RigidPart, ideal_design
+from psm.appendix_a import LegMatrices, idealize, leg_matrices
+from psm.design import Design, Parts, RigidPart
 from psm.kinematics import forward_kinematics
 from psm.validation import figures
 from psm.validation.context import Context
@@ -60,7 +60,7 @@ def _per_orientation(ctx: Context, design: Design) -> dict[str, dict[str, float]
 def appendix_a_ideal(ctx: Context) -> Record:
     gate = ctx.gates["dynamics.appendix_a_ideal"]
     ctx.progress("Appendix A on the ideal variant against Pinocchio (four orientations)")
-    per = _per_orientation(ctx, ideal_design())
+    per = _per_orientation(ctx, idealize(ctx.design))
     worst = max(per[o][b] for o in per for b in BLOCKS)
     return agreement_record(
         gate,
@@ -74,15 +74,14 @@ def appendix_a_ideal(ctx: Context) -> Record:
     )
 
 
-def _variant(name: str, parts: Parts) -> Design:
-    return replace(ideal_design(), name=f"ideal_{name}", parts=parts)
-
-
 def assumption_variants(reference: Design) -> dict[str, Design]:
-    """The ideal variant with one of the reference design's departures from Appendix A
-    put back at a time."""
-    ideal = ideal_design()
+    """The ideal variant of ``reference`` (:func:`psm.appendix_a.idealize`) with one of
+    the design's departures from Appendix A put back at a time."""
+    ideal = idealize(reference)
     ip, rp = ideal.parts, reference.parts
+
+    def _variant(name: str, parts: Parts) -> Design:
+        return replace(ideal, name=f"{ideal.name}_{name}", parts=parts)
 
     def legs(fn: object) -> dict[str, RigidPart]:
         return {
@@ -180,7 +179,7 @@ def appendix_a_error(ctx: Context) -> Record:
 
 def effective_mass(ctx: Context) -> Record:
     gate = ctx.gates["dynamics.effective_mass"]
-    ideal = _per_orientation(ctx, ideal_design())
+    ideal = _per_orientation(ctx, idealize(ctx.design))
     ref = _per_orientation(ctx, ctx.design)
     worst_ideal = max(ideal[o][b] for o in ideal for b in EFFECTIVE)
     worst_ref = {b: max(ref[o][b] for o in ref) for b in EFFECTIVE}

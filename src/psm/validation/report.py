@@ -87,6 +87,7 @@ def markdown(payload: dict[str, Any], gates: dict[str, Gate]) -> str:
         f"Design file: `{d['source']}` (sha256 `{(d['sha256'] or '')[:16]}`). "
         "Environment: " + ", ".join(f"{k} {v}" for k, v in payload["environment"].items()) + "."
     )
+    out.append(f"Expected outcomes: {payload.get('expected_outcomes', '')}.")
     out += ["", "## Summary", "", "| " + " | ".join(HEADER) + " |", "|" + "---|" * len(HEADER)]
     out += ["| " + " | ".join(r) + " |" for r in _rows(payload["claims"])]
     for prefix, title in SECTIONS:
@@ -130,6 +131,7 @@ def html_report(payload: dict[str, Any], gates: dict[str, Gate]) -> str:
         f"<code>{e((d['sha256'] or '')[:16])}</code>. Environment: "
         + e(", ".join(f"{k} {v}" for k, v in payload["environment"].items()))
         + ".</p>",
+        f"<p>Expected outcomes: {e(str(payload.get('expected_outcomes', '')))}.</p>",
         "<h2>Summary</h2><table><tr>" + "".join(f"<th>{h}</th>" for h in HEADER) + "</tr>",
     ]
     for row in _rows(payload["claims"]):

@@ -97,6 +97,13 @@ def design_summary(design: Design) -> dict[str, Any]:
     }
 
 
+def is_reference(design: Design) -> bool:
+    """True for the shipped reference design (same TOML text)."""
+    from psm.design import reference_design
+
+    return design.digest is not None and design.digest == reference_design().digest
+
+
 @dataclass
 class RunResult:
     records: list[Record]
@@ -145,11 +152,20 @@ def run(
     finally:
         ctx.close()
     seconds = time.perf_counter() - start
+    reference = is_reference(design)
+    if not reference:  # expected outcomes and calibration targets are the reference's
+        for r in records:
+            r.expected = None
+            r.calibration_target = False
     result = RunResult(records=records, out_dir=out_dir, seconds=seconds)
     payload = {
         "design": design_summary(design),
         "environment": environment(),
         "mode": "quick" if quick else "full",
+        "expected_outcomes": "checked (reference design)"
+        if reference
+        else "not checked: they are written for the reference design; paper outcomes "
+        "here are findings on this design",
         "claims": [r.to_json() for r in records],
     }
     (out_dir / "results.json").write_text(json.dumps(payload, indent=2) + "\n", encoding="utf-8")
