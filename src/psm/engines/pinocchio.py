@@ -240,6 +240,16 @@ class PinocchioModel:
             raise ConvergenceError("Pinocchio closed-loop projection", err, CLOSURE_BOUND, it)
         return ClosedLoopState(q=q, closure_error=err, iterations=it)
 
+    def solve_path(self, actuators: Array) -> list[Array]:
+        """Closed-loop configurations along a sequence of actuator sets (N, 6) [m], each
+        Newton solve warm-started from the previous configuration."""
+        out: list[Array] = []
+        q = None
+        for d in np.asarray(actuators, dtype=float):
+            q = self.solve_closed_loop(d, q).q
+            out.append(q)
+        return out
+
     def platform_pose(self, q: Array) -> tuple[Array, Array]:
         """Platform origin [m] and rotation P->B [-], in the manipulator base frame B."""
         pin.framesForwardKinematics(self.model, self.data, q)

@@ -13,7 +13,7 @@ from psm.rotations import rotation_angle_between, rotation_base_from_platform, r
 from psm.trajectories import Trajectory, paper_trajectories
 from psm.validation import figures
 from psm.validation.context import Context
-from psm.validation.gates import Record, agreement_record, agreement_status
+from psm.validation.gates import Record, agreement_part, agreement_record
 
 Array = NDArray[np.float64]
 
@@ -47,12 +47,10 @@ def _runs(ctx: Context) -> list[PathRun]:
         adj = adjust_path(g, traj.rpy)
         d = np.array([np.r_[a.coarse, 0.0, 0.0, 0.0] for a in adj])
         reached = {"analytic": forward_kinematics(g, d).pose.r}
-        pin_r, q = [], None
-        for di in d:
-            state = ctx.pinocchio.solve_closed_loop(di, q)
-            q = state.q
-            pin_r.append(ctx.pinocchio.platform_pose(q)[1])
-        reached["pinocchio"] = np.array(pin_r)
+        reached["pinocchio"] = np.array(
+            [ctx.pinocchio.platform_pose(q)[1] for q in ctx.pinocchio.solve_path(d)]
+        )
+
         reached["pybullet"] = np.array(
             [ctx.pybullet.settle(di[:3], damping=ctx.settle_damping).r for di in d]
         )
@@ -77,7 +75,6 @@ def error_max(ctx: Context) -> Record:
         )
         for s in ("pinocchio", "pybullet")
     }
-    agree = all(agreement_status(dev[s], gate.agreement_tol(s)) == "pass" for s in dev)
     assert gate.paper_bound is not None
     bound = gate.paper_bound
     failing = [s for s, v in worst.items() if not v < bound]
@@ -109,14 +106,12 @@ def error_max(ctx: Context) -> Record:
         + f". With the paper's gradient method stopped at eps = 1e-6 m the error is "
         f"{grad_err:.1e} deg: the paper's 1e-9..1e-8 deg needs a tighter stop",
         figure=rel,
-        agreement={
-            "status": "pass" if agree else "fail",
-            "tolerance": gate.agreement_tolerance,
-            "deviation": dev,
-            "detail": f"reached orientation: |pinocchio - analytic| "
-            f"{dev['pinocchio']:.1e} deg, |pybullet - analytic| "
-            f"{dev['pybullet']:.1e} deg",
-        },
+        agreement=agreement_part(
+            gate,
+            dev,
+            f"reached orientation: |pinocchio - analytic| {dev['pinocchio']:.1e} deg, "
+            f"|pybullet - analytic| {dev['pybullet']:.1e} deg",
+        ),
         extra={
             "targets": n,
             "gradient_eps_1e-6_error_deg": grad_err,

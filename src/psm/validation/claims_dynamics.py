@@ -114,11 +114,8 @@ def workspace_errors(ctx: Context) -> tuple[Array, Array]:
     idx = np.arange(0, len(ws.coarse), step)
     pin = ctx.pinocchio
     rpy, errs = [], []
-    q = None
-    for i in idx:
-        d = np.r_[ws.coarse[i], 0.0, 0.0, 0.0]
-        state = pin.solve_closed_loop(d, q)
-        q = state.q
+    d_all = np.hstack([ws.coarse[idx], np.zeros((len(idx), 3))])
+    for d, q in zip(d_all, pin.solve_path(d_all), strict=True):
         pose = forward_kinematics(g, d).pose
         analytic = leg_matrices(ctx.design, g, pose.t, pose.r)
         e = leg_errors(analytic, exact_legs(pin, q))

@@ -10,7 +10,7 @@ from psm.errors import StrokeError
 from psm.rotations import rpy_from_rotation
 from psm.validation import figures
 from psm.validation.context import Context
-from psm.validation.gates import Record, agreement_status
+from psm.validation.gates import Record, agreement_part
 from psm.workspace import AXES, PAPER_TABLE1_DEG, coarse_boundary_grid
 
 Array = NDArray[np.float64]
@@ -25,13 +25,8 @@ def pinocchio_traversal(ctx: Context) -> Array:
     coarse = coarse_boundary_grid(ctx.geometry.coarse_stroke)
     model = ctx.pinocchio
     ctx.progress(f"Pinocchio workspace traversal ({len(coarse)} boundary points)")
-    rpy = np.zeros((len(coarse), 3))
-    q = None
-    for i, c in enumerate(coarse):
-        state = model.solve_closed_loop(np.r_[c, 0.0, 0.0, 0.0], q)
-        q = state.q
-        rpy[i] = rpy_from_rotation(model.platform_pose(q)[1])
-    return rpy
+    qs = model.solve_path(np.hstack([coarse, np.zeros_like(coarse)]))
+    return np.array([rpy_from_rotation(model.platform_pose(q)[1]) for q in qs])
 
 
 def pybullet_extremes(ctx: Context) -> dict[str, Array]:
@@ -72,7 +67,6 @@ def workspace_limits(ctx: Context) -> list[Record]:
             paper = PAPER_TABLE1_DEG[ax][j]
             a, p, b = limits_a[ax][j], limits_p[ax][j], limits_b[ax][j]
             dev = {"pinocchio": abs(p - a), "pybullet": abs(b - a)}
-            ok = all(agreement_status(dev[s], gate.agreement_tol(s)) == "pass" for s in dev)
             residual = a - paper
             assert gate.paper_tolerance is not None
             reproduced = abs(residual) <= gate.paper_tolerance
@@ -92,13 +86,12 @@ def workspace_limits(ctx: Context) -> list[Record]:
                     f"not an independent reproduction; Pinocchio traversed the boundary "
                     f"itself, PyBullet settled at the analytic extreme point",
                     figure=rel,
-                    agreement={
-                        "status": "pass" if ok else "fail",
-                        "tolerance": gate.agreement_tolerance,
-                        "deviation": dev,
-                        "detail": f"|pinocchio - analytic| {dev['pinocchio']:.1e} deg, "
+                    agreement=agreement_part(
+                        gate,
+                        dev,
+                        f"|pinocchio - analytic| {dev['pinocchio']:.1e} deg, "
                         f"|pybullet - analytic| {dev['pybullet']:.1e} deg",
-                    },
+                    ),
                     extra={"residual_deg": residual, "grid_points": len(ws.coarse)},
                 )
             )

@@ -169,6 +169,18 @@ def agreement_record(
     )
 
 
+def agreement_part(gate: Gate, deviation: dict[str, float], detail: str) -> dict[str, Any]:
+    """The ``agreement`` entry of a claim that is both paper and agreement: each source's
+    deviation against its tolerance."""
+    ok = all(agreement_status(v, gate.agreement_tol(s)) == "pass" for s, v in deviation.items())
+    return {
+        "status": "pass" if ok else "fail",
+        "tolerance": gate.agreement_tolerance,
+        "deviation": deviation,
+        "detail": detail,
+    }
+
+
 def error_record(gate: Gate, exc: Exception) -> Record:
     """The record of a claim whose computation raised: a failed gate, with the error."""
     return Record(
