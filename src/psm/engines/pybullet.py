@@ -36,7 +36,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from psm.errors import EngineError, UrdfError
-from psm.rotations import rotation_base_from_platform
+from psm.rotations import rotation_base_from_platform, skew
 from psm.urdf import read_closures, read_springs, split_floating
 
 
@@ -437,12 +437,10 @@ def free_base_map(inertial_pos: Array, inertial_rot: Array) -> Array:
         omega_I = R_i^T omega_L,   v_I = R_i^T (v_L + omega_L x c).
     """
     rt = inertial_rot.T
-    c = inertial_pos
-    skew_c = np.array([[0.0, -c[2], c[1]], [c[2], 0.0, -c[0]], [-c[1], c[0], 0.0]])
     b = np.zeros((6, 6))
     b[:3, 3:] = rt
     b[3:, :3] = rt
-    b[3:, 3:] = -rt @ skew_c
+    b[3:, 3:] = -rt @ skew(inertial_pos)
     return b
 
 

@@ -10,7 +10,7 @@ from numpy.typing import NDArray
 from psm.adjustment import PAPER_EPS, Adjustment, adjust, adjust_path
 from psm.kinematics import FINE, forward_kinematics, jacobians
 from psm.rotations import rotation_angle_between, rotation_base_from_platform, rpy_from_rotation
-from psm.trajectories import Trajectory, paper_trajectories
+from psm.trajectories import Trajectory
 from psm.validation import figures
 from psm.validation.context import Context
 from psm.validation.gates import Record, agreement_part, agreement_record
@@ -38,7 +38,7 @@ def _runs(ctx: Context) -> list[PathRun]:
         return list(ctx.cache["adjustment_runs"])
     g = ctx.geometry
     runs = []
-    paths = paper_trajectories(g, quick=ctx.quick)
+    paths = ctx.trajectories
     for traj in paths:
         ctx.progress(
             f"adjustment path '{traj.name}' ({len(traj.rpy)} targets): analytic, "
@@ -124,7 +124,7 @@ def error_max(ctx: Context) -> Record:
 
 
 def _all_targets(ctx: Context) -> Array:
-    return np.vstack([r.rpy for r in paper_trajectories(ctx.geometry, quick=ctx.quick)])
+    return np.vstack([r.rpy for r in ctx.trajectories])
 
 
 def fine_residual(ctx: Context) -> Record:

@@ -18,6 +18,7 @@ import numpy as np
 
 from psm.design import Design, SupportModule
 from psm.kinematics import Geometry
+from psm.trajectories import Trajectory, paper_trajectories
 from psm.urdf import check_urdf, write_urdf
 from psm.validation.gates import Gate, load_gates
 from psm.workspace import WorkspaceResult, traverse_workspace
@@ -76,6 +77,11 @@ class Context:
     def workspace(self) -> WorkspaceResult:
         self.progress("analytic workspace traversal (2 mm steps)")
         return traverse_workspace(self.geometry)
+
+    @cached_property
+    def trajectories(self) -> list[Trajectory]:
+        """The paper's four test paths for this design (quick: fewer points)."""
+        return paper_trajectories(self.geometry, quick=self.quick)
 
     @cached_property
     def pinocchio(self) -> Any:
