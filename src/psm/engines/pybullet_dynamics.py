@@ -96,8 +96,9 @@ def run_free(
     base_in_com = (s_rot0.T @ (b_pos0 - s_pos0), s_rot0.T @ b_rot0)
     _, p_rot0 = model._link_frame(model.platform, -1)
     worst = 0.0
+    pos, orn = pb.getBasePositionAndOrientation(model.tree, physicsClientId=c)
     for k in range(n):
-        pos, orn = pb.getBasePositionAndOrientation(model.tree, physicsClientId=c)
+        # the force acts at the support module's centre of mass (read after the last step)
         pb.applyExternalForce(
             model.tree, -1, wrench[k, :3].tolist(), pos, pb.WORLD_FRAME, physicsClientId=c
         )
