@@ -10,6 +10,7 @@ from scipy import signal
 
 from psm import transmissibility as tr
 from psm.dynamics import appendix_a_model
+from psm.errors import FrequencyGridError
 from psm.support import scaled_support, support_matrices
 from psm.validation.identification import h1
 
@@ -66,7 +67,7 @@ def test_mobility_high_frequency_and_estimate(reference):
 
 @pytest.mark.parametrize("bad", [[0.0, 1.0], [-1.0], [np.nan], [np.inf], []])
 def test_bad_frequency_grid_is_refused(model, bad):
-    with pytest.raises(tr.FrequencyGridError, match="frequenc"):
+    with pytest.raises(FrequencyGridError, match="frequenc"):
         tr.g_p(model, bad)
 
 

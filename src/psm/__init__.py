@@ -15,12 +15,15 @@ validation suite in :mod:`psm.validation` (``psm validate``).
 """
 
 from psm.adjustment import Adjustment, adjust, adjust_path
+from psm.appendix_a import idealize, leg_matrices
 from psm.design import Design, design_from_dict, ideal_design, load_design, reference_design
+from psm.dynamics import LinearModel, appendix_a_model
 from psm.errors import (
     ConvergenceError,
     DesignError,
     EngineError,
     FineStrokeError,
+    FrequencyGridError,
     PsmError,
     SingularConfigurationError,
     StrokeError,
@@ -53,7 +56,9 @@ __all__ = [
     "DesignError",
     "EngineError",
     "FineStrokeError",
+    "FrequencyGridError",
     "Geometry",
+    "LinearModel",
     "Partition",
     "Pose",
     "PsmError",
@@ -63,6 +68,7 @@ __all__ = [
     "WorkspaceError",
     "adjust",
     "adjust_path",
+    "appendix_a_model",
     "build_urdf",
     "check_strokes",
     "conditioning",
@@ -70,8 +76,10 @@ __all__ = [
     "displacements",
     "forward_kinematics",
     "ideal_design",
+    "idealize",
     "inverse_kinematics",
     "jacobians",
+    "leg_matrices",
     "load_design",
     "paper_trajectories",
     "partition",

@@ -85,6 +85,10 @@ class ConvergenceError(PsmError, RuntimeError):
         )
 
 
+class FrequencyGridError(PsmError, ValueError):
+    """A frequency grid with a non-positive or non-finite value."""
+
+
 class UrdfError(PsmError, ValueError):
     """A URDF file that psm cannot use: a missing loop closure, a closure naming a missing
     link, an element that does not parse."""

@@ -34,14 +34,10 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from psm.dynamics import LinearModel
-from psm.errors import PsmError
+from psm.errors import FrequencyGridError
 
 Array = NDArray[np.float64]
 CArray = NDArray[np.complex128]
-
-
-class FrequencyGridError(PsmError, ValueError):
-    """A frequency grid with a non-positive or non-finite value."""
 
 
 def check_frequencies(freq_hz: ArrayLike) -> Array:
