@@ -169,3 +169,20 @@ def test_idealize_gives_the_shipped_ideal_variant(reference, ideal):
         assert a.mass == b.mass and a.thin == b.thin, field
         np.testing.assert_array_equal(a.com, b.com)
         np.testing.assert_allclose(a.inertia, b.inertia, rtol=1e-15, atol=0)
+
+
+def test_a_tilted_mount_keeps_the_frames_straight(tmp_path, reference):
+    """With the base mounted rotated on the support module, the analytic support matrices
+    (base axes) and Pinocchio's reduced ones still agree to round-off."""
+    from dataclasses import replace
+
+    sm = replace(reference.support_module, mount_rpy=np.array([0.1, 0.2, 0.3]), name="tilt")
+    tilted = replace(reference, name="tilted", support_module=sm)
+    pin = PinocchioModel(write_urdf(tilted, tmp_path / "tilted.urdf"))
+    _, q = _closed(pin, tilted)
+    m_sup, _ = pd.reduced_mass_matrix(pin, q, "fine", bodies="support")
+    s = support_matrices(tilted)
+    scale = np.abs(s.m_b).max()
+    np.testing.assert_allclose(m_sup[3:9, 3:9], s.m_b, atol=1e-13 * scale)
+    np.testing.assert_allclose(m_sup[3:9, 9:], s.m_b12, atol=1e-13 * scale)
+    np.testing.assert_allclose(m_sup[9:, 9:], s.m_b22, atol=1e-13 * scale)
