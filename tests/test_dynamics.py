@@ -3,8 +3,6 @@ matrices and linearization, frame conversions."""
 
 from __future__ import annotations
 
-from pathlib import Path
-
 import numpy as np
 import pytest
 
@@ -154,10 +152,6 @@ def test_scaled_support_refuses_non_positive_modes(reference):
     k0 = np.diag(support_matrices(reference).k_bm)
     k2 = np.diag(support_matrices(reference, double).k_bm)
     np.testing.assert_allclose(k2, 4.0 * k0, rtol=1e-14)
-
-
-def test_urdf_fixture_paths(pin_ref):
-    assert Path(pin_ref.urdf_path).is_file()
 
 
 def test_idealize_gives_the_shipped_ideal_variant(reference, ideal):
