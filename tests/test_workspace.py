@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 
 from psm.adjustment import adjust
+from psm.errors import StrokeError
 from psm.trajectories import PLANES, paper_trajectories, quadrilateral, random_walk
 from psm.workspace import coarse_boundary_grid, stroke_samples, traverse_workspace
 
@@ -68,5 +69,13 @@ def test_random_walk_is_seeded(geometry):
 
 
 def test_paper_trajectories(geometry):
+    """Three quadrilaterals and a walk, each vertex 0.9 of the reachable half-axis: a bit
+    further out along that axis the target leaves the workspace."""
     paths = paper_trajectories(geometry, quick=True)
     assert [p.name for p in paths] == [*PLANES, "random walk"]
+    for p in paths[:3]:
+        corner = p.rpy[0]  # the first vertex: +fraction of the extent on the first axis
+        beyond = corner * (1.0 / 0.9) * 1.001
+        with pytest.raises(StrokeError):
+            adjust(geometry, beyond)
+        adjust(geometry, corner)
