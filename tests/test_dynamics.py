@@ -33,6 +33,17 @@ def _closed(pin: PinocchioModel, design, rpy=RPY):
     return pm, pin.solve_closed_loop(np.r_[pm.coarse, 0.0, 0.0, 0.0]).q
 
 
+def _assert_support_blocks(pin: PinocchioModel, q: np.ndarray, design) -> None:
+    """Pinocchio's support-only reduced matrix in (d_f, q_b, x_m) against Eq. 22-23,
+    to round-off of the bus's ~1e4 kg entries."""
+    m_sup, _ = pd.reduced_mass_matrix(pin, q, "fine", bodies="support")
+    sm = support_matrices(design)
+    scale = np.abs(sm.m_b).max()
+    np.testing.assert_allclose(m_sup[3:9, 3:9], sm.m_b, atol=1e-13 * scale)
+    np.testing.assert_allclose(m_sup[3:9, 9:], sm.m_b12, atol=1e-13 * scale)
+    np.testing.assert_allclose(m_sup[9:, 9:], sm.m_b22, atol=1e-13 * scale)
+
+
 def _assert_spd(m: np.ndarray, semi: bool = False) -> None:
     np.testing.assert_allclose(m, m.T, atol=1e-12 * np.abs(m).max())
     lam = np.linalg.eigvalsh(m)
@@ -101,12 +112,7 @@ def test_frames_platform_and_support_blocks(pin_ref, reference):
     np.testing.assert_allclose(
         m_plat[:6, :6], platform_mass(reference, pm.pose.r), atol=1e-12 * np.abs(m_plat).max()
     )
-    m_sup, _ = pd.reduced_mass_matrix(pin_ref, q, "fine", bodies="support")
-    sm = support_matrices(reference)
-    scale = np.abs(sm.m_b).max()
-    np.testing.assert_allclose(m_sup[3:9, 3:9], sm.m_b, atol=1e-13 * scale)
-    np.testing.assert_allclose(m_sup[3:9, 9:], sm.m_b12, atol=1e-13 * scale)
-    np.testing.assert_allclose(m_sup[9:, 9:], sm.m_b22, atol=1e-13 * scale)
+    _assert_support_blocks(pin_ref, q, reference)
 
 
 def test_ideal_variant_matches_pinocchio(pin_ideal, ideal):
@@ -174,9 +180,4 @@ def test_a_tilted_mount_keeps_the_frames_straight(tmp_path, reference):
     tilted = replace(reference, name="tilted", support_module=sm)
     pin = PinocchioModel(write_urdf(tilted, tmp_path / "tilted.urdf"))
     _, q = _closed(pin, tilted)
-    m_sup, _ = pd.reduced_mass_matrix(pin, q, "fine", bodies="support")
-    s = support_matrices(tilted)
-    scale = np.abs(s.m_b).max()
-    np.testing.assert_allclose(m_sup[3:9, 3:9], s.m_b, atol=1e-13 * scale)
-    np.testing.assert_allclose(m_sup[3:9, 9:], s.m_b12, atol=1e-13 * scale)
-    np.testing.assert_allclose(m_sup[9:, 9:], s.m_b22, atol=1e-13 * scale)
+    _assert_support_blocks(pin, q, tilted)

@@ -153,14 +153,8 @@ def static_transmissibility(
     b_pos0, b_rot0 = model._link_frame(model.tree, base_link)
     s_pos0, s_rot0 = model._com_frame(model.tree, -1)
     _, p_rot0 = model._link_frame(model.platform, -1)
-    out = np.zeros((3, 6))
-    for k in range(6):
-        twist = np.zeros(6)
-        twist[k] = delta
-        dt_w, dw_w = b_rot0 @ twist[:3], b_rot0 @ twist[3:]  # base axes -> world
-        rot = exp_so3(dw_w)
-        pos = b_pos0 + dt_w + rot @ (s_pos0 - b_pos0)
-        orn = rot @ s_rot0
+
+    def move_hold(pos: Array, orn: Array) -> None:
         pb.changeConstraint(
             model._hold,
             jointChildPivot=pos.tolist(),
@@ -168,14 +162,17 @@ def static_transmissibility(
             maxForce=1e7,
             physicsClientId=c,
         )
+
+    out = np.zeros((3, 6))
+    for k in range(6):
+        twist = np.zeros(6)
+        twist[k] = delta
+        dt_w, dw_w = b_rot0 @ twist[:3], b_rot0 @ twist[3:]  # base axes -> world
+        rot = exp_so3(dw_w)
+        pos = b_pos0 + dt_w + rot @ (s_pos0 - b_pos0)
+        move_hold(pos, rot @ s_rot0)
         model.settle(coarse, damping=settle_damping)
         _, p_rot = model._link_frame(model.platform, -1)
         out[:, k] = (b_rot0.T @ log_so3(p_rot @ p_rot0.T)) / delta
-    pb.changeConstraint(
-        model._hold,
-        jointChildPivot=s_pos0.tolist(),
-        jointChildFrameOrientation=_quat(s_rot0),
-        maxForce=1e7,
-        physicsClientId=c,
-    )
+    move_hold(s_pos0, s_rot0)
     return out
