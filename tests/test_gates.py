@@ -426,3 +426,37 @@ def test_growth_rate_fails_on_a_stretched_record(ctx):
         assert record.status == "fail" and record.values["pybullet"] > 1.0
     finally:
         ctx.cache[key] = saved
+
+
+def test_map_fails_when_a_spot_lands_on_the_other_side(ctx):
+    """A PyBullet spot record of a point the map calls stable, its forces made to grow
+    (times e^(3 t)): the fitted dominant mode grows, the side differs from the map's."""
+    from dataclasses import replace as dc_replace
+
+    from psm.validation import claims_stability as cs
+
+    assert cs.stability_map(ctx).agreement["status"] == "pass"
+    spot = next(s for s in cs.spots(ctx) if s.stable)
+    key = f"map_spot:pybullet:{spot.key}"
+    saved = ctx.cache[key]
+    try:
+        ctx.cache[key] = dc_replace(
+            saved, fine_force=saved.fine_force * np.exp(3.0 * saved.t)[:, None]
+        )
+        record = cs.stability_map(ctx)
+        assert record.agreement["status"] == "fail"
+        assert record.agreement["deviation"]["pybullet"] == 1.0
+    finally:
+        ctx.cache[key] = saved
+
+
+def test_map_fails_when_its_margins_are_off(ctx, monkeypatch):
+    """The per-point path 1e-6 off (beyond the 1e-7 tolerance) fails the exactness part."""
+    from psm import stability as st
+    from psm.validation import claims_stability as cs
+
+    original = st.delay_margin
+    monkeypatch.setattr(st, "delay_margin", lambda c: (1 + 1e-6) * original(c))
+    record = cs.stability_map(ctx)
+    assert record.agreement["status"] == "fail"
+    assert record.agreement["deviation"]["exactness"] > 1e-7

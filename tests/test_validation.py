@@ -56,6 +56,7 @@ REQUIRED = {
     "stability.lsm_margins": "AP",
     "stability.delay_margin": "AP",
     "stability.growth_rate": "APB",
+    "stability.map": "AB",
 }
 #: The source each comparison is measured against, where one is the reference (its value
 #: is then null): every other claim has a number from every source it names.

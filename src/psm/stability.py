@@ -36,7 +36,7 @@ readings.
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from functools import partial
 
 import numpy as np
@@ -385,7 +385,9 @@ def delay_margin(crossovers: tuple[Crossover, ...]) -> float:
 
 def rightmost_root(fn: LoopFn, s0: complex, *, tol: float = 1e-12, iterations: int = 60) -> complex:
     """A root of ``det(E3 - L(s)) = 0`` by Newton from ``s0`` (the derivative by a central
-    difference of step ``1e-7 |s|``, the function being analytic): a closed-loop pole."""
+    difference of step ``1e-7 |s|``, the function being analytic): a closed-loop pole.
+    A step is cut to a quarter of ``|s|``, so that Newton does not leap far left, where
+    ``e^(-s tau)`` overflows."""
     s = complex(s0)
 
     def g(x: complex) -> complex:
@@ -398,6 +400,8 @@ def rightmost_root(fn: LoopFn, s0: complex, *, tol: float = 1e-12, iterations: i
         if dg == 0 or not np.isfinite(dg) or not np.isfinite(gs):
             raise ParameterError("Newton", s0, "det(E - L) is flat or not finite on the way")
         step = gs / dg
+        if abs(step) > 0.25 * max(abs(s), 1.0):
+            step *= 0.25 * max(abs(s), 1.0) / abs(step)
         s -= step
         if abs(step) < tol * max(abs(s), 1.0):
             return s
@@ -560,3 +564,219 @@ def discrete_root(
         if abs(step) < 1e-15 * abs(z):
             return complex(np.log(z) / dt)
     raise ParameterError("Newton", s0, "no discrete pole near the continuous one")
+
+
+# --------------------------------------------------------------------------------------
+# the stability map
+
+
+@dataclass(frozen=True)
+class StabilityMap:
+    """The loop over support-module bus masses x fine dampings: the delay margin [s] of
+    each point (``inf``: the loop gain stays below one, stable for any delay; ``0``:
+    unstable without delay), the largest locus modulus and the mobile-base factor ``v``
+    (Eq. 41, a function of the mass only) on the grid. Stable at delay ``tau`` where
+    ``tau`` is below the margin (the first destabilizing delay)."""
+
+    factors: Array  # (nm,) bus mass over the design's
+    dampings: Array  # (nc,) fine damping [N*s/m]
+    delay_margin: Array  # (nm, nc) [s]
+    peak_gain: Array  # (nm, nc) largest locus modulus on the grid
+    peak_freq: Array  # (nm, nc) [Hz] where
+    mobility: Array  # (nm,) sup sigma(U22^-1 U21), the grid's peaks refined
+    refined: int  # points whose winding needed the adaptive Nyquist test
+
+    def stable(self, delay: float) -> NDArray[np.bool_]:
+        return np.asarray(self.delay_margin > check_delay(delay))
+
+
+def with_bus_mass(model: LinearModel, body: Array, factor: float) -> LinearModel:
+    """``model`` on a support module whose bus (spatial inertia ``body`` about the base
+    origin, base axes, inside ``model.m_eb``) is ``factor`` times as heavy."""
+    sm = replace(model.support, m_b=model.support.m_b + (factor - 1.0) * body)
+    return replace(model, m_eb=model.m_eb + (factor - 1.0) * body, support=sm)
+
+
+def winding(det: CArray) -> int | None:
+    """Encirclements of the origin by ``det(E - L)`` over the whole imaginary axis from its
+    samples on a positive-frequency grid (the start taken against the real axis, as in
+    :func:`nyquist`); ``None`` where a phase step exceeds :data:`MAX_PHASE_STEP` (the grid
+    is too coarse to count)."""
+    steps = np.angle(det[1:] / det[:-1])
+    if np.max(np.abs(steps)) > MAX_PHASE_STEP:
+        return None
+    start = np.angle(det[0] * np.sign(det[0].real or 1.0))
+    return round(2 * (start + float(np.sum(steps))) / (2 * np.pi))
+
+
+def _regula_falsi(g: Callable[[Array], Array], a: Array, b: Array, iterations: int = 30) -> Array:
+    """Roots of ``g`` (vectorized) bracketed by ``a < b`` (log frequency), by the Illinois
+    variant of regula falsi: superlinear, stays inside the bracket."""
+    ga, gb = g(a), g(b)
+    side = np.zeros(a.shape, dtype=int)
+    x = a
+    for _ in range(iterations):
+        x = (a * gb - b * ga) / (gb - ga)
+        gx = g(x)
+        left = np.sign(gx) == np.sign(ga)
+        # the Illinois step: halve the stale end's value when the same end is kept twice
+        gb = np.where(left & (side == 1), gb / 2, gb)
+        ga = np.where(~left & (side == -1), ga / 2, ga)
+        a, ga = np.where(left, x, a), np.where(left, gx, ga)
+        b, gb = np.where(left, b, x), np.where(left, gb, gx)
+        side = np.where(left, 1, -1)
+        if np.all(np.abs(b - a) < 1e-12) or np.all(gx == 0):
+            break
+    return np.asarray(x)
+
+
+def _by_modulus(lam: NDArray[np.complexfloating]) -> CArray:
+    """Eigenvalues along the last axis sorted by decreasing modulus."""
+    return np.asarray(np.take_along_axis(lam, np.argsort(-np.abs(lam), axis=-1), axis=-1))
+
+
+@dataclass(frozen=True)
+class _MapLoop:
+    """The loop of :func:`stability_map` at any ``s`` for any of its bus masses."""
+
+    model: LinearModel
+    body: Array
+    factors: Array
+    filters: ff.Filters
+
+    def y(self, s: CArray, idx: NDArray[np.intp]) -> CArray:
+        """``Y = U22^-1 U21`` at ``s`` (k, 1, 1) for the masses ``factors[idx]`` (k,)."""
+        b = tr.blocks_at(self.model, s)
+        u22 = b.u22 + (self.factors[idx] - 1.0)[:, None, None] * (s * s * self.body)
+        return np.asarray(np.linalg.solve(u22, b.u21))
+
+    def sigma_y(self, x: float, i: int) -> float:
+        """Largest singular value of ``Y`` of mass ``i`` at log frequency ``x``."""
+        s = np.array([[[2j * np.pi * np.exp(x)]]])
+        return float(np.linalg.norm(self.y(s, np.array([i]))[0], 2))
+
+    def loop(self, m_j: LinearModel, g: ff.Gains, s: CArray, y: CArray) -> CArray:
+        """``K C = -K Y G11`` with ``G11 = (U11 - U12 Y)^-1`` (Eq. 43-46)."""
+        u11, u12 = tr.fine_blocks_at(m_j, s)
+        k = ff.k_we_at(g, self.filters, s)
+        return np.asarray(-k @ y @ np.linalg.inv(u11 - u12 @ y))
+
+    def loci(self, m_j: LinearModel, g: ff.Gains, idx: NDArray[np.intp], x: Array) -> CArray:
+        """The loci by modulus at log frequencies ``x`` (k,), of the masses ``idx`` (k,)."""
+        s = 2j * np.pi * np.exp(x)[:, None, None]
+        return _by_modulus(np.linalg.eigvals(self.loop(m_j, g, s, self.y(s, idx))))
+
+    def modulus(
+        self, m_j: LinearModel, g: ff.Gains, idx: NDArray[np.intp], locus: NDArray[np.intp],
+        x: Array,
+    ) -> Array:  # fmt: skip
+        lam = self.loci(m_j, g, idx, x)
+        return np.asarray(np.abs(lam[np.arange(x.size), locus]) - 1.0)
+
+    def loop_of(self, m_j: LinearModel, g: ff.Gains, i: int, freq: Array) -> CArray:
+        """The loop of mass ``i`` on a frequency grid, for :func:`nyquist`."""
+        s = tr.laplace(freq)
+        return self.loop(m_j, g, s, self.y(s, np.full(freq.size, i)))
+
+
+def _refined_peak(f: Array, values: Array, fn: Callable[[float], float], peaks: int = 3) -> float:
+    """The largest of ``fn`` (of log frequency) near the ``peaks`` highest local maxima of
+    its samples ``values`` on ``f``, each refined by a bounded scalar search between its
+    grid neighbours: lightly damped peaks (the 0.5 % array modes) fall between points."""
+    from scipy.optimize import minimize_scalar
+
+    inner = np.flatnonzero((values[1:-1] >= values[:-2]) & (values[1:-1] >= values[2:])) + 1
+    best = float(values.max())
+    for k in inner[np.argsort(-values[inner])][:peaks]:
+        r = minimize_scalar(
+            lambda x: -fn(x), bounds=(np.log(f[k - 1]), np.log(f[k + 1])), method="bounded",
+            options={"xatol": 1e-10},
+        )  # fmt: skip
+        best = max(best, -float(r.fun))
+    return best
+
+
+def stability_map(
+    model: LinearModel,
+    body: Array,
+    factors: ArrayLike,
+    dampings: ArrayLike,
+    gains: Callable[[float], ff.Gains],
+    filters: ff.Filters,
+    freq_hz: ArrayLike,
+) -> StabilityMap:
+    """The loop ``K C`` of ``model`` with its bus ``factors`` times as heavy and each fine
+    damping, the controller's gains from ``gains(c_f)`` (the paper's controller is built
+    for the damping it meets), batched over masses and frequencies.
+
+    ``U22`` is linear in the bus inertia and ``U21``, ``U22`` do not see the fine
+    damping, so ``Y = U22^-1 U21`` (Eq. 41) is solved once per mass; per damping only the
+    3 x 3 ``G11 = (U11 - U12 Y)^-1`` and the loop ``K C = -K Y G11`` remain. A point is
+    stable without delay if ``det(E3 - K C)`` does not wind (:func:`winding`; where the
+    grid is too coarse to count, the adaptive :func:`nyquist` decides). Its delay margin
+    follows from its loci's gain crossovers (as :func:`delay_margin`): each crossing of
+    modulus one bracketed on the grid by the loci sorted by modulus is refined by regula
+    falsi on the exact loop, so the margin does not depend on the grid's spacing."""
+    f = tr.check_frequencies(freq_hz)
+    fac = np.asarray(factors, dtype=float)
+    cs = np.asarray(dampings, dtype=float)
+    if fac.ndim != 1 or cs.ndim != 1 or fac.size == 0 or cs.size == 0:
+        raise ParameterError("map grid", (fac.shape, cs.shape), "needs 1-d, nonempty axes")
+    if np.any(~np.isfinite(fac) | (fac <= 0)) or np.any(~np.isfinite(cs) | (cs <= 0)):
+        raise ParameterError(
+            "map grid", (fac.min(), cs.min()), "mass factors and dampings must be positive"
+        )
+    nm, nc = fac.size, cs.size
+    grid = _MapLoop(model, np.asarray(body, dtype=float), fac, filters)
+    s_f = tr.laplace(f)
+    base = tr.blocks_at(model, s_f)
+    u22 = base.u22[None] + (fac - 1.0)[:, None, None, None] * (s_f**2 * grid.body)[None]
+    y = np.asarray(np.linalg.solve(u22, np.broadcast_to(base.u21, (nm, *base.u21.shape))), complex)
+    top = np.linalg.svd(y, compute_uv=False)[..., 0]
+    mobility = np.array([_refined_peak(f, top[i], partial(grid.sigma_y, i=i)) for i in range(nm)])
+    margin = np.empty((nm, nc))
+    peak = np.empty((nm, nc))
+    peak_f = np.empty((nm, nc))
+    refined = 0
+    for j, c_f in enumerate(cs):
+        m_j = replace(model, c_f=c_f * np.eye(3))
+        g = gains(float(c_f))
+        loop = grid.loop(m_j, g, s_f[None], y)  # (nm, nf, 3, 3)
+        mod = np.abs(_by_modulus(np.linalg.eigvals(loop)))
+        peak[:, j] = mod[..., 0].max(axis=1)
+        peak_f[:, j] = f[np.argmax(mod[..., 0], axis=1)]
+        tail = max(float(mod[:, 0].max()), float(mod[:, -1].max()))
+        if tail >= 1.0:
+            raise ParameterError(
+                "map frequency grid", (float(f[0]), float(f[-1])),
+                f"the loop gain at its ends is {tail:.3g}: it must end where the loop is "
+                "below one (no encirclement outside)",
+            )  # fmt: skip
+        det = np.linalg.det(np.eye(3) - loop)
+        # every gain crossover of every mass, bracketed on the grid, refined together
+        rows, cols, locus = np.nonzero(np.diff(np.sign(mod - 1.0), axis=1) != 0)
+        tau = np.empty(0)
+        if rows.size:
+            modulus = partial(grid.modulus, m_j, g, rows, locus)
+            x = _regula_falsi(modulus, np.log(f[cols]), np.log(f[cols + 1]))
+            lc = grid.loci(m_j, g, rows, x)[np.arange(x.size), locus]
+            tau = (np.angle(lc) % (2 * np.pi)) / (2 * np.pi * np.exp(x))
+        for i in range(nm):
+            n = winding(det[i])
+            if n is None:
+                refined += 1
+                fn = partial(grid.loop_of, m_j, g, i)
+                stable0 = nyquist(fn, float(f[0]), float(f[-1]), points=f.size).stable
+            else:
+                stable0 = n == 0
+            mine = tau[rows == i]
+            margin[i, j] = (float(mine.min()) if mine.size else np.inf) if stable0 else 0.0
+    return StabilityMap(
+        factors=fac,
+        dampings=cs,
+        delay_margin=margin,
+        peak_gain=peak,
+        peak_freq=peak_f,
+        mobility=mobility,
+        refined=refined,
+    )

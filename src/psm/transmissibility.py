@@ -74,6 +74,12 @@ def _u11_u12(model: LinearModel, s: CArray) -> tuple[CArray, CArray]:
     return s2 * model.m_ef + s * model.c_f + model.k_f, s2 * model.m_efb
 
 
+def fine_blocks_at(model: LinearModel, s: CArray) -> tuple[CArray, CArray]:
+    """``U11`` and ``U12`` of Eq. 30 at any complex ``s`` (n, 1, 1): the manipulator's
+    rows, which do not see the support module."""
+    return _u11_u12(model, s)
+
+
 def blocks(model: LinearModel, freq_hz: ArrayLike) -> Blocks:
     """``U11, U12, U21, U22`` of Eq. 30 on the grid."""
     return blocks_at(model, laplace(freq_hz))

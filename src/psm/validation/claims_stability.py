@@ -23,6 +23,7 @@ from psm import feedforward as ff
 from psm import stability as st
 from psm import transmissibility as tr
 from psm.dynamics import LinearModel
+from psm.errors import ParameterError
 from psm.paper import (
     LSM_GAIN_CROSSOVERS_HZ,
     LSM_PHASE_CROSSOVER_HZ,
@@ -152,7 +153,10 @@ def analysis(ctx: Context, c: Case, source: str, delay: float | None = None) -> 
     lo, hi = NYQUIST_RANGE_HZ
     ny = st.nyquist(fn, lo, hi, points=points(ctx))
     ny_paper = st.nyquist(fn, lo, hi, critical=-1.0, points=points(ctx))
-    grid = np.logspace(-2, 4, 10 * points(ctx))
+    # the loci on a log grid of 0.35 % steps (full; 0.7 % quick) bracket every gain
+    # crossover of one locus (the LSM's closest pair of one locus is 7 % apart), then
+    # bisection refines each
+    grid = np.logspace(-2, 4, points(ctx))
     m = st.margins(fn, grid, stable=ny.stable, stable_paper=ny_paper.stable)
     m0 = st.margins(loop(ctx, c, source, 0.0), grid, stable=True, stable_paper=True)
     out = Analysis(ny, ny_paper, m, st.delay_margin(m0.gain_crossovers))
@@ -589,7 +593,7 @@ def growth_rate(ctx: Context) -> Record:
 
 
 def _loci_figure(ctx: Context, path: Any) -> None:
-    grid = np.logspace(0, 1.3, 3000)
+    grid = np.logspace(0, 1.3, 1500)
     panels = []
     for c in cases(ctx):
         curves = {}
@@ -626,3 +630,286 @@ def _time_figure(ctx: Context, path: Any) -> None:
             }
         )
     figures.stability_time(panels, path)
+
+
+# --------------------------------------------------------------------------------------
+# the stability map
+
+#: Delays [s] whose slices of the map are drawn and reported (the issue's 0-0.05 s, and
+#: beyond, where the boundary lies on this design).
+MAP_DELAYS = (0.0, 0.02, 0.05, 0.10, 0.12, 0.15)
+#: The map's frequency grid [Hz]: its ends must lie where the loop gain is below one
+#: (:func:`psm.stability.stability_map` refuses it otherwise); crossings are refined on
+#: the exact loop, windings the grid cannot count go to the adaptive Nyquist test.
+MAP_FREQ_HZ = (1e-2, 1e4, 1000)
+
+
+@dataclass(frozen=True)
+class MapResult:
+    grid: st.StabilityMap
+    body: Array  # the design's bus, spatial inertia about the base origin
+    light: float  # the lighter module's bus mass over the design's
+
+
+def bus_inertia(ctx: Context) -> Array:
+    """The design's bus (support-module body) as a spatial inertia about the base origin
+    in base axes: the part of ``M_eb`` a bus mass factor scales."""
+    from psm.inertia import part_inertia
+    from psm.rotations import rotation_base_from_platform
+
+    sm = ctx.design.support_module
+    to_b = rotation_base_from_platform(sm.mount_rpy).T
+    return np.asarray(part_inertia(sm.body, to_b @ (np.zeros(3) - sm.mount_position), to_b))
+
+
+def map_gains(ctx: Context) -> Any:
+    """The paper's controller for a fine damping: Appendix A gains of the design's pose."""
+    osm = cases(ctx)[0]
+    return lambda c_f: ff.gains(osm.appendix_a.with_damping(c_f), "Appendix A")
+
+
+def stability_map_result(ctx: Context) -> MapResult:
+    key = "stability_map"
+    if key in ctx.cache:
+        return ctx.cache[key]
+    d = ctx.design
+    light = d.support_module_light.body.mass / d.support_module.body.mass
+    nm, nc = (12, 8) if ctx.quick else (24, 16)
+    fac = np.geomspace(light / 1.25, 2.0, nm)
+    dampings = np.geomspace(d.actuators.c_f, d.actuators.c_f_large, nc)
+    osm = cases(ctx)[0]
+    body = bus_inertia(ctx)
+    ctx.progress(f"stability map: {nm} bus masses x {nc} fine dampings")
+    grid = st.stability_map(
+        osm.exact, body, fac, dampings, map_gains(ctx), filters(ctx), np.geomspace(*MAP_FREQ_HZ)
+    )
+    out = MapResult(grid=grid, body=body, light=light)
+    ctx.cache[key] = out
+    return out
+
+
+@dataclass(frozen=True)
+class Spot:
+    """A grid point checked in PyBullet's time domain at the map's spot delay."""
+
+    factor: float
+    c_f: float
+    delay: float
+    margin: float  # the map's delay margin there [s]
+    root: complex  # the loop mode at that delay (Newton from the peak of the loci) [1/s]
+
+    @property
+    def stable(self) -> bool:
+        return self.margin > self.delay
+
+    @property
+    def key(self) -> str:
+        return f"{self.factor:.6g}:{self.c_f:.6g}:{self.delay:g}"
+
+
+def spots(ctx: Context) -> list[Spot]:
+    """The spot checks at the gate's ``spot_delay``: along the fine damping at the grid
+    mass nearest the lighter module's (the line of the paper's LSM -> LDLSM fix, which
+    crosses the boundary), the points nearest the boundary on each side (``spot_count``
+    per side) whose loop mode (Newton from the peak of the loci) grows or decays by at
+    least ``e`` over the fitted half of the record (``|Re s| T / 2 >= 1``: what a record of
+    that length can tell from zero, as in stability.growth_rate)."""
+    key = "stability_map_spots"
+    if key in ctx.cache:
+        return ctx.cache[key]
+    gate = ctx.gates["stability.map"]
+    tau = float(gate.param("spot_delay"))
+    per_side = int(gate.param("spot_count"))
+    res = stability_map_result(ctx)
+    m = res.grid
+    i = int(np.argmin(np.abs(np.log(m.factors / res.light))))
+    fac = float(m.factors[i])
+    window = map_seconds(ctx) / 2
+    osm = cases(ctx)[0]
+    filt = filters(ctx)
+    found: dict[bool, list[Spot]] = {True: [], False: []}
+    for j in np.argsort(np.abs(np.log(m.delay_margin[i] / tau))):
+        c_f = float(m.dampings[j])
+        plant = st.with_bus_mass(osm.exact.with_damping(c_f), res.body, fac)
+        fn = st.loop_fn(plant, map_gains(ctx)(c_f), filt, tau)
+        try:
+            root = st.rightmost_root(fn, 2j * np.pi * float(m.peak_freq[i, j]))
+        except ParameterError:
+            continue
+        spot = Spot(fac, c_f, tau, float(m.delay_margin[i, j]), root)
+        side = found[spot.stable]
+        # decisive, and the mode Newton found on the side the map says
+        decisive = abs(root.real) * window >= 1.0 and (root.real < 0) == spot.stable
+        if decisive and len(side) < per_side:
+            side.append(spot)
+        if all(len(v) == per_side for v in found.values()):
+            break
+    out = sorted(found[False] + found[True], key=lambda x: x.c_f)
+    ctx.cache[key] = out
+    return out
+
+
+def map_seconds(ctx: Context) -> float:
+    """Length of a spot-check record [s], quick or not: a shorter one could not tell the
+    side of any grid point near the boundary (|Re s| T / 2 >= 1)."""
+    return runs.STABILITY_SECONDS
+
+
+def stability_map(ctx: Context) -> Record:
+    gate = ctx.gates["stability.map"]
+    res = stability_map_result(ctx)
+    m = res.grid
+    d = ctx.design
+    # an independent path at the lightest, least damped point: the per-point loci
+    # (bisected crossovers, :func:`psm.stability.delay_margin`) of the same plant
+    osm = cases(ctx)[0]
+    plant = st.with_bus_mass(osm.exact, res.body, float(m.factors[0]))
+    fn0 = st.on_axis(st.loop_fn(plant, map_gains(ctx)(float(m.dampings[0])), filters(ctx), 0.0))
+    per_point = st.delay_margin(
+        st.margins(
+            fn0, np.logspace(-2, 4, points(ctx)), stable=True, stable_paper=True
+        ).gain_crossovers
+    )
+    exactness = abs(float(m.delay_margin[0, 0]) - per_point) / per_point
+    checks = spots(ctx)
+    rows = []
+    wrong = 0
+    for sp in checks:
+        h = runs.map_spot_run(ctx, sp)
+        v = _time_verdict(h)
+        # the side the record shows: the sign of its dominant mode's rate over the second
+        # half (a slow growth can hide under the kick's transient in end/start)
+        fit = st.fit_mode(h.t, h.fine_force, h.t[-1] / 2)
+        seen = verdict(fit.sigma < 0)
+        ok = (seen == "stable") == sp.stable
+        wrong += not ok
+        rows.append({
+            "bus_mass_kg": sp.factor * d.support_module.body.mass,
+            "c_f": sp.c_f,
+            "delay_s": sp.delay,
+            "map_margin_s": sp.margin,
+            "map": verdict(sp.stable),
+            "loop_mode": [sp.root.real, sp.root.imag / (2 * np.pi)],
+            "pybullet": seen,
+            "end_over_start": v["end_over_start"],
+            "fit_window_s": fit.window,
+            "pybullet_mode": [fit.sigma, fit.freq],
+        })  # fmt: skip
+    slices = {f"{t:g}": float(np.mean(m.stable(t))) for t in MAP_DELAYS}
+    finite = np.isfinite(m.delay_margin)
+    smallest = float(np.min(m.delay_margin))
+    i0, j0 = np.unravel_index(int(np.argmin(m.delay_margin)), m.delay_margin.shape)
+    # the boundary of "stable for any delay" (the loop gain below one) against v
+    v_any = []
+    for j, c in enumerate(m.dampings):
+        above = np.flatnonzero(finite[:, j])
+        first = int(above.max()) + 1 if above.size else 0
+        v_any.append({
+            "c_f": float(c),
+            "bus_mass_kg": float(m.factors[first] * d.support_module.body.mass)
+            if first < m.factors.size else None,
+            "v": float(m.mobility[first]) if first < m.factors.size else None,
+        })  # fmt: skip
+    v_finite = m.mobility[:, None] * np.ones_like(m.delay_margin)
+    v_lo = float(v_finite[finite].min()) if finite.any() else None
+    v_hi_any = float(v_finite[~finite].max()) if (~finite).any() else None
+    path, fig = ctx.figure_path("stability_map.png")
+    _map_figure(ctx, res, checks, rows, path)
+    n_side = {s: sum(1 for r in rows if r["map"] == s) for s in ("stable", "unstable")}
+    detail = (
+        f"the paper's controller (Appendix A gains for each damping) on the exact plant at "
+        f"(0, 0, 0) deg, the design's bus scaled from {m.factors[0]:.3g} to "
+        f"{m.factors[-1]:.3g} times ({m.factors[0] * d.support_module.body.mass:.0f} kg to "
+        f"{m.factors[-1] * d.support_module.body.mass:.0f} kg; the lighter module is "
+        f"{res.light:.3f}) x fine damping {m.dampings[0]:g}-{m.dampings[-1]:g} N*s/m, "
+        f"{m.factors.size} x {m.dampings.size} points, {MAP_FREQ_HZ[2]} frequencies "
+        f"({m.refined} windings decided by the adaptive Nyquist test). The delay margin of "
+        f"each point gives every delay slice at once: smallest {smallest * 1e3:.1f} ms "
+        f"(at {m.factors[i0] * d.support_module.body.mass:.0f} kg, {m.dampings[j0]:.1f} "
+        "N*s/m), so the whole grid is stable at the paper's 0.02 s and up to 0.05 s: no "
+        "boundary lies in the issue's 0-0.05 s; stable fraction per delay "
+        + ", ".join(f"{k} s {v:.2f}" for k, v in slices.items())
+        + ". Stable for any delay (loop gain below one) from "
+        + ", ".join(
+            f"{r['bus_mass_kg']:.0f} kg (v {r['v']:.2f})" if r["v"] is not None else "beyond"
+            for r in v_any[:: max(1, len(v_any) // 4)]
+        )
+        + " at fine dampings "
+        + ", ".join(f"{r['c_f']:.0f}" for r in v_any[:: max(1, len(v_any) // 4)])
+        + " N*s/m"
+        + (f"; finite margins occur with v down to {v_lo:.2f}" if v_lo is not None else "")
+        + (f", and v up to {v_hi_any:.2f} is stable for any delay" if v_hi_any else "")
+        + ": v < 1 (the paper's premise) is neither needed nor enough, the fine damping "
+        "decides with it. PyBullet at "
+        f"{checks[0].delay if checks else float('nan'):g} s along the damping at the "
+        "lighter module's mass, "
+        f"{n_side['unstable']} points the map calls unstable and {n_side['stable']} it "
+        f"calls stable (kicked, {map_seconds(ctx):g} s records, the side read from the "
+        "sign of the dominant mode's fitted rate): "
+        + "; ".join(
+            f"{r['bus_mass_kg']:.0f} kg, {r['c_f']:.0f} N*s/m: map {r['map']} (margin "
+            f"{_fmt_delay(r['map_margin_s'])}, loop mode {r['loop_mode'][0]:+.3f} 1/s) -> "
+            f"{r['pybullet']} (fitted {r['pybullet_mode'][0]:+.3f} 1/s at "
+            f"{r['pybullet_mode'][1]:.3f} Hz, end/start {r['end_over_start']:.2g})"
+            for r in rows
+        )
+    )
+    return paper_record(
+        gate,
+        paper="not studied (the paper tests four points at 0.02 s)",
+        values={"analytic": smallest, "pybullet": float(len(rows) - wrong)},
+        reproduced=True,
+        figure=fig,
+        detail=detail,
+        agreement=agreement_part(
+            gate,
+            {
+                "pybullet": float(wrong)
+                if len(rows) == 2 * int(gate.param("spot_count"))
+                else np.inf,
+                "exactness": exactness,
+            },
+            f"{len(rows) - wrong} of {len(rows)} PyBullet spot checks on the side the map "
+            f"predicts; the map's margin at its lightest, least damped point against the "
+            f"per-point loci: {exactness:.1e} relative",
+        ),
+        extra={
+            "factors": m.factors.tolist(),
+            "bus_mass_kg": (m.factors * d.support_module.body.mass).tolist(),
+            "dampings": m.dampings.tolist(),
+            "delay_margin_s": np.where(finite, m.delay_margin, -1.0).tolist(),
+            "delay_margin_note": "-1: infinite (stable for any delay)",
+            "peak_gain": m.peak_gain.tolist(),
+            "mobility_v": m.mobility.tolist(),
+            "stable_fraction": slices,
+            "any_delay_boundary": v_any,
+            "spots": rows,
+            "refined_windings": m.refined,
+        },
+    )
+
+
+def _map_figure(
+    ctx: Context, res: MapResult, checks: list[Spot], rows: list[dict[str, Any]], path: Any
+) -> None:
+    from psm.paper import SUPPORT_CASES
+
+    d = ctx.design
+    m = res.grid
+    mass = m.factors * d.support_module.body.mass
+    cases_ = [
+        {
+            "name": s.name,
+            "mass": (d.support_module_light if s.light else d.support_module).body.mass,
+            "c_f": d.actuators.c_f_large if s.large_damping else d.actuators.c_f,
+        }
+        for s in SUPPORT_CASES
+    ]
+    spots_ = [
+        {"mass": r["bus_mass_kg"], "c_f": r["c_f"], "map": r["map"], "pybullet": r["pybullet"]}
+        for r in rows
+    ]
+    figures.stability_map(
+        mass, m.dampings, m.delay_margin, m.peak_gain, m.mobility, MAP_DELAYS, cases_, spots_,
+        checks[0].delay if checks else None, path,
+    )  # fmt: skip

@@ -593,3 +593,69 @@ def stability_time(panels: Sequence[Mapping[str, Any]], path: Path) -> Figure:
     axes[0, 0].set_ylabel("|applied fine forces| [N]")
     fig.tight_layout()
     return _save(fig, path)
+
+
+def stability_map(
+    mass: Array,
+    dampings: Array,
+    margin: Array,
+    peak: Array,
+    mobility: Array,
+    delays: Sequence[float],
+    cases: Sequence[Mapping[str, Any]],
+    spots: Sequence[Mapping[str, Any]],
+    spot_delay: float | None,
+    path: Path,
+) -> Figure:
+    """The stability map: the delay margin over support-module bus mass x fine damping
+    (every delay slice is a contour of it: stable below the contour's delay), the paper's
+    four cases and PyBullet's spot checks marked; and the largest loop gain against the
+    mobile-base factor ``v`` for a few dampings."""
+    fig, (ax, bx) = plt.subplots(1, 2, figsize=(12.5, 5.0))
+    finite = np.isfinite(margin)
+    shown = np.where(finite, margin * 1e3, np.nan).T
+    mesh = ax.pcolormesh(mass, dampings, shown, shading="nearest", cmap="viridis")
+    ax.pcolormesh(mass, dampings, np.where(finite, np.nan, 1.0).T, shading="nearest",
+                  cmap="Greys", vmin=0.0, vmax=5.0)  # fmt: skip
+    fig.colorbar(mesh, ax=ax, label="delay margin [ms] (grey: stable for any delay)")
+    levels = [
+        t * 1e3 for t in delays if finite.any() and np.nanmin(shown) < t * 1e3 < np.nanmax(shown)
+    ]
+    if levels:
+        cs = ax.contour(mass, dampings, np.where(finite, margin * 1e3, 1e6).T, levels=levels,
+                        colors="white", linewidths=1.0)  # fmt: skip
+        ax.clabel(cs, fmt=lambda v: f"{v:.0f} ms", fontsize=7)
+    missing = [
+        f"{t * 1e3:.0f}" for t in delays if t * 1e3 * (1 + 1e-9) < np.nanmin(shown, initial=np.inf)
+    ]
+    for c in cases:
+        ax.plot(c["mass"], c["c_f"], "r*", markersize=12, markeredgecolor="white")
+        ax.annotate(c["name"], (c["mass"], c["c_f"]), xytext=(6, 4),
+                    textcoords="offset points", color="red", fontsize=8)  # fmt: skip
+    for s in spots:
+        agree = s["map"] == s["pybullet"]
+        ax.plot(s["mass"], s["c_f"], "o" if s["map"] == "stable" else "X", markersize=8,
+                markerfacecolor=STYLE["pybullet"]["color"] if agree else "red",
+                markeredgecolor="white")  # fmt: skip
+    ax.set_xscale("log")
+    ax.set_yscale("log")
+    ax.set_xlabel("support-module bus mass [kg]")
+    ax.set_ylabel("fine damping c_f [N*s/m]")
+    title = "delay margin of the loop (the paper's controller); contours: delay slices"
+    if missing:
+        title += f"\nstable everywhere at {', '.join(missing)} ms (no contour)"
+    if spot_delay is not None:
+        title += (f"\nPyBullet at {spot_delay * 1e3:.0f} ms: o stable, X unstable by the "
+                  "map; green: PyBullet agrees, red: not")  # fmt: skip
+    ax.set_title(title, fontsize=9)
+    for j in np.unique(np.linspace(0, dampings.size - 1, 5).round().astype(int)):
+        bx.loglog(mobility, peak[:, j], marker=".", label=f"c_f = {dampings[j]:.0f} N*s/m")
+    bx.axhline(1.0, color="black", linewidth=0.8)
+    bx.axvline(1.0, color="black", linewidth=0.8, linestyle=":")
+    bx.set_xlabel("mobile-base factor v = sup sigma(U22^-1 U21) (Eq. 41)")
+    bx.set_ylabel("largest loop gain (no delay)")
+    bx.set_title("loop gain above one: a finite delay margin", fontsize=9)
+    bx.grid(alpha=0.3, which="both")
+    bx.legend(fontsize=7)
+    fig.tight_layout()
+    return _save(fig, path)

@@ -73,6 +73,7 @@ CLAIMS: tuple[tuple[tuple[str, ...], ClaimFunction], ...] = (
     (("stability.lsm_margins",), stb.lsm_margins),
     (("stability.delay_margin",), stb.delay_margin),
     (("stability.growth_rate",), stb.growth_rate),
+    (("stability.map",), stb.stability_map),
 )
 
 ENV_PACKAGES = (

@@ -378,6 +378,42 @@ def stability_run(ctx: Context, engine: str, name: str, delay: float) -> TimeHis
     return ctx.cache[key]
 
 
+def map_spot_job(ctx: Context, spot: Any) -> PyBulletJob:
+    """A spot check of the stability map (:class:`claims_stability.Spot`): the design with
+    its bus ``spot.factor`` times as heavy, the paper's controller for ``spot.c_f`` and
+    ``spot.delay`` in the loop, from rest after the kick of :func:`stability_job`."""
+    from psm.support import scaled_support
+    from psm.validation import claims_stability as cs
+
+    d = ctx.design
+    dt = d.disturbance.time_step
+    n = round(cs.map_seconds(ctx) / dt)
+    osm = cs.cases(ctx)[0]
+    tag = f"map_{spot.factor:.6g}"
+    support = scaled_support(d.support_module, mass=spot.factor, name=tag)
+    fine = [f"{leg}_slide" for leg in osm.pose.pin.leg_names[3:]]
+    return PyBulletJob(
+        label=f"{n * dt:g} s of the map point {spot.factor * d.support_module.body.mass:.0f} "
+        f"kg, {spot.c_f:.1f} N*s/m, delay {spot.delay * 1e3:.0f} ms",
+        urdf=str(ctx.urdf_for(d, support, tag)),
+        coarse=osm.pose.analytic.coarse,
+        wrench=np.zeros((n, 6)),
+        dt=dt,
+        settle_damping=ctx.settle_damping,
+        point=np.zeros(3),
+        controller=ControllerSpec(
+            cs.map_gains(ctx)(spot.c_f), d.control, dt, False,
+            delay_steps=round(spot.delay / dt), kick=(cs.KICK_N, 0.0, 0.0),
+            kick_steps=cs.KICK_STEPS,
+        ),
+        damping=dict.fromkeys(fine, spot.c_f),
+    )  # fmt: skip
+
+
+def map_spot_run(ctx: Context, spot: Any) -> TimeHistory:
+    return _pybullet(ctx, f"map_spot:pybullet:{spot.key}", lambda: map_spot_job(ctx, spot))
+
+
 def passive_run(ctx: Context, engine: str, rpy_deg: tuple[float, float, float]) -> TimeHistory:
     return pinocchio_run(ctx, rpy_deg) if engine == "pinocchio" else pybullet_run(ctx, rpy_deg)
 
@@ -416,6 +452,7 @@ def prefetch(ctx: Context, claim_ids: list[str]) -> None:
             last_idle.append(lambda n=name, d=delay: stability_run(ctx, "pinocchio", n, d))
     if not wants_passive:
         _submit(ctx, last, last_idle)
+        _submit_map(ctx, claim_ids)
         return
     for rpy in pybullet_orientations(ctx):
         jobs.append((f"pybullet_run:{rpy}", lambda r=rpy: _passive_job(ctx, r)))
@@ -436,6 +473,19 @@ def prefetch(ctx: Context, claim_ids: list[str]) -> None:
                 idle.append(lambda r=rpy, k=kind: controlled_run(ctx, "pinocchio", r, k))
                 idle.append(lambda r=rpy, k=kind: controlled_small_run(ctx, r, k))
     _submit(ctx, jobs + last, idle + last_idle)
+    _submit_map(ctx, claim_ids)
+
+
+def _submit_map(ctx: Context, claim_ids: list[str]) -> None:
+    """The stability map's spot checks go last: choosing them needs the map, computed
+    here while the worker starts on the runs already handed to it."""
+    if any(i.startswith("stability.map") for i in claim_ids):
+        from psm.validation.claims_stability import spots
+
+        jobs = [
+            (f"map_spot:pybullet:{s.key}", lambda s=s: map_spot_job(ctx, s)) for s in spots(ctx)
+        ]
+        _submit(ctx, jobs, [])
 
 
 def _submit(ctx: Context, jobs: list[tuple[str, Any]], idle: list[Any]) -> None:
@@ -444,4 +494,4 @@ def _submit(ctx: Context, jobs: list[tuple[str, Any]], idle: list[Any]) -> None:
     for key, make in jobs:
         if key not in ctx.cache:
             ctx.cache[key] = ctx.executor.submit(run_pybullet_job, make())
-    ctx.cache[IDLE_WORK] = idle
+    ctx.cache[IDLE_WORK] = ctx.cache.get(IDLE_WORK, []) + idle
