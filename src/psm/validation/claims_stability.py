@@ -297,8 +297,6 @@ def stability_cases(ctx: Context) -> Record:
     paper = {s.name: verdict(s.stable) for s in SUPPORT_CASES}
     ours = [verdicts[s] for s in (*SOURCES, "pinocchio time domain", "pybullet time domain")]
     agree = all(v == ours[0] for v in ours)
-    path, fig = ctx.figure_path("stability_loci.png")
-    _loci_figure(ctx, path)
     return paper_record(
         gate,
         paper=_compact(paper),
@@ -308,7 +306,7 @@ def stability_cases(ctx: Context) -> Record:
             "pybullet": _compact(verdicts["pybullet time domain"]),
         },
         reproduced=all(v == paper for v in ours),
-        figure=fig,
+        figure=_time_figure_path(ctx),
         detail=f"delay {tau:g} s, the paper's controller. Generalized Nyquist (critical point "
         "+1: Q_b = (E6 - L)^-1 Q_b0 is a positive feedback, Eq. 56): "
         + "; ".join(f"{s}: " + ", ".join(f"{n} {v}" for n, v in verdicts[s].items())
@@ -382,8 +380,11 @@ def lsm_margins(ctx: Context) -> Record:
             else "no gain crossover"
         )
 
+    path, fig = ctx.figure_path("stability_loci.png")
+    _loci_figure(ctx, path)
     return paper_record(
         gate,
+        figure=fig,
         paper=f"{LSM_PHASE_MARGIN_DEG} deg (gain crossovers {LSM_GAIN_CROSSOVERS_HZ[0]}, "
         f"{LSM_GAIN_CROSSOVERS_HZ[1]} Hz, -180 deg at {LSM_PHASE_CROSSOVER_HZ} Hz)",
         values={s: out[s]["phase_margin_paper_reading_deg"] for s in ("analytic", "pinocchio")},
@@ -423,8 +424,11 @@ def delay_margin(ctx: Context) -> Record:
     finite = {n: v for n, v in margins["exact"].items() if np.isfinite(v)}
     dev = max((abs(margins["pinocchio"][n] - v) / v for n, v in finite.items()), default=0.0)
     consistent = all(v["inside"] and not v["outside"] for v in check.values())
+    path, fig = ctx.figure_path("stability_transmissibility.png")
+    _transmissibility_figure(ctx, path)
     return paper_record(
         gate,
+        figure=fig,
         paper="not studied (the paper tests one delay, 0.02 s)",
         values={s: margins[s]["LSM"] for s in ("analytic", "pinocchio")},
         reproduced=True,
@@ -555,8 +559,7 @@ def growth_rate(ctx: Context) -> Record:
         rows[k][e]["is_rightmost"] for k in unstable for e in ENGINES
     )
     judged = [k for k, v in rows.items() if v[ENGINES[0]]["judged"]]
-    path, fig = ctx.figure_path("stability_time.png")
-    _time_figure(ctx, path)
+    fig = _time_figure_path(ctx)
     return agreement_record(
         gate,
         values={"analytic": None, **ratio},
@@ -611,6 +614,53 @@ def _loci_figure(ctx: Context, path: Any) -> None:
             }
         )
     figures.stability_loci(panels, path)
+
+
+def _time_figure_path(ctx: Context) -> str:
+    """The engines' time responses (drawn once, shown with stability.cases and
+    stability.growth_rate)."""
+    path, fig = ctx.figure_path("stability_time.png")
+    if "stability_time_figure" not in ctx.cache:
+        _time_figure(ctx, path)
+        ctx.cache["stability_time_figure"] = fig
+    return fig
+
+
+def _transmissibility_figure(ctx: Context, path: Any) -> None:
+    """Paper Fig. 11 with the active curves: sigma_max of the passive transmissibility
+    ``G_P`` and of the active one (the paper's controller, ``G_P + (A - G_P C) K``) with
+    and without the loop delay, per case, in the three frequency-domain sources."""
+    from psm.engines import pinocchio_dynamics as pd
+    from psm.validation.claims_feedforward import pinocchio_closed_loop
+
+    f = np.logspace(-1, 3, 1200)
+    s = tr.laplace(f)
+    tau = ctx.design.control.loop_delay
+    filt = filters(ctx)
+    panels = []
+    for c in cases(ctx):
+        k = ff.k_we(c.gains, filt, f)
+        h = c.ss.frequency_response(f)
+        curves: dict[str, dict[str, Array]] = {}
+        for name, plant in (("analytic", c.appendix_a), ("exact", c.exact)):
+            curves[name] = {
+                "passive": tr.singular_values(tr.g_p(plant, f))[:, 0],
+                "active, no delay": tr.singular_values(ff.active_transmissibility(plant, k, f))[
+                    :, 0
+                ],
+                "active": tr.singular_values(
+                    ff.active_transmissibility(plant, np.exp(-s * tau) * k, f)
+                )[:, 0],
+            }
+        curves["pinocchio"] = {
+            "passive": tr.singular_values(pd.transmissibility(c.ss, f))[:, 0],
+            "active, no delay": tr.singular_values(pinocchio_closed_loop(c.ss, h, k / s**2))[:, 0],
+            "active": tr.singular_values(
+                pinocchio_closed_loop(c.ss, h, np.exp(-s * tau) * k / s**2)
+            )[:, 0],
+        }
+        panels.append({"title": c.name, "freq": f, "curves": curves})
+    figures.stability_transmissibility(panels, tau, path)
 
 
 def _time_figure(ctx: Context, path: Any) -> None:

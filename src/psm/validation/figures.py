@@ -659,3 +659,35 @@ def stability_map(
     bx.legend(fontsize=7)
     fig.tight_layout()
     return _save(fig, path)
+
+
+def stability_transmissibility(
+    panels: Sequence[Mapping[str, Any]], delay: float, path: Path
+) -> Figure:
+    """Paper Fig. 11 with the active curves: the largest singular value of the passive
+    transmissibility and of the active one (the paper's controller) with and without the
+    loop delay, per support-module case, analytic (Appendix A), exact plant and
+    Pinocchio on the same axes."""
+    fig, axes = plt.subplots(1, len(panels), figsize=(4.2 * len(panels), 4.2), squeeze=False,
+                             sharey=True)  # fmt: skip
+    colours = {
+        "analytic": STYLE["analytic"]["color"],
+        "exact": "#9467bd",
+        "pinocchio": STYLE["pinocchio"]["color"],
+    }
+    labels = {"analytic": "Appendix A", "exact": "exact plant", "pinocchio": "Pinocchio"}
+    lines = {"passive": "-", "active, no delay": ":", "active": "--"}
+    for ax, p in zip(axes[0], panels, strict=True):
+        for src, curves in p["curves"].items():
+            for kind, sig in curves.items():
+                ax.loglog(p["freq"], np.maximum(sig, LOG_FLOOR), color=colours[src],
+                          linestyle=lines[kind], linewidth=1.0,
+                          label=f"{labels[src]}, {kind}"
+                          + (f" ({delay * 1e3:.0f} ms)" if kind == "active" else ""))  # fmt: skip
+        ax.set_title(p["title"], fontsize=9)
+        ax.set_xlabel("frequency [Hz]")
+        ax.grid(alpha=0.3, which="both")
+    axes[0, 0].set_ylabel("largest singular value, rotation per base motion")
+    axes[0, 0].legend(fontsize=6)
+    fig.tight_layout()
+    return _save(fig, path)
