@@ -41,6 +41,8 @@ def test_urdf_writes_the_shipped_files(tmp_path, capsys):
         "psm_reference.urdf",
         "psm_reference_lsm.urdf",
         "psm_ideal.urdf",
+        "psm_mirror.urdf",
+        "psm_mirror_lsm.urdf",
     }
 
 

@@ -101,3 +101,47 @@ def test_split_at_the_floating_joint(reference):
     assert not tree_links & plat_links
     with pytest.raises(UrdfError, match="no floating joint"):
         split_floating(tree)
+
+
+def test_the_payload_mode_in_the_urdf(reference):
+    """The mirror variant's URDF: the payload link is the rest of the payload, the part
+    hangs on the two hinges (springs k = I_hinge (2 pi f)^2 as written by the design), the
+    hinge link is massless; the reference has none of it; yourdfpy validates the file."""
+    from psm.design import mirror_design
+    from psm.urdf import check_urdf
+
+    mirror = mirror_design()
+    mode = mirror.payload_mode
+    committed = URDF_DIR / "psm_mirror.urdf"
+    check_urdf(committed)
+    robot = yourdfpy.URDF.load(str(committed), build_scene_graph=False, load_meshes=False)
+    rest = mode.remainder(mirror.parts.payload)
+    payload = robot.link_map["payload"].inertial
+    assert payload.mass == rest.mass
+    np.testing.assert_array_equal(payload.origin[:3, 3], rest.com)
+    np.testing.assert_array_equal(payload.inertia, rest.inertia)
+    assert robot.link_map[f"{mode.name}_hinge"].inertial.mass == 0.0
+    part = robot.link_map[mode.name].inertial
+    np.testing.assert_array_equal(part.origin[:3, 3], mode.part.com - mode.root)
+    joint_x, joint_y = (robot.joint_map[j] for j in mode.joint_names)
+    assert (joint_x.parent, joint_x.child) == ("payload", f"{mode.name}_hinge")
+    assert (joint_y.parent, joint_y.child) == (f"{mode.name}_hinge", mode.name)
+    np.testing.assert_array_equal(joint_x.origin[:3, 3], mode.root)
+    np.testing.assert_array_equal(joint_x.axis, [1.0, 0.0, 0.0])
+    np.testing.assert_array_equal(joint_y.axis, [0.0, 1.0, 0.0])
+    springs = {s.joint: s.stiffness for s in read_springs(committed)}
+    for joint, k in zip(mode.joint_names, mode.stiffness(), strict=True):
+        assert springs[joint] == k
+    assert not set(mode.joint_names) & {s.joint for s in read_springs(build_urdf(reference))}
+
+
+def test_a_clashing_link_name_is_an_error(reference):
+    """A mode named like an existing link (the reader refuses it; a design built in code
+    reaches the URDF writer, which refuses two links of one name)."""
+    from dataclasses import replace
+
+    from psm.design import mirror_design
+
+    mode = replace(mirror_design().payload_mode, name="c1_socket")
+    with pytest.raises(UrdfError, match="two links named 'c1_socket'"):
+        build_urdf(replace(reference, payload_mode=mode))

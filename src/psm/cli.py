@@ -21,6 +21,8 @@ SHIPPED_URDFS = (
     ("reference", None, "psm_reference.urdf"),
     ("reference", "light", "psm_reference_lsm.urdf"),
     ("ideal", None, "psm_ideal.urdf"),
+    ("mirror", None, "psm_mirror.urdf"),
+    ("mirror", "light", "psm_mirror_lsm.urdf"),
 )
 
 

@@ -16,8 +16,9 @@ on the manipulator base would give, in the paper's ``q_b`` coordinates:
   applied during the last step: the mean acceleration over ``[t_(k-1), t_k]``;
 
 and, for the record, ``platform`` (3), the rotation vector of the platform relative to
-the start along the starting base axes [rad], and ``fine`` (3), the fine displacements
-[m].
+the start along the starting base axes [rad], ``fine`` (3), the fine displacements [m],
+and, for a design with a payload mode (:class:`~psm.design.PayloadMode`),
+``payload_mode`` (2), its joint angles about x and y of P [rad].
 
 Timing and latency: the measurement at ``t_k = k dt`` is the state at the start of step
 ``k``; the controller's forces act over ``[t_k, t_(k+1))``. Position and velocity feed
@@ -83,6 +84,7 @@ class TimeHistory:
     fine_force: Array  # (N, 3) [N], applied over step k
     closure_error: float  # worst closure error seen [m]
     ended: str | None = None  # why the run stopped early, if it did
+    payload_mode: Array | None = None  # (N, 2) payload-mode joint angles [rad], if any
 
     @property
     def samples(self) -> int:

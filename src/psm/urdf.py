@@ -12,13 +12,21 @@ The file is a tree plus closures (docs/engines.md, section "URDF and loop closur
 - ``platform`` hangs from ``base`` by a ``floating`` joint (a free-flyer in Pinocchio;
   PyBullet loads it as a second body), with the ``payload`` and the six S-joint sockets
   fixed to it;
+- a design with a payload mode (``[payload_mode]``, :class:`~psm.design.PayloadMode`)
+  writes ``payload`` as the rest of the payload (the whole payload minus the mode's part)
+  and the part as link ``<mode>`` on two sprung revolute joints at the truss root:
+  ``payload -[<mode>_x: about x of P]-> <mode>_hinge -[<mode>_y: about y]-> <mode>``;
+  ``<mode>_hinge`` is massless (a declared zero inertia, as the ideal design's U-joint
+  crosses: both engines accept it, the mass matrix stays positive definite because the
+  part's inertia is carried by both joints);
 - the six S joints close the loops as ``<loop_joint type="spherical">`` elements
   (``link1`` the leg's upper part at the S centre, ``link2`` the platform at ``r_p,i``),
   the format read by Drake's legacy parser and RBDL; every engine here ignores them, and
   :func:`read_closures` reads them back;
 - ``<spring joint=".." stiffness=".." reference=".."/>`` gives the stiffness of the fine
-  legs (``k_f`` [N/m]) and of the array joints [N*m/rad]; damping is the standard
-  ``<dynamics damping>`` of the joint (``c_f`` [N*s/m] for the fine legs).
+  legs (``k_f`` [N/m]), of the array joints and of a payload mode's joints [N*m/rad];
+  damping is the standard ``<dynamics damping>`` of the joint (``c_f`` [N*s/m] for the
+  fine legs).
 
 Numbers are written as the shortest text that reads back as the same double, so the text
 is a pure function of the design and regenerating it reproduces the committed file byte
@@ -28,13 +36,21 @@ for byte.
 from __future__ import annotations
 
 import copy
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
 from lxml import etree
 
-from psm.design import ArrayJoint, Design, Leg, RigidPart, SupportModule
+from psm.design import (
+    PAYLOAD_MODE_AXES,
+    ArrayJoint,
+    Design,
+    Leg,
+    PayloadMode,
+    RigidPart,
+    SupportModule,
+)
 from psm.errors import UrdfError
 from psm.rotations import rpy_from_rotation
 from psm.support import array_damping, array_stiffness
@@ -43,6 +59,10 @@ from psm.support import array_damping, array_stiffness
 U_JOINT_LIMIT = np.pi / 2
 #: Range written for the array joints [rad].
 ARRAY_JOINT_LIMIT = np.pi / 4
+#: Range written for a payload mode's joints [rad]: an elastic truss bends by micro-
+#: radians; 0.1 rad (kN*m on the shipped mirror truss) is never reached, and PyBullet
+#: enforces URDF limits.
+PAYLOAD_MODE_LIMIT = 0.1
 
 
 def _f(x: float) -> str:
@@ -262,9 +282,12 @@ def _add_platform(robot: etree._Element, design: Design) -> None:
         design.home_translation,
         np.zeros(3),
     )
-    payload = _link(robot, "payload", p.payload)
+    mode = design.payload_mode
+    payload = _link(robot, "payload", p.payload if mode is None else mode.remainder(p.payload))
     _visual(payload, "cylinder", p.payload.com, radius=0.12, length=2 * p.payload.com[2])
     _joint(robot, "payload_mount", "fixed", "platform", "payload", np.zeros(3), np.zeros(3))
+    if mode is not None:
+        _add_payload_mode(robot, mode)
     for leg in design.legs:
         _link(robot, f"{leg.name}_socket", p.s_socket)
         _joint(
@@ -278,14 +301,29 @@ def _add_platform(robot: etree._Element, design: Design) -> None:
         )
 
 
+def _add_payload_mode(robot: etree._Element, mode: PayloadMode) -> None:
+    """The mode's part on its two hinges at ``root`` (module docstring): link frames at
+    the root with P axes at rest, the part's centre of mass relative to the root."""
+    hinge = f"{mode.name}_hinge"
+    massless = RigidPart(name=hinge, mass=0.0, com=np.zeros(3), inertia=np.zeros((3, 3)))
+    _link(robot, hinge, massless)
+    _link(robot, mode.name, replace(mode.part, com=mode.part.com - mode.root))
+    limit = (-PAYLOAD_MODE_LIMIT, PAYLOAD_MODE_LIMIT)
+    links = (("payload", hinge, mode.root), (hinge, mode.name, np.zeros(3)))
+    for joint, (_, axis), (parent, child, origin), damping in zip(
+        mode.joint_names, PAYLOAD_MODE_AXES, links, mode.damping(), strict=True
+    ):
+        _joint(robot, joint, "revolute", parent, child, origin, np.zeros(3), axis, limit, damping)
+
+
 def _add_closures_and_springs(
     robot: etree._Element,
     design: Design,
     support: SupportModule,
     array_stiffness_by_joint: dict[str, float],
 ) -> None:
-    """The six ``<loop_joint>`` S joints, then the ``<spring>`` of each fine leg [N/m] and
-    of each array joint [N*m/rad]."""
+    """The six ``<loop_joint>`` S joints, then the ``<spring>`` of each fine leg [N/m], of
+    each array joint and of each payload-mode joint [N*m/rad]."""
     for leg in design.legs:
         loop = etree.SubElement(robot, "loop_joint", name=f"{leg.name}_s", type="spherical")
         etree.SubElement(loop, "link1", link=f"{leg.name}_upper", xyz="0 0 0", rpy="0 0 0")
@@ -306,6 +344,21 @@ def _add_closures_and_springs(
             stiffness=_f(array_stiffness_by_joint[j.name]),
             reference="0",
         )
+    if design.payload_mode is not None:
+        for joint, k in zip(
+            design.payload_mode.joint_names, design.payload_mode.stiffness(), strict=True
+        ):
+            etree.SubElement(robot, "spring", joint=joint, stiffness=_f(k), reference="0")
+
+
+def _check_unique_names(robot: etree._Element) -> None:
+    """Every link and every joint named once (a second link of one name would silently
+    replace the first in some parsers)."""
+    for tag in ("link", "joint"):
+        names = [el.get("name") for el in robot.findall(tag)]
+        dup = sorted({n for n in names if names.count(n) > 1})
+        if dup:
+            raise UrdfError(f"two {tag}s named {dup[0]!r}")
 
 
 def build_urdf(design: Design, support: SupportModule | None = None) -> str:
@@ -321,6 +374,7 @@ def build_urdf(design: Design, support: SupportModule | None = None) -> str:
         _add_leg(robot, design, leg)
     _add_platform(robot, design)
     _add_closures_and_springs(robot, design, support, stiffness)
+    _check_unique_names(robot)
     etree.indent(robot, space="  ")
     text: str = etree.tostring(
         robot, pretty_print=True, xml_declaration=True, encoding="utf-8"

@@ -3,7 +3,9 @@
 The paper (docs/conventions.md, section "The mechanism") states the payload mass, the
 support-module masses, the fine damping and the loop delay, and leaves the rest to us:
 joint positions, strokes, ``k_f``, every leg and joint inertia, the support module's
-inertia and modes, filters, disturbance and optics. A design file holds all of it;
+inertia and modes, filters, disturbance and optics, and optionally a flexible mode of
+the payload (``[payload_mode]``, left out of the rigid-payload analytic model, which is
+its stiff limit). A design file holds all of it;
 :func:`load_design` refuses a file that breaks a rule with a
 :class:`~psm.errors.DesignError` naming the field, the value and the rule. The format is
 documented field by field in ``docs/design-format.md`` and in the shipped reference
@@ -22,18 +24,20 @@ Frames (all right-handed, SI units):
   platform), x along the first U-joint axis (fixed in the base), y = z cross x;
 - lower leg parts and the U-joint cross use the leg frame; upper leg parts and the S-joint
   ball use the leg frame translated to the S-joint centre; the S-joint socket, the
-  platform and the payload use ``P``; the manipulator base uses ``B``; support-module parts
-  use the support-module frame ``S``.
+  platform, the payload and a payload mode's part use ``P``; the manipulator base uses
+  ``B``; support-module parts use the support-module frame ``S``.
 """
 
 from psm.design.checks import (
     INERTIA_RTOL,
     MIN_DIRECTION_SINGULAR_VALUE,
     MIN_JOINT_SEPARATION,
+    MIN_PAYLOAD_REST_FRACTION,
     NOMINAL_LENGTH_TOLERANCE,
     U_AXIS_TOLERANCE,
     check_geometry,
     check_part,
+    check_payload_mode,
 )
 from psm.design.reader import (
     SHIPPED_DESIGNS,
@@ -41,10 +45,12 @@ from psm.design.reader import (
     ideal_design,
     load_design,
     loads_design,
+    mirror_design,
     reference_design,
     shipped_design_text,
 )
 from psm.design.schema import (
+    PAYLOAD_MODE_AXES,
     Actuators,
     Array,
     ArrayJoint,
@@ -55,6 +61,7 @@ from psm.design.schema import (
     LegKind,
     Optics,
     Parts,
+    PayloadMode,
     RigidPart,
     SupportModule,
 )
@@ -63,7 +70,9 @@ __all__ = [
     "INERTIA_RTOL",
     "MIN_DIRECTION_SINGULAR_VALUE",
     "MIN_JOINT_SEPARATION",
+    "MIN_PAYLOAD_REST_FRACTION",
     "NOMINAL_LENGTH_TOLERANCE",
+    "PAYLOAD_MODE_AXES",
     "SHIPPED_DESIGNS",
     "U_AXIS_TOLERANCE",
     "Actuators",
@@ -76,14 +85,17 @@ __all__ = [
     "LegKind",
     "Optics",
     "Parts",
+    "PayloadMode",
     "RigidPart",
     "SupportModule",
     "check_geometry",
     "check_part",
+    "check_payload_mode",
     "design_from_dict",
     "ideal_design",
     "load_design",
     "loads_design",
+    "mirror_design",
     "reference_design",
     "shipped_design_text",
 ]

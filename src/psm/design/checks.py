@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from psm.design.schema import Design, RigidPart
+from psm.design.schema import Design, PayloadMode, RigidPart
 from psm.errors import DesignError
 
 #: Two joint centres closer than this cannot both be built [m]; a 6-3 arrangement (paired
@@ -23,6 +23,9 @@ NOMINAL_LENGTH_TOLERANCE = 1e-9
 U_AXIS_TOLERANCE = 1e-9
 #: Relative round-off allowed in the inertia checks [-].
 INERTIA_RTOL = 1e-12
+#: A payload mode's part must leave at least this fraction of the payload's mass [-]: the
+#: rest carries the hinge, and a rest of round-off mass has no meaningful inertia.
+MIN_PAYLOAD_REST_FRACTION = 1e-6
 
 
 def check_part(part: RigidPart, path: str, *, may_be_massless: bool) -> None:
@@ -110,3 +113,39 @@ def check_geometry(design: Design) -> None:
         raise DesignError(
             "legs", "home pose", f"J_lp is singular at home (smallest singular value {smin:.3e})"
         )
+
+
+def check_payload_mode(payload: RigidPart, mode: PayloadMode, path: str = "payload_mode") -> None:
+    """A payload mode is physical: a positive frequency, a damping ratio in ``[0, 1)``
+    (an underdamped mode), and a part that is a portion of the whole payload
+    ``parts.payload``: lighter than it, and leaving a rest whose inertia about its own
+    centre of mass is positive definite and obeys the triangle inequality (the rules of
+    :func:`check_part`)."""
+    if not (np.isfinite(mode.frequency) and mode.frequency > 0.0):
+        raise DesignError(f"{path}.frequency", mode.frequency, "a mode frequency must be positive")
+    if not (np.isfinite(mode.damping_ratio) and 0.0 <= mode.damping_ratio < 1.0):
+        raise DesignError(
+            f"{path}.damping_ratio",
+            mode.damping_ratio,
+            "must lie in [0, 1) (an underdamped mode)",
+        )
+    limit = payload.mass * (1.0 - MIN_PAYLOAD_REST_FRACTION)
+    if mode.part.mass >= limit:
+        raise DesignError(
+            f"{path}.part.mass",
+            mode.part.mass,
+            f"the part is a portion of the payload: it must be lighter than "
+            f"parts.payload.mass = {payload.mass:g} kg (at most {limit:.9g} kg)",
+        )
+    rest = mode.remainder(payload)
+    try:
+        check_part(rest, "rest", may_be_massless=False)
+    except DesignError as exc:
+        moments = np.linalg.eigvalsh(rest.inertia)
+        raise DesignError(
+            f"{path}.part.inertia",
+            mode.part.inertia.tolist(),
+            f"leaves the rest of the payload (parts.payload minus this part) with an "
+            f"unphysical inertia about its centre of mass, principal moments "
+            f"{np.round(moments, 12).tolist()} kg*m^2: {exc.rule}",
+        ) from None

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import difflib
 import hashlib
+import re
 import tomllib
 from importlib import resources
 from pathlib import Path
@@ -21,6 +22,7 @@ from psm.design.checks import (
     U_AXIS_TOLERANCE,
     check_geometry,
     check_part,
+    check_payload_mode,
 )
 from psm.design.schema import (
     Actuators,
@@ -32,6 +34,7 @@ from psm.design.schema import (
     Leg,
     Optics,
     Parts,
+    PayloadMode,
     RigidPart,
     SupportModule,
 )
@@ -400,6 +403,50 @@ def _read_optics(opt: _Table) -> Optics:
     return optics
 
 
+#: A payload mode's name: it names URDF links and joints (``<name>``, ``<name>_hinge``,
+#: ``<name>_x``, ``<name>_y``).
+_NAME = re.compile(r"[A-Za-z][A-Za-z0-9_]*")
+
+
+def _urdf_names(legs: tuple[Leg, ...], supports: tuple[SupportModule, ...]) -> set[str]:
+    """Link and joint names the URDF (:mod:`psm.urdf`) gives everything but a payload
+    mode: a mode named like one of them would make a second link or joint of that name."""
+    names = {"support_module", "base", "mount", "platform", "platform_float", "payload"}
+    names.add("payload_mount")
+    for leg in legs:
+        for suffix in ("cross", "lower", "upper", "ball", "u1", "u2", "slide", "ball_mount"):
+            names.add(f"{leg.name}_{suffix}")
+        names |= {f"{leg.name}_socket", f"{leg.name}_socket_mount", f"{leg.name}_s"}
+    for sm in supports:
+        for j in sm.array_joints:
+            names |= {j.name, f"{j.name}_body"}
+    return names
+
+
+def _read_payload_mode(t: _Table, payload: RigidPart, taken: set[str]) -> PayloadMode:
+    """``[payload_mode]``: a portion of the payload on two sprung hinges (docs/design-format.md)."""
+    name = t.string("name")
+    root = t.vector("root", "length", 3)
+    frequency = t.quantity("frequency", "frequency")
+    damping_ratio = t.quantity("damping_ratio", "ratio", default=0.0)
+    part = _read_part(t.table("part"), name, may_be_massless=False)
+    t.finish()
+    if not _NAME.fullmatch(name):
+        raise DesignError(
+            f"{t.path}.name", name, "must be a letter then letters, digits or '_' (it names links)"
+        )
+    mode = PayloadMode(
+        name=name, root=root, part=part, frequency=frequency, damping_ratio=damping_ratio
+    )
+    clash = sorted(taken & {name, f"{name}_hinge", *mode.joint_names})
+    if clash:
+        raise DesignError(
+            f"{t.path}.name", name, f"its URDF name {clash[0]!r} is already a link or joint"
+        )
+    check_payload_mode(payload, mode, t.path)
+    return mode
+
+
 def _read_design(data: dict[str, Any], source: str | None, digest: str | None) -> Design:
     """Read every table in the file's order, refuse unknown ones, then check the geometry."""
     root = _Table(data, "")
@@ -408,20 +455,30 @@ def _read_design(data: dict[str, Any], source: str | None, digest: str | None) -
     description = meta.string("description", default="")
     meta.finish()
     home_height, legs = _read_geometry(root)
+    parts = _read_parts(root.table("parts"))
+    supports = (
+        _read_support(root.table("support_module"), "support_module"),
+        _read_support(root.table("support_module_light"), "support_module_light"),
+    )
     design = Design(
         name=name,
         description=description,
         home_height=home_height,
         legs=legs,
         actuators=_read_actuators(root.table("actuators")),
-        parts=_read_parts(root.table("parts")),
-        support_module=_read_support(root.table("support_module"), "support_module"),
-        support_module_light=_read_support(
-            root.table("support_module_light"), "support_module_light"
-        ),
+        parts=parts,
+        support_module=supports[0],
+        support_module_light=supports[1],
         control=_read_control(root.table("control")),
         disturbance=_read_disturbance(root.table("disturbance")),
         optics=_read_optics(root.table("optics")),
+        payload_mode=(
+            _read_payload_mode(
+                root.table("payload_mode"), parts.payload, _urdf_names(legs, supports)
+            )
+            if root.has("payload_mode")
+            else None
+        ),
         source=source,
         digest=digest,
     )
@@ -454,11 +511,11 @@ def loads_design(text: str, source: str | None = None) -> Design:
     return _read_design(data, source, hashlib.sha256(text.encode("utf-8")).hexdigest())
 
 
-SHIPPED_DESIGNS = ("reference", "ideal")
+SHIPPED_DESIGNS = ("reference", "ideal", "mirror")
 
 
 def shipped_design_text(name: str) -> str:
-    """TOML text of a design shipped with psm (``reference`` or ``ideal``)."""
+    """TOML text of a design shipped with psm (``reference``, ``ideal`` or ``mirror``)."""
     if name not in SHIPPED_DESIGNS:
         raise DesignError("design", name, f"no shipped design of that name ({SHIPPED_DESIGNS})")
     return (resources.files("psm") / "designs" / f"{name}.toml").read_text(encoding="utf-8")
@@ -472,3 +529,9 @@ def reference_design() -> Design:
 def ideal_design() -> Design:
     """The variant meeting every Appendix A assumption (``psm/designs/ideal.toml``)."""
     return loads_design(shipped_design_text("ideal"), source="psm:designs/ideal.toml")
+
+
+def mirror_design() -> Design:
+    """The reference design with a flexible secondary-mirror truss on the payload (a
+    ``[payload_mode]``, ``psm/designs/mirror.toml``)."""
+    return loads_design(shipped_design_text("mirror"), source="psm:designs/mirror.toml")

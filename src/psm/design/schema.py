@@ -86,6 +86,72 @@ class ArrayJoint:
         return (2.0 * np.pi * self.frequency) ** 2 * carried_inertia_about_axis
 
 
+#: Hinge axes of a payload mode, in P: the first joint turns about x, the second about y.
+PAYLOAD_MODE_AXES = (("x", np.array([1.0, 0.0, 0.0])), ("y", np.array([0.0, 1.0, 0.0])))
+
+
+@dataclass(frozen=True)
+class PayloadMode:
+    """An optional flexible mode of the payload (``[payload_mode]``): ``part``, a portion
+    of the payload (a secondary mirror with its share of the truss), hangs from the rest
+    of the payload on two sprung revolute joints, about the x and then the y axis of P
+    through ``root`` (the truss bending at its root). ``parts.payload`` stays the whole
+    payload as one rigid body, which is what the analytic model reads: the mode's stiff
+    limit. ``part`` is in P at rest (centre of mass, inertia about it, P axes).
+
+    ``frequency`` is each joint's mode with the rest of the payload held and the other
+    joint locked [Hz]; the stiffness follows from the part's moment about that hinge axis,
+    ``k = I_hinge (2 pi f)^2``, the damping from ``damping_ratio``,
+    ``c = 2 zeta sqrt(k I_hinge)``."""
+
+    name: str
+    root: Array  # hinge point of both joints, in P [m]
+    part: RigidPart  # the moving portion of the payload, in P at rest
+    frequency: float  # [Hz]
+    damping_ratio: float  # [-], in [0, 1)
+
+    @property
+    def joint_names(self) -> tuple[str, str]:
+        """The two joints, about x then y of P: ``<name>_x``, ``<name>_y``."""
+        return (f"{self.name}_{PAYLOAD_MODE_AXES[0][0]}", f"{self.name}_{PAYLOAD_MODE_AXES[1][0]}")
+
+    def inertia_about_root(self) -> Array:
+        """The part's inertia about ``root``, P axes [kg*m^2] (parallel axis theorem)."""
+        c = self.part.com - self.root
+        return self.part.inertia + self.part.mass * (float(c @ c) * np.eye(3) - np.outer(c, c))
+
+    def hinge_inertia(self) -> Array:
+        """``I_hinge`` of each joint: the part's moment about its axis through ``root``
+        [kg*m^2], shape (2,)."""
+        about = self.inertia_about_root()
+        return np.array([float(a @ about @ a) for _, a in PAYLOAD_MODE_AXES])
+
+    def stiffness(self) -> Array:
+        """Torsional stiffness of each joint [N*m/rad], ``I_hinge (2 pi f)^2``, shape (2,)."""
+        return (2.0 * np.pi * self.frequency) ** 2 * self.hinge_inertia()
+
+    def damping(self) -> Array:
+        """Damping of each joint [N*m*s/rad], ``2 zeta sqrt(k I_hinge) = 2 zeta k / (2 pi
+        f)``, shape (2,)."""
+        return 2.0 * self.damping_ratio * self.stiffness() / (2.0 * np.pi * self.frequency)
+
+    def remainder(self, payload: RigidPart) -> RigidPart:
+        """The rest of ``payload`` (the whole payload, in P) once ``part`` is taken away:
+        mass and first moment by difference, inertia by difference about the whole
+        payload's centre of mass (parallel axis theorem), then moved to the remainder's own
+        centre of mass. Not checked here (:func:`psm.design.checks.check_payload_mode`)."""
+        mass = payload.mass - self.part.mass
+        com = (payload.mass * payload.com - self.part.mass * self.part.com) / mass
+        d = self.part.com - payload.com
+        part_about = self.part.inertia + self.part.mass * (
+            float(d @ d) * np.eye(3) - np.outer(d, d)
+        )
+        e = com - payload.com
+        inertia = payload.inertia - part_about - mass * (float(e @ e) * np.eye(3) - np.outer(e, e))
+        inertia = 0.5 * (inertia + inertia.T)
+        return RigidPart(name=f"{payload.name}_rest", mass=mass, com=com, inertia=inertia)
+
+
 @dataclass(frozen=True)
 class SupportModule:
     name: str
@@ -152,6 +218,7 @@ class Design:
     control: Control
     disturbance: Disturbance
     optics: Optics
+    payload_mode: PayloadMode | None = None  # optional flexible mode of the payload
     source: str | None = field(default=None, compare=False)
     digest: str | None = field(default=None, compare=False)  # sha256 of the TOML text
 

@@ -54,6 +54,9 @@ class PinocchioModel:
 
     ``leg_names`` are the legs in paper order (coarse 1-3, fine 4-6); each has joints
     ``<leg>_u1``, ``<leg>_u2``, ``<leg>_slide`` and a closure ``<leg>_s``.
+    ``payload_joints`` are the joints the platform carries (a payload mode's hinges,
+    :class:`~psm.design.PayloadMode`); the closed-loop projection leaves them where they
+    are (at zero from :meth:`neutral`): they are not part of any loop.
     """
 
     def __init__(self, urdf_path: str | Path) -> None:
@@ -117,6 +120,13 @@ class PinocchioModel:
         self.slide_q = np.array([self.q_index(j) for j in self.slides], dtype=int)
         passive = [f"{n}_u{k}" for n in self.leg_names for k in (1, 2)] + ["platform_float"]
         self.passive_v = np.concatenate([self.v_range(j) for j in passive])
+        platform = self.joint_id("platform_float")
+        #: Joints carried by the platform (a payload mode's hinges), in model order.
+        self.payload_joints = [
+            model.names[k]
+            for k in range(platform + 1, model.njoints)
+            if platform in model.supports[k]
+        ]
 
     def locked(self, joints: list[str], q: Array) -> tuple[PinocchioModel, Array]:
         """This model with ``joints`` locked at their positions in ``q``

@@ -8,6 +8,11 @@ Independent coordinates of the closed loop, in psm's conventions (:mod:`psm.dyna
 - ``"fine"``: ``(d_f, q_b, x_m)``, the coarse legs locked: fine actuator rates, base
   twist, array joint rates.
 
+A design with a payload mode (:class:`~psm.design.PayloadMode`) adds its joint rates
+``pm_<joint>`` after the array modes in both: :func:`linearize` carries them as states, so
+its responses include the mode; :func:`exact_linear_model`, which fills the analytic
+model's slots (no slot for a payload mode), locks them at zero, a rigid payload.
+
 A basis ``S`` (nv x k) of the closure Jacobian's null space in those coordinates solves,
 for each coordinate direction, the 18 closure equations together with the equations that
 fix the coordinates: the base frame's twist (Pinocchio LOCAL Jacobian of frame ``base``,
@@ -17,18 +22,17 @@ joint rates. Then ``S^T M S`` with ``M`` from ``crba`` is the reduced mass matri
 coordinates: no approximation.
 
 ``bodies="legs"`` keeps only the leg inertias (U crosses, leg parts, S balls) to give the
-exact leg blocks of Eq. 21; ``"platform"`` only platform, payload and sockets; ``"support"``
-only the support module (bus, base plate, arrays). With every actuator free,
-``coarse="rigid"`` moves each coarse leg's upper part onto its lower part at the current
-length, so that a coarse leg is one
-rigid body, as when it is locked; this is the exact counterpart of Appendix A's convention
-for the locked coarse legs (their energy depends only on the joint-point velocity
-perpendicular to the leg).
+exact leg blocks of Eq. 21; ``"platform"`` only platform, payload (with a payload mode's
+part) and sockets; ``"support"`` only the support module (bus, base plate, arrays). With
+every actuator free, ``coarse="rigid"`` moves each coarse leg's upper part onto its lower
+part at the current length, so that a coarse leg is one rigid body, as when it is locked;
+this is the exact counterpart of Appendix A's convention for the locked coarse legs
+(their energy depends only on the joint-point velocity perpendicular to the leg).
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Literal
 
 import numpy as np
@@ -50,13 +54,28 @@ PROXIMAL = (1e-12, 1e-12, 1)
 
 
 def array_joints(m: PinocchioModel) -> list[str]:
-    """The sprung joints that are not legs (solar-array modes), in model order."""
+    """The sprung joints that are not legs nor carried by the platform (solar-array
+    modes), in model order."""
     legs = {f"{n}_{j}" for n in m.leg_names for j in ("u1", "u2", "slide")}
-    return [
-        m.model.names[k]
-        for k in range(1, m.model.njoints)
-        if m.model.names[k] not in legs | {"root_joint", "platform_float"}
-    ]
+    other = legs | {"root_joint", "platform_float"} | set(m.payload_joints)
+    return [m.model.names[k] for k in range(1, m.model.njoints) if m.model.names[k] not in other]
+
+
+def payload_joints(m: PinocchioModel) -> list[str]:
+    """The joints carried by the platform (a payload mode's hinges), in model order."""
+    return list(m.payload_joints)
+
+
+def rigid_payload(m: PinocchioModel, q: Array) -> tuple[PinocchioModel, Array]:
+    """``m`` with its payload joints locked at zero (the payload one rigid body, as the
+    analytic model has it) and the configuration ``q`` reduced to match; ``m`` and ``q``
+    themselves if there are none."""
+    if not m.payload_joints:
+        return m, q
+    q = np.array(q, dtype=float)
+    for name in m.payload_joints:
+        q[m.q_index(name)] = 0.0
+    return m.locked(list(m.payload_joints), q)
 
 
 def _frame_jacobian(m: PinocchioModel, q: Array, frame: int, ref: pin.ReferenceFrame) -> Array:
@@ -94,10 +113,11 @@ def velocity_basis(m: PinocchioModel, q: Array, coordinates: Coordinates) -> Bas
     """Joint velocities per unit rate of each independent coordinate (module docstring).
 
     Columns: ``q_p`` (6) or the fine rates ``d_f`` (3), then ``q_b`` (6), then the array
-    joints. With ``"fine"`` the coarse slides (if the model still has them) get rate 0.
+    joints ``x_*``, then the payload joints ``pm_*``. With ``"fine"`` the coarse slides (if
+    the model still has them) get rate 0.
     """
     nv = model_nv = m.model.nv
-    arrays = array_joints(m)
+    arrays = array_joints(m) + payload_joints(m)
     coarse = {f"{n}_slide" for n in m.leg_names[:3]}
     if coordinates == "platform":
         own = [platform_jacobian(m, q)]
@@ -133,7 +153,8 @@ def velocity_basis(m: PinocchioModel, q: Array, coordinates: Coordinates) -> Bas
         s = np.linalg.solve(e, rhs)
     except np.linalg.LinAlgError:
         raise EngineError(ENGINE, "velocity basis: singular closed-loop configuration") from None
-    labels += [f"q_b{k}" for k in range(6)] + [f"x_{a}" for a in arrays]
+    labels += [f"q_b{k}" for k in range(6)]
+    labels += [f"pm_{a}" if a in m.payload_joints else f"x_{a}" for a in arrays]
     return Basis(s=s, labels=tuple(labels))
 
 
@@ -143,7 +164,7 @@ def _inertia_variant(m: PinocchioModel, q: Array, bodies: str, coarse: str) -> p
     keep = {
         "all": None,
         "legs": legs,
-        "platform": {"platform_float"},
+        "platform": {"platform_float", *payload_joints(m)},
         "support": {"root_joint", *array_joints(m)},
     }[bodies]
     if coarse == "rigid":
@@ -185,11 +206,13 @@ def _columns(labels: tuple[str, ...], prefix: str) -> list[int]:
 @dataclass(frozen=True)
 class Blocks:
     """Index lists of the ``"fine"`` coordinates of a basis, picked by label: fine
-    displacements ``d_*``, base twist ``q_b*``, array modes ``x_*``."""
+    displacements ``d_*``, base twist ``q_b*``, array modes ``x_*``, payload-mode joints
+    ``pm_*`` (none without a payload mode)."""
 
     fine: list[int]
     base: list[int]
     modes: list[int]
+    payload: list[int] = field(default_factory=list)
 
     @classmethod
     def of(cls, basis: Basis) -> Blocks:
@@ -197,6 +220,7 @@ class Blocks:
             _columns(basis.labels, "d_"),
             _columns(basis.labels, "q_b"),
             _columns(basis.labels, "x_"),
+            _columns(basis.labels, "pm_"),
         )
         if len(out.fine) != 3 or len(out.base) != 6:
             raise EngineError(ENGINE, f"basis {basis.labels} lacks the (d_f, q_b) coordinates")
@@ -221,7 +245,12 @@ def exact_linear_model(m: PinocchioModel, q: Array) -> LinearModel:
     ``M_b12``, ``M_b22`` from the reduced mass matrix in ``(d_f, q_b, x_m)`` (coarse
     rates zero), the bulk ``M_b`` from the support module's bodies alone,
     ``J_theta_f``, ``J_theta_b`` from the platform's angular velocity on the same basis,
-    and ``K_f``, ``C_f``, ``K_bm``, ``C_bm`` from the URDF's springs and damping."""
+    and ``K_f``, ``C_f``, ``K_bm``, ``C_bm`` from the URDF's springs and damping.
+
+    The linear model has no slot for a payload mode: its joints are locked at zero
+    (:func:`rigid_payload`), so the payload is one rigid body, the analytic model's (and
+    the mode's stiff limit); :func:`linearize` is where the mode is carried."""
+    m, q = rigid_payload(m, q)
     full, basis = reduced_mass_matrix(m, q, "fine")
     sup, _ = reduced_mass_matrix(m, q, "fine", bodies="support")
     ix = Blocks.of(basis)
@@ -277,7 +306,9 @@ def linearize(
     per joint) act as joint torques; the input wrench maps to joint torques through the
     base frame's LOCAL Jacobian. The linear model is then restricted to the constraint-
     consistent motions ``dq = S xi``, ``v = S xi'`` (``S`` from :func:`velocity_basis`);
-    states ``(xi, xi')``, inputs :data:`INPUTS`, outputs :data:`OUTPUTS`.
+    states ``(xi, xi')``, inputs :data:`INPUTS`, outputs :data:`OUTPUTS`. A payload mode's
+    joints are states ``pm_*`` like the array modes ``x_*``, sprung and damped from the
+    URDF, so every response includes the mode.
     """
     model, data = m.model, m.data
     nv = model.nv

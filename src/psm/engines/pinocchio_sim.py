@@ -9,7 +9,9 @@ qd``, the URDF's ``<spring>`` and ``<dynamics damping>``, or a damping given per
 act as joint torques evaluated from the state at the start of each step, the
 controller's forces act on the fine slides, and the support wrench acts on the support
 module along the starting base axes, its force at a given point fixed to the support
-module (:mod:`psm.excitation`).
+module (:mod:`psm.excitation`). A payload mode's joints (:class:`~psm.design.PayloadMode`)
+are free joints of the tree carried by the platform, sprung like the others; a run
+records their angles (``TimeHistory.payload_mode``).
 
 Integrator: semi-implicit (symplectic) Euler at the given step, ``v_(k+1) = v_k + dt
 a(q_k, v_k)``, ``q_(k+1) = q_k (+) dt v_(k+1)`` (``pin.integrate``, exact on the
@@ -40,7 +42,7 @@ import pinocchio as pin
 from numpy.typing import ArrayLike, NDArray
 
 from psm.engines.pinocchio import ENGINE, PinocchioModel
-from psm.engines.pinocchio_dynamics import PROXIMAL
+from psm.engines.pinocchio_dynamics import PROXIMAL, array_joints
 from psm.errors import EngineError
 from psm.timedomain import (
     Controller,
@@ -132,6 +134,9 @@ class Simulator:
             raise EngineError(ENGINE, "platform_float must hang from the support module's body")
         self.q_place = _quat(pin.SE3ToXYZQUAT(place)[3:])
         self.settings = pin.ProximalSettings(*PROXIMAL)
+        self.payload_q = np.array([lk.q_index(j) for j in lk.payload_joints], dtype=int)
+        #: Joints a run may start with a rate (:meth:`run`'s ``kick``): outside the loops.
+        self.kickable = tuple(array_joints(lk) + list(lk.payload_joints))
 
     # -- state -> world quantities ------------------------------------------------------
     def _world(self, q: Array, v: Array) -> tuple[Sequence[float], ...]:
@@ -176,13 +181,16 @@ class Simulator:
         controller: Controller | None = None,
         point: ArrayLike | None = None,
         stop_on_stroke: bool = False,
+        kick: dict[str, float] | None = None,
     ) -> TimeHistory:
         """``len(wrench)`` steps of ``dt`` [s] from rest under ``wrench`` (N, 6) (force
         [N] acting at ``point``, a point of the support module given in the base frame
         [m], default the base origin; torque [N*m]; starting base axes) and the fine
-        forces of ``controller`` (None: passive)."""
+        forces of ``controller`` (None: passive). ``kick`` starts named joints outside
+        the loops (:attr:`kickable`: array joints, payload-mode joints) with a rate
+        [rad/s], everything else at rest."""
         qs, vs, forces, worst, ended, start, v_start = self._integrate(
-            wrench, dt, controller, stop_on_stroke, None, point
+            wrench, dt, controller, stop_on_stroke, self._kick(kick or {}), point
         )
         return TimeHistory(
             engine=ENGINE,
@@ -192,8 +200,22 @@ class Simulator:
             fine_force=forces,
             closure_error=worst,
             ended=ended,
+            payload_mode=qs[1:, self.payload_q].copy() if len(self.payload_q) else None,
             **self._history(qs, vs, start, v_start, dt),
         )
+
+    def _kick(self, rates: dict[str, float]) -> Array | None:
+        """The starting velocity of a kick (``None``: at rest)."""
+        if not rates:
+            return None
+        v = np.zeros(self.locked.model.nv)
+        for name, rate in rates.items():
+            if name not in self.kickable:
+                raise EngineError(
+                    ENGINE, f"kick: {name!r} is not a joint outside the loops {self.kickable}"
+                )
+            v[self.locked.v_index(name)] = float(rate)
+        return v
 
     def trajectory(self, wrench: ArrayLike, *, dt: float, v0: Array) -> tuple[Array, Array]:
         """Every state ``(q (N+1, nq), v (N+1, nv))`` of a passive run from the velocity

@@ -3,7 +3,9 @@
 PyBullet turns a ``floating`` joint into a fixed one (docs/engines.md), so the URDF is cut at
 ``platform_float``: the tree (support module, arrays, base, legs) is one multibody, the
 platform with its payload and sockets a second body, and each ``<loop_joint>`` becomes a
-``JOINT_POINT2POINT`` constraint between the leg's upper part and the platform.
+``JOINT_POINT2POINT`` constraint between the leg's upper part and the platform. A payload
+mode (:class:`~psm.design.PayloadMode`) puts movable joints into that second body: the
+"payload joints", sprung and damped like those of the tree.
 
 Settings that would otherwise spoil a comparison (docs/engines.md, each applied here): the
 default linear and angular damping of 0.04 removed from every link, URDF joint damping
@@ -18,7 +20,11 @@ The coarse legs follow commanded positions through PyBullet's position motors (a
 velocity-level constraint of the solver, not an explicit spring); the fine legs are held
 by their springs ``k_f`` only. Kinematic settling uses a caller-given fine-leg damping
 (statics do not depend on it) so that transients die in a fraction of a second instead
-of the tens of seconds the light ``c_f`` would take.
+of the tens of seconds the light ``c_f`` would take. While settling, the payload joints
+are held at their springs' zero by position motors: in zero gravity a platform at rest
+loads them with nothing, so that is their static position, and an explicit spring of a
+few hundred Hz would be near the stability limit of the settling step
+(:data:`SETTLE_TIME_STEP`); :meth:`PyBulletModel.hold_payload` releases them for a run.
 """
 
 from __future__ import annotations
@@ -223,6 +229,7 @@ class PyBulletModel:
                 j: float(pb.getJointInfo(self.tree, j, physicsClientId=c)[6])
                 for j in range(pb.getNumJoints(self.tree, physicsClientId=c))
             }
+            self._payload_joints_from_platform()
             for body in (self.tree, self.platform):
                 for link in range(-1, pb.getNumJoints(body, physicsClientId=c)):
                     pb.changeDynamics(
@@ -237,6 +244,8 @@ class PyBulletModel:
             pb.setJointMotorControlArray(
                 self.tree, list(range(n)), pb.VELOCITY_CONTROL, forces=[0.0] * n, physicsClientId=c
             )
+            self._payload_held = True  # the default motors hold them: switch those off
+            self.hold_payload(False)
             self.leg_names = [cl.link1.removesuffix("_upper") for cl in closures]
             self.constraints = []
             for cl in closures:
@@ -264,12 +273,73 @@ class PyBulletModel:
         self.slide = [self.joint_index[f"{n}_slide"] for n in self.leg_names]
         self.coarse_joints = self.slide[:3]
         self.fine_joints = self.slide[3:]
+        # sprung joints of the tree; those of the platform body are payload joints
         self.spring_joints = [
-            (self.joint_index[j], s.stiffness, s.reference) for j, s in self.springs.items()
+            (self.joint_index[j], s.stiffness, s.reference)
+            for j, s in self.springs.items()
+            if j in self.joint_index
         ]
+        slides = {f"{n}_slide" for n in self.leg_names}
+        #: Joints a run may start with a rate (a kick): outside the loops, the sprung joints
+        #: of the tree that are not legs (array joints) and the payload joints.
+        self.kickable = tuple(
+            [j for j in self.springs if j in self.joint_index and j not in slides]
+            + list(self.payload_joint_names)
+        )
         self.steps = 0
         self.fixed_support = fixed_support
         self._hold: int | None = None
+
+    def _payload_joints_from_platform(self) -> None:
+        """The movable joints of the platform body (a payload mode's hinges), in body
+        order: names, indices, springs ``(index, k, q0)`` (k = 0 if unsprung) and URDF
+        damping by index. A sprung joint in neither body is an error."""
+        c = self.client
+        info = [
+            pb.getJointInfo(self.platform, j, physicsClientId=c)
+            for j in range(pb.getNumJoints(self.platform, physicsClientId=c))
+        ]
+        movable = [i for i in info if i[2] != pb.JOINT_FIXED]
+        self.payload_joint_names = tuple(i[1].decode() for i in movable)
+        self.payload_joints = [int(i[0]) for i in movable]
+        self.payload_damping = {int(i[0]): float(i[6]) for i in movable}
+        self.payload_spring_joints = []
+        for i in movable:
+            spring = self.springs.get(i[1].decode())
+            k, q0 = (0.0, 0.0) if spring is None else (spring.stiffness, spring.reference)
+            self.payload_spring_joints.append((int(i[0]), k, q0))
+        for name in self.springs:
+            if name not in self.joint_index and name not in self.payload_joint_names:
+                raise UrdfError(f"<spring joint={name!r}> names no movable joint of either body")
+
+    def hold_payload(self, hold: bool) -> None:
+        """Hold the payload joints at their springs' zero by position motors (settling),
+        or release them (motors off: a run applies their springs and dampers itself)."""
+        joints, c = self.payload_joints, self.client
+        if not joints or hold == self._payload_held:
+            return
+        with engine_errors("hold or release the payload joints"):
+            if hold:
+                pb.setJointMotorControlArray(
+                    self.platform,
+                    joints,
+                    pb.POSITION_CONTROL,
+                    targetPositions=[q0 for _, _, q0 in self.payload_spring_joints],
+                    targetVelocities=[0.0] * len(joints),
+                    forces=[COARSE_MAX_FORCE] * len(joints),
+                    positionGains=[0.05] * len(joints),
+                    velocityGains=[1.0] * len(joints),
+                    physicsClientId=c,
+                )
+            else:
+                pb.setJointMotorControlArray(
+                    self.platform,
+                    joints,
+                    pb.VELOCITY_CONTROL,
+                    forces=[0.0] * len(joints),
+                    physicsClientId=c,
+                )
+        self._payload_held = hold
 
     def set_time_step(self, dt: float) -> None:
         self.time_step = dt
@@ -413,11 +483,13 @@ class PyBulletModel:
     def settle(self, coarse: Array, *, damping: float, check_every: float = 0.05) -> SettledState:
         """Command the coarse legs, let the platform come to rest, read its pose.
 
-        ``damping`` [N*s/m] is the fine-leg damping used while settling. Raises
+        ``damping`` [N*s/m] is the fine-leg damping used while settling; the payload
+        joints stay held at their springs' zero (module docstring). Raises
         :class:`EngineError` if it does not settle within :data:`SETTLE_MAX_TIME` or if the
         closure error exceeds :data:`CLOSURE_BOUND`.
         """
         self.hold_support(True)
+        self.hold_payload(True)
         self.set_time_step(SETTLE_TIME_STEP)
         with engine_errors("settle"):
             return self._settle(np.asarray(coarse, dtype=float), damping, check_every)

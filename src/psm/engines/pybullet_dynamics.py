@@ -2,12 +2,13 @@
 with the fine forces of a controller computed step by step.
 
 The model is settled at a pose first (support module held, coarse legs at their
-commanded lengths, fine legs at rest on their springs), then released: the coarse legs
-stay locked by their position motors, the fine legs and the array joints carry their
-springs and dampers (``f = -k q - c qd``, explicit, evaluated from the state at the start
-of each step) plus the controller's forces on the fine legs, and the wrench history acts
-on the support module along the starting base axes, its force at a given point fixed to
-the support module (:mod:`psm.excitation`). PyBullet integrates by semi-implicit Euler:
+commanded lengths, fine legs at rest on their springs, a payload mode's joints held at
+zero), then released: the coarse legs stay locked by their position motors, the fine
+legs, the array joints and the payload joints carry their springs and dampers (``f = -k
+q - c qd``, explicit, evaluated from the state at the start of each step) plus the
+controller's forces on the fine legs, and the wrench history acts on the support module
+along the starting base axes, its force at a given point fixed to the support module
+(:mod:`psm.excitation`). PyBullet integrates by semi-implicit Euler:
 its constraint solver finds the velocities at the end of the step (closures and coarse motors as
 velocity-level constraints, the Dantzig LCP solver, drift corrected with ``erp``), then
 the positions move with those velocities.
@@ -67,9 +68,10 @@ class _Reading:
     ang: Array  # (N, 3)
     plat: Array  # (N, 4)
     joints: Array  # (N, n_springs) positions
+    payload: Array  # (N, n_payload) payload-joint positions
 
     @classmethod
-    def empty(cls, n: int, springs: int) -> _Reading:
+    def empty(cls, n: int, springs: int, payload: int) -> _Reading:
         return cls(
             np.empty((n, 3)),
             np.empty((n, 4)),
@@ -77,6 +79,7 @@ class _Reading:
             np.empty((n, 3)),
             np.empty((n, 4)),
             np.empty((n, springs)),
+            np.empty((n, payload)),
         )
 
 
@@ -112,7 +115,8 @@ class _Sensor:
 
 def _read(model: PyBulletModel, r: _Reading, k: int, joints: list[int]) -> tuple[Any, ...]:
     """Store reading ``k``; return it as (position, orientation, linear and angular
-    velocity) tuples of the support module and the sprung joints' positions and rates."""
+    velocity) tuples of the support module, the sprung joints' positions and rates, and
+    the payload joints' positions and rates."""
     c = model.client
     pos, orn = pb.getBasePositionAndOrientation(model.tree, physicsClientId=c)
     lin, ang = pb.getBaseVelocity(model.tree, physicsClientId=c)
@@ -122,7 +126,12 @@ def _read(model: PyBulletModel, r: _Reading, k: int, joints: list[int]) -> tuple
     states = pb.getJointStates(model.tree, joints, physicsClientId=c)
     q = np.array([s[0] for s in states])
     r.joints[k] = q
-    return pos, orn, lin, ang, q, np.array([s[1] for s in states])
+    qp, qdp = np.zeros(0), np.zeros(0)
+    if model.payload_joints:
+        pstates = pb.getJointStates(model.platform, model.payload_joints, physicsClientId=c)
+        qp, qdp = np.array([s[0] for s in pstates]), np.array([s[1] for s in pstates])
+        r.payload[k] = qp
+    return pos, orn, lin, ang, q, np.array([s[1] for s in states]), qp, qdp
 
 
 def run(
@@ -136,6 +145,7 @@ def run(
     damping: dict[str, float] | None = None,
     point: ArrayLike | None = None,
     stop_on_stroke: bool = False,
+    kick: dict[str, float] | None = None,
 ) -> TimeHistory:
     """Settle at ``coarse`` [m], release the support module, and step ``len(wrench)``
     times by ``dt`` [s] under ``wrench`` (N, 6) (force [N] acting at ``point``, a point of
@@ -143,6 +153,9 @@ def run(
     [N*m]; starting base axes) and the fine forces of ``controller`` (None: passive).
     ``damping`` overrides the URDF damping of named joints (e.g. the fine slides for the
     large-damping cases); ``settle_damping`` [N*s/m] is the fine damping while settling.
+    ``kick`` sets the rates of named joints outside the loops at the release [rad/s]
+    (``model.kickable``: array joints, a payload mode's hinges, to ring them), everything
+    else at rest.
     """
     at = np.zeros(3) if point is None else np.asarray(point, dtype=float)
     w = check_wrench(wrench)
@@ -154,8 +167,45 @@ def run(
     model.settle(np.asarray(coarse, dtype=float), damping=settle_damping)
     model.set_time_step(dt)
     model.hold_support(False)
+    model.hold_payload(False)
     with engine_errors("time-domain run"):
+        _kick(model, kick or {})
         return _run(model, w, dt, controller, damping or {}, at, stop_on_stroke)
+
+
+def _kick(model: PyBulletModel, rates: dict[str, float]) -> None:
+    """Give named joints outside the loops (``model.kickable``) a rate, keeping their
+    positions."""
+    c = model.client
+    for name, rate in rates.items():
+        if name not in model.kickable:
+            raise EngineError(
+                ENGINE, f"kick: {name!r} is not a joint outside the loops {model.kickable}"
+            )
+        if name in model.payload_joint_names:
+            body = model.platform
+            j = model.payload_joints[model.payload_joint_names.index(name)]
+        else:
+            body, j = model.tree, model.joint_index[name]
+        q = pb.getJointState(body, j, physicsClientId=c)[0]
+        pb.resetJointState(body, j, q, targetVelocity=float(rate), physicsClientId=c)
+
+
+def _dampers(model: PyBulletModel, damping: dict[str, float]) -> tuple[Array, Array]:
+    """Damping of the tree's sprung joints and of the payload joints [N*s/m or N*m*s/rad],
+    in the models' orders: the URDF's, or ``damping`` by joint name."""
+    tree = {j: model.urdf_damping[j] for j, _, _ in model.spring_joints}
+    payload = dict(model.payload_damping)
+    by_name = dict(zip(model.payload_joint_names, model.payload_joints, strict=True))
+    for name, value in damping.items():
+        if name in by_name:
+            payload[by_name[name]] = value
+        else:
+            tree[model.joint_index[name]] = value
+    return (
+        np.array([tree[j] for j, _, _ in model.spring_joints]),
+        np.array([payload[j] for j in model.payload_joints]),
+    )
 
 
 def _run(
@@ -171,14 +221,15 @@ def _run(
     joints = [j for j, _, _ in model.spring_joints]
     stiff = np.array([k for _, k, _ in model.spring_joints])
     ref = np.array([q0 for _, _, q0 in model.spring_joints])
-    by_index = {j: model.urdf_damping[j] for j in joints}
-    by_index.update({model.joint_index[name]: value for name, value in damping.items()})
-    damp = np.array([by_index[j] for j in joints])
+    payload = model.payload_joints
+    p_stiff = np.array([k for _, k, _ in model.payload_spring_joints])
+    p_ref = np.array([q0 for _, _, q0 in model.payload_spring_joints])
+    damp, p_damp = _dampers(model, damping)
     fine_cols = [joints.index(j) for j in model.fine_joints]
     limit = model.fine_stroke_limit()
     n = len(w)
-    r = _Reading.empty(n + 1, len(joints))
-    *_, q, qd = _read(model, r, 0, joints)
+    r = _Reading.empty(n + 1, len(joints), len(payload))
+    *_, q, qd, qp, qdp = _read(model, r, 0, joints)
     sensor = _Sensor(model, r, fine_cols)
     force_w = w[:, :3] @ sensor.start.r0.T
     torque_w = w[:, 3:] @ sensor.start.r0.T
@@ -206,8 +257,12 @@ def _run(
         pb.applyExternalTorque(tree, -1, torque_w[k].tolist(), pb.WORLD_FRAME, physicsClientId=c)
         pb.setJointMotorControlArray(tree, joints, pb.TORQUE_CONTROL, forces=tau.tolist(),
                                      physicsClientId=c)  # fmt: skip
+        if payload:
+            tau_p = -p_stiff * (qp - p_ref) - p_damp * qdp
+            pb.setJointMotorControlArray(model.platform, payload, pb.TORQUE_CONTROL,
+                                         forces=tau_p.tolist(), physicsClientId=c)  # fmt: skip
         pb.stepSimulation(physicsClientId=c)
-        pos, orn, lin, ang, q, qd = _read(model, r, k + 1, joints)
+        pos, orn, lin, ang, q, qd, qp, qdp = _read(model, r, k + 1, joints)
         if (k + 1) % CHECK_EVERY == 0 or k == n - 1:
             worst = max(worst, _check(model, r, k + 1, dt))
         ended = stroke_reached(
@@ -231,6 +286,7 @@ def _run(
         fine_force=fine_force[:done],
         closure_error=worst,
         ended=ended,
+        payload_mode=r.payload[1 : done + 1].copy() if payload else None,
     )
 
 
