@@ -460,3 +460,23 @@ def test_map_fails_when_its_margins_are_off(ctx, monkeypatch):
     record = cs.stability_map(ctx)
     assert record.agreement["status"] == "fail"
     assert record.agreement["deviation"]["exactness"] > 1e-7
+
+
+def test_unmodeled_mode_fails_on_a_stretched_record(ctx):
+    """PyBullet's run of the variant read on a time axis 10 % too long: its 4.47 Hz mode
+    looks 0.45 Hz lower, far beyond the bound (1/window ~ 0.7 rad/s = 0.1 Hz)."""
+    from dataclasses import replace as dc_replace
+
+    from psm.validation import claims_stability as cs
+
+    assert cs.unmodeled_mode(ctx).agreement["status"] == "pass"
+    ((name, delay, design),) = cs.mirror_runs(ctx)
+    key = f"stability_run:pybullet:{design.name}:{name}:{delay}"
+    saved = ctx.cache[key]
+    try:
+        ctx.cache[key] = dc_replace(saved, t=saved.t * 1.1)
+        record = cs.unmodeled_mode(ctx)
+        assert record.agreement["status"] == "fail"
+        assert record.agreement["deviation"]["pybullet"] > 1.0
+    finally:
+        ctx.cache[key] = saved

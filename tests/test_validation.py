@@ -57,6 +57,7 @@ REQUIRED = {
     "stability.delay_margin": "AP",
     "stability.growth_rate": "APB",
     "stability.map": "AB",
+    "stability.unmodeled_mode": "PB",
 }
 #: The source each comparison is measured against, where one is the reference (its value
 #: is then null): every other claim has a number from every source it names.

@@ -71,6 +71,7 @@ class Case:
 
     spec: SupportCase
     pose: PoseCase
+    tag: str  # "" on the design under validation, else the other design's name
     c_f: float | None
     gains: ff.Gains
     appendix_a: LinearModel
@@ -81,12 +82,18 @@ class Case:
     def name(self) -> str:
         return self.spec.name
 
+    @property
+    def label(self) -> str:
+        return f"{self.tag}:{self.name}" if self.tag else self.name
 
-def case(ctx: Context, spec: SupportCase) -> Case:
-    key = f"stability_case:{spec.name}"
+
+def case(ctx: Context, spec: SupportCase, design: Any = None) -> Case:
+    """The case ``spec`` on the design under validation, or on ``design`` (a variant)."""
+    d = ctx.design if design is None else design
+    tag = "" if design is None else d.name
+    key = f"stability_case:{tag + ':' if tag else ''}{spec.name}"
     if key in ctx.cache:
         return ctx.cache[key]
-    d = ctx.design
     support = d.support_module_light if spec.light else None
     c_f = d.actuators.c_f_large if spec.large_damping else None
     pc = pose_case(ctx, d, RPY, support=support, tag="" if support is None else support.name)
@@ -95,6 +102,7 @@ def case(ctx: Context, spec: SupportCase) -> Case:
     out = Case(
         spec=spec,
         pose=pc,
+        tag=tag,
         c_f=c_f,
         gains=ff.gains(appendix_a, "Appendix A"),
         appendix_a=appendix_a,
@@ -146,7 +154,7 @@ def points(ctx: Context) -> int:
 
 def analysis(ctx: Context, c: Case, source: str, delay: float | None = None) -> Analysis:
     tau = ctx.design.control.loop_delay if delay is None else delay
-    key = f"stability_analysis:{c.name}:{source}:{tau}"
+    key = f"stability_analysis:{c.label}:{source}:{tau}"
     if key in ctx.cache:
         return ctx.cache[key]
     fn = loop(ctx, c, source, tau)
@@ -487,7 +495,7 @@ class Prediction:
 
 
 def prediction(ctx: Context, c: Case, delay: float) -> Prediction:
-    key = f"stability_prediction:{c.name}:{delay}"
+    key = f"stability_prediction:{c.label}:{delay}"
     if key in ctx.cache:
         return ctx.cache[key]
     filt = filters(ctx)
@@ -963,3 +971,183 @@ def _map_figure(
         mass, m.dampings, m.delay_margin, m.peak_gain, m.mobility, MAP_DELAYS, cases_, spots_,
         checks[0].delay if checks else None, path,
     )  # fmt: skip
+
+
+# --------------------------------------------------------------------------------------
+# the payload mode the analytic model leaves out
+
+
+def mirror(ctx: Context) -> Any:
+    """The shipped variant with a secondary-mirror mode (designs/mirror.toml)."""
+    if "mirror_design" not in ctx.cache:
+        from psm.design import mirror_design
+
+        ctx.cache["mirror_design"] = mirror_design()
+    return ctx.cache["mirror_design"]
+
+
+def mirror_runs(ctx: Context) -> list[tuple[str, float, Any]]:
+    """The variant's engine run: the LSM beyond its delay margin (as stability.growth_rate),
+    whose growth rate the mode could change."""
+    return [("LSM", unstable_delay(ctx), mirror(ctx))]
+
+
+@dataclass(frozen=True)
+class MirrorPrediction:
+    root: complex  # rightmost loop root of Pinocchio's linearization with the mode [1/s]
+    discrete: complex  # the stepped loop's pole near it
+
+
+def mirror_prediction(ctx: Context, c: Case, delay: float) -> MirrorPrediction:
+    """The rightmost root of the variant's loop from Pinocchio's own linearization (the
+    mode in it): the poles of the linearization closed through the paper's controller and
+    a Pade realization of the delay, where the approximant holds (PADE_REACH)."""
+    key = f"mirror_prediction:{c.label}:{delay}"
+    if key in ctx.cache:
+        return ctx.cache[key]
+    filt = filters(ctx)
+    ctrl = st.series(ff.controller_state_space(c.gains, filt), st.pade_delay(delay, PADE_ORDER, 3))
+    poles = st.closed_loop_poles(c.ss, ctrl)
+    near = poles[(np.abs(poles) * delay < PADE_REACH) & (poles.imag > 0) & (np.abs(poles) > 0.5)]
+    root = complex(near[np.argmax(near.real)])
+    dt = mirror(ctx).disturbance.time_step
+    dctrl = ff.DiscreteFeedforward(c.gains, mirror(ctx).control, dt)
+    phi, *_ = ff.discrete_loop(c.ss, dctrl, dt, 1)
+    ns = phi.shape[0] - 3
+    disc = st.discrete_root(
+        phi[:ns, :ns], phi[:ns, ns:], phi[ns:, :ns], round(delay / dt), root, dt
+    )
+    out = MirrorPrediction(root=root, discrete=disc)
+    ctx.cache[key] = out
+    return out
+
+
+def unmodeled_mode(ctx: Context) -> Record:
+    from psm.engines import pinocchio_dynamics as pd
+    from psm.paper import FEEDFORWARD_AMPLIFICATION_BAND_HZ, FEEDFORWARD_AMPLIFICATION_DB
+    from psm.validation.claims_feedforward import pinocchio_closed_loop
+
+    gate = ctx.gates["stability.unmodeled_mode"]
+    var_design = mirror(ctx)
+    pm = var_design.payload_mode
+    rows: dict[str, Any] = {}
+    same_verdicts = True
+    for spec in SUPPORT_CASES:
+        ref, var = case(ctx, spec), case(ctx, spec, var_design)
+        a_ref, a_var = analysis(ctx, ref, "pinocchio"), analysis(ctx, var, "pinocchio")
+        same_verdicts &= a_ref.nyquist.stable == a_var.nyquist.stable
+        rows[spec.name] = {
+            "verdict": {
+                "rigid": verdict(a_ref.nyquist.stable),
+                "mode": verdict(a_var.nyquist.stable),
+            },
+            "delay_margin_s": {"rigid": a_ref.delay_margin, "mode": a_var.delay_margin},
+            "phase_margin_paper_reading_deg": {
+                "rigid": a_ref.margins.phase_margin_paper_deg,
+                "mode": a_var.margins.phase_margin_paper_deg,
+            },
+        }
+    # the mode in Pinocchio's linearization (OSM): the lightly damped pair near it
+    osm = case(ctx, SUPPORT_CASES[0], var_design)
+    ev = np.linalg.eigvals(osm.ss.a)
+    ev = ev[ev.imag > 0]
+    mode = complex(ev[np.argmin(np.abs(ev.imag / (2 * np.pi) - pm.frequency))])
+    # the feedforward's 100-700 Hz amplification with the paper's controller at (0, 0, 0)
+    lo, hi = FEEDFORWARD_AMPLIFICATION_BAND_HZ
+    f = np.linspace(lo, hi, 6001)  # 0.1 Hz: a tenth of the 1 % mode's half-power width
+    s2 = tr.laplace(f) ** 2
+    amp: dict[str, dict[str, Any]] = {}
+    at = int(np.argmin(np.abs(f - mode.imag / (2 * np.pi))))
+    for label, c in (("rigid", case(ctx, SUPPORT_CASES[0])), ("mode", osm)):
+        hf = c.ss.frequency_response(f)
+        active = pinocchio_closed_loop(c.ss, hf, ff.k_we(c.gains, filters(ctx), f) / s2)
+        passive = pd.transmissibility(c.ss, f)
+        att = ff.attenuation_db(active, passive)
+        j = int(np.argmax(att))
+        amp[label] = {
+            "db": float(att[j]),
+            "at_hz": float(f[j]),
+            "at_mode": {
+                "attenuation_db": float(att[at]),
+                "passive_sigma": float(tr.singular_values(passive[at : at + 1])[0, 0]),
+                "active_sigma": float(tr.singular_values(active[at : at + 1])[0, 0]),
+            },
+        }
+    # PyBullet: the LSM beyond its margin on the variant against the linearization's root
+    ((name, delay, _),) = mirror_runs(ctx)
+    lsm = case(ctx, next(sp for sp in SUPPORT_CASES if sp.name == name), var_design)
+    pred = mirror_prediction(ctx, lsm, delay)
+    run = runs.stability_run(ctx, "pybullet", name, delay, var_design)
+    fit = st.fit_mode(run.t, run.fine_force, run.t[-1] / 2)
+    b_sigma = 1.0 / fit.window + abs(pred.discrete.real - pred.root.real)
+    b_omega = 1.0 / fit.window + abs(pred.discrete.imag - pred.root.imag)
+    ratio = max(
+        abs(fit.sigma - pred.root.real) / b_sigma,
+        abs(2 * np.pi * fit.freq - pred.root.imag) / b_omega,
+    )
+    rigid_root = prediction(
+        ctx, case(ctx, next(sp for sp in SUPPORT_CASES if sp.name == name)), delay
+    ).roots[0]
+    within = amp["mode"]["db"] <= FEEDFORWARD_AMPLIFICATION_DB
+    am, ar = amp["mode"]["at_mode"], amp["rigid"]["at_mode"]
+    dm = rows["LSM"]["delay_margin_s"]
+    return paper_record(
+        gate,
+        paper=f"not studied; the paper's ADAMS payload had a flexible secondary-mirror truss "
+        f"and still gave at most {FEEDFORWARD_AMPLIFICATION_DB:g} dB in {lo:g}-{hi:g} Hz and "
+        "its four verdicts",
+        values={"pinocchio": amp["mode"]["db"], "pybullet": fit.sigma},
+        reproduced=bool(within and same_verdicts),
+        detail=f"the variant designs/mirror.toml: the reference design with a "
+        f"{pm.part.mass:g} kg secondary mirror on two sprung hinges, {pm.frequency:g} Hz and "
+        f"{pm.damping_ratio:g} of critical with the rest of the payload held, in the URDF and "
+        "both engines only (the analytic model and Pinocchio's exact reduced matrices keep "
+        "the payload rigid; the controller is the paper's, built from them). Pinocchio's "
+        f"linearization carries it at {mode.imag / (2 * np.pi):.2f} Hz (the rest of the "
+        "payload recoils). Stability (Pinocchio's loci, the design's delay): "
+        + ", ".join(
+            f"{n} {r['verdict']['mode']} (rigid {r['verdict']['rigid']})" for n, r in rows.items()
+        )
+        + f"; the LSM's delay margin {dm['mode'] * 1e3:.2f} ms with the mode, "
+        f"{dm['rigid'] * 1e3:.2f} ms rigid; its margin to -1 "
+        f"{rows['LSM']['phase_margin_paper_reading_deg']['mode']:.2f} deg "
+        f"({rows['LSM']['phase_margin_paper_reading_deg']['rigid']:.2f} rigid): the loop "
+        "lives at the 4.5 Hz suspension, two decades below the mode. The feedforward's "
+        f"largest amplification in {lo:g}-{hi:g} Hz (paper's controller, (0, 0, 0) deg, "
+        f"Pinocchio's closed loop): {amp['mode']['db']:+.2f} dB at {amp['mode']['at_hz']:.1f} "
+        f"Hz with the mode, {amp['rigid']['db']:+.2f} dB at {amp['rigid']['at_hz']:.1f} Hz "
+        f"rigid (the paper: at most {FEEDFORWARD_AMPLIFICATION_DB:g} dB). At the mode "
+        f"({f[at]:.1f} Hz) sigma_max of G_P is {am['passive_sigma']:.3g} with it, "
+        f"{ar['passive_sigma']:.3g} rigid, and of the active response {am['active_sigma']:.3g} "
+        f"and {ar['active_sigma']:.3g}: the mode raises the passive response by "
+        f"{am['passive_sigma'] / ar['passive_sigma'] - 1:+.0%} and the active by "
+        f"{am['active_sigma'] / ar['active_sigma'] - 1:+.0%} there (the controller feeds "
+        "forward the base motion; the mirror's reaction on the platform is not in it), the "
+        f"ratio by {am['attenuation_db'] - ar['attenuation_db']:+.2f} dB. PyBullet, the "
+        f"{name} at {delay * 1e3:.0f} ms on the variant: dominant mode {fit.sigma:+.4f} 1/s "
+        f"at {fit.freq:.3f} Hz against the linearization's root {pred.root.real:+.4f} 1/s "
+        f"at {pred.root.imag / (2 * np.pi):.3f} Hz (rigid plant {rigid_root.real:+.4f} 1/s "
+        f"at {rigid_root.imag / (2 * np.pi):.3f} Hz)",
+        agreement=agreement_part(
+            gate,
+            {"pybullet": ratio},
+            f"PyBullet's growth rate and frequency on the variant against the root of "
+            f"Pinocchio's linearization with the mode (Pade order {PADE_ORDER}): "
+            f"{ratio:.2f} of the bound (1/window plus the discretization, as "
+            "stability.growth_rate)",
+        ),
+        extra={
+            "cases": rows,
+            "mode_pole": [mode.real, mode.imag / (2 * np.pi)],
+            "amplification_100_700hz": amp,
+            "pybullet_lsm": {
+                "delay_s": delay,
+                "sigma": fit.sigma,
+                "freq_hz": fit.freq,
+                "root": [pred.root.real, pred.root.imag / (2 * np.pi)],
+                "discrete": [pred.discrete.real, pred.discrete.imag / (2 * np.pi)],
+                "rigid_root": [rigid_root.real, rigid_root.imag / (2 * np.pi)],
+                "ratio": ratio,
+            },
+        },
+    )

@@ -74,6 +74,7 @@ CLAIMS: tuple[tuple[tuple[str, ...], ClaimFunction], ...] = (
     (("stability.delay_margin",), stb.delay_margin),
     (("stability.growth_rate",), stb.growth_rate),
     (("stability.map",), stb.stability_map),
+    (("stability.unmodeled_mode",), stb.unmodeled_mode),
 )
 
 ENV_PACKAGES = (

@@ -331,20 +331,26 @@ def stability_seconds(ctx: Context, name: str, delay: float) -> float:
     return full / 2 if ctx.quick else full
 
 
-def stability_job(ctx: Context, name: str, delay: float) -> PyBulletJob:
+def stability_job(ctx: Context, name: str, delay: float, design: Any = None) -> PyBulletJob:
     """The stability case ``name`` (OSM, LSM, LDOSM, LDLSM) with the paper's controller
-    and ``delay`` [s] in the loop, from rest after a kick of the first fine leg."""
+    and ``delay`` [s] in the loop, from rest after a kick of the first fine leg; on the
+    design under validation or on ``design`` (a variant)."""
     from psm.paper import SUPPORT_CASES
     from psm.validation import claims_stability as cs
 
-    c = cs.case(ctx, next(s for s in SUPPORT_CASES if s.name == name))
-    dt = ctx.design.disturbance.time_step
+    c = cs.case(ctx, next(s for s in SUPPORT_CASES if s.name == name), design)
+    d = ctx.design if design is None else design
+    dt = d.disturbance.time_step
     n = round(stability_seconds(ctx, name, delay) / dt)
     fine = [f"{leg}_slide" for leg in c.pose.pin.leg_names[3:]]
-    support = ctx.design.support_module_light if c.spec.light else None
-    urdf = ctx.urdf_path if support is None else ctx.urdf_for(ctx.design, support, support.name)
+    support = d.support_module_light if c.spec.light else None
+    if design is None and support is None:
+        urdf = ctx.urdf_path
+    else:
+        urdf = ctx.urdf_for(d, support, "" if support is None else support.name)
     return PyBulletJob(
-        label=f"{n * dt:g} s of the {name} loop, delay {delay * 1e3:.0f} ms",
+        label=f"{n * dt:g} s of the {name} loop{' of ' + c.tag if c.tag else ''}, delay "
+        f"{delay * 1e3:.0f} ms",
         urdf=str(urdf),
         coarse=c.pose.analytic.coarse,
         wrench=np.zeros((n, 6)),
@@ -359,10 +365,15 @@ def stability_job(ctx: Context, name: str, delay: float) -> PyBulletJob:
     )  # fmt: skip
 
 
-def stability_run(ctx: Context, engine: str, name: str, delay: float) -> TimeHistory:
-    key = f"stability_run:{engine}:{name}:{delay}"
+def stability_run(
+    ctx: Context, engine: str, name: str, delay: float, design: Any = None
+) -> TimeHistory:
+    tag = "" if design is None else f"{design.name}:"
+    key = f"stability_run:{engine}:{tag}{name}:{delay}"
     if engine == "pybullet":
-        return _pybullet(ctx, key, lambda: stability_job(ctx, name, delay))
+        return _pybullet(ctx, key, lambda: stability_job(ctx, name, delay, design))
+    if design is not None:
+        raise ValueError("the Pinocchio simulator runs the design under validation only")
     if key not in ctx.cache:
         from psm.engines.pinocchio_sim import Simulator
 
@@ -477,8 +488,20 @@ def prefetch(ctx: Context, claim_ids: list[str]) -> None:
 
 
 def _submit_map(ctx: Context, claim_ids: list[str]) -> None:
-    """The stability map's spot checks go last: choosing them needs the map, computed
-    here while the worker starts on the runs already handed to it."""
+    """The stability map's spot checks and the payload-mode variant's run go last:
+    choosing the spots needs the map, computed here while the worker starts on the runs
+    already handed to it."""
+    if any(i.startswith("stability.unmodeled_mode") for i in claim_ids):
+        from psm.validation.claims_stability import mirror_runs
+
+        jobs_m = [
+            (
+                f"stability_run:pybullet:{d.name}:{n}:{t}",
+                lambda n=n, t=t, d=d: stability_job(ctx, n, t, d),
+            )
+            for n, t, d in mirror_runs(ctx)
+        ]
+        _submit(ctx, jobs_m, [])
     if any(i.startswith("stability.map") for i in claim_ids):
         from psm.validation.claims_stability import spots
 
