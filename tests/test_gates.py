@@ -412,7 +412,7 @@ def test_cases_agreement_fails_when_an_engine_disagrees(ctx):
 
 def test_growth_rate_fails_on_a_stretched_record(ctx):
     """PyBullet's unstable run read on a time axis 10 % too long: its mode at 4.5 Hz
-    looks 0.45 Hz lower, far beyond the bound (1/window ~ 0.7 rad/s = 0.1 Hz here)."""
+    looks 0.40 Hz lower, far beyond the bound (1/window ~ 0.7 rad/s = 0.1 Hz here)."""
     from dataclasses import replace as dc_replace
 
     from psm.validation import claims_stability as cs
@@ -451,20 +451,27 @@ def test_map_fails_when_a_spot_lands_on_the_other_side(ctx):
 
 
 def test_map_fails_when_its_margins_are_off(ctx, monkeypatch):
-    """The per-point path 1e-6 off (beyond the 1e-7 tolerance) fails the exactness part."""
+    """The map's own crossings left unrefined (regula falsi stopped after 2 steps, the
+    grid's linear guess barely improved) move its margins by 1e-3 to 4e-2: beyond the
+    1e-7 tolerance against the per-point loci. The spot checks stay the ones chosen."""
     from psm import stability as st
     from psm.validation import claims_stability as cs
 
-    original = st.delay_margin
-    monkeypatch.setattr(st, "delay_margin", lambda c: (1 + 1e-6) * original(c))
-    record = cs.stability_map(ctx)
-    assert record.agreement["status"] == "fail"
-    assert record.agreement["deviation"]["exactness"] > 1e-7
+    assert cs.stability_map(ctx).agreement["deviation"]["exactness"] < 1e-7
+    saved = ctx.cache.pop("stability_map")
+    original = st._regula_falsi
+    monkeypatch.setattr(st, "_regula_falsi", lambda g, a, b: original(g, a, b, iterations=2))
+    try:
+        record = cs.stability_map(ctx)
+        assert record.agreement["status"] == "fail"
+        assert record.agreement["deviation"]["exactness"] > 1e-7
+    finally:
+        ctx.cache["stability_map"] = saved
 
 
 def test_unmodeled_mode_fails_on_a_stretched_record(ctx):
     """PyBullet's run of the variant read on a time axis 10 % too long: its 4.47 Hz mode
-    looks 0.45 Hz lower, far beyond the bound (1/window ~ 0.7 rad/s = 0.1 Hz)."""
+    looks 0.40 Hz lower, far beyond the bound (1/window ~ 0.7 rad/s = 0.1 Hz)."""
     from dataclasses import replace as dc_replace
 
     from psm.validation import claims_stability as cs

@@ -227,9 +227,9 @@ def test_a_stiff_mode_tends_to_the_rigid_reference(tmp_path, pin_reference, mirr
     per support wrench; platform, base and fine motion per fine force, 0.1-1000 Hz) tend
     to the rigid reference's: a mode at f_m adds its quasi-static flexibility, a relative
     (f / f_m)^2 times its participation (< 1), so the difference is below (1 kHz / f_m)^2
-    and falls a hundredfold per decade of f_m, from 30 to 300 kHz: to the next order,
-    (1 kHz / 30 kHz)^2 = 1e-3, and the responses' round-off, ~1e-9 of them, is 1 % of the
-    difference left at 300 kHz (~1e-7): 2 % allowed."""
+    and falls a hundredfold per decade of f_m, from 30 to 300 kHz, to the next order in
+    (f / f_m)^2: (1 kHz / 30 kHz)^2 = 1.1e-3 relative, so 3e-3 is allowed on the ratio
+    (the responses' round-off, below 1e-12 of them, does not enter)."""
     f = np.logspace(-1, 3, 40)
     pairs = [
         ("platform", "wrench"),
@@ -251,7 +251,7 @@ def test_a_stiff_mode_tends_to_the_rigid_reference(tmp_path, pin_reference, mirr
             rel.append(np.max(np.linalg.norm(got - want[p], 2, axis=(1, 2)) / norm))
         assert max(rel) < (f[-1] / f_m) ** 2, (f_m, rel)
         worst.append(np.array(rel))
-    np.testing.assert_allclose(worst[1] / worst[0], 1e-2, rtol=2e-2)
+    np.testing.assert_allclose(worst[1] / worst[0], 1e-2, rtol=3e-3)
 
 
 def test_the_exact_linear_model_locks_the_mode(pin_mirror, pin_reference):
@@ -367,7 +367,10 @@ def test_pybullet_rings_the_mode(tmp_path, mirror, expected_ring):
 
 def test_both_engines_run_the_variant_under_the_disturbance(tmp_path, pin_mirror, mirror):
     """A short passive run of the variant under the design's support wrench: no error,
-    closures shut, and the hinges move (the mode is excited through the platform)."""
+    closures shut, the hinges move well above the engines' no-input floor (~1e-15 rad,
+    dynamics.time_response_engines), and both engines move them alike: the same
+    semi-implicit Euler step, differing by their closure solvers only (~1e-7 of the
+    motion in dynamics.time_response_engines); 1e-4 leaves three decades."""
     w = support_wrench(mirror.disturbance, stream=1, duration=0.05)
     h_pin = Simulator(*pin_mirror).run(w.wrench, dt=w.dt)
     coarse = appendix_a_model(mirror, np.zeros(3)).coarse
@@ -375,4 +378,6 @@ def test_both_engines_run_the_variant_under_the_disturbance(tmp_path, pin_mirror
         h_pb = pb_dynamics.run(m, coarse, w.wrench, dt=w.dt, settle_damping=3000.0)
     for h in (h_pin, h_pb):
         assert h.ended is None and h.samples == len(w.wrench)
-        assert np.all(np.isfinite(h.payload_mode)) and np.abs(h.payload_mode).max() > 0.0
+        assert np.all(np.isfinite(h.payload_mode)) and np.abs(h.payload_mode).max() > 1e-10
+    diff = np.linalg.norm(h_pb.payload_mode - h_pin.payload_mode)
+    assert diff < 1e-4 * np.linalg.norm(h_pin.payload_mode)

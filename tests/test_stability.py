@@ -34,8 +34,9 @@ def test_realization_is_eq_25(lsm):
     matrix inverse and by an eigen-free solve, to round-off (~1e-12 of the response)."""
     ss = st.realization(lsm)
     theta, base = tr.wrench_response(lsm, F)
-    _, c = tr.plant(lsm, F)
+    a, c = tr.plant(lsm, F)  # Eq. 43-44 from the eliminated blocks, not Eq. 25's matrices
     for got, want in (
+        (ss.frequency_response(F, "platform", "fine_force"), a),
         (ss.frequency_response(F, "platform", "wrench"), theta),
         (ss.frequency_response(F, "base", "wrench"), base),
         (ss.frequency_response(F, "base", "fine_force"), c),
@@ -79,7 +80,10 @@ def test_no_support_modes_leaves_eq57_alone(lsm):
         ),
     )
     assert st.held_support_roots(rigid).size == 0
-    assert st.eq57_roots(rigid).size == 6
+    # without support modes the nominal closed loop's poles are Eq. 57's alone
+    g = ff.gains(rigid, "exact")
+    poles = st.physical_poles(st.nominal_closed_loop(st.realization(rigid), g), 24)
+    assert st.match_roots(st.sort_roots(poles), st.sort_roots(st.eq57_roots(rigid))) < 1e-9
 
 
 def test_t_from_its_definition_is_eq_63(lsm):
@@ -148,13 +152,13 @@ def test_margins_and_delay_margin_of_a_first_order_loop():
 
 
 def test_pade_delay_is_the_delay_where_it_holds():
-    """Order 10 at w tau up to 4 rad: the approximant's phase error is below 1e-9 (it
-    matches 2n = 20 terms of the series)."""
+    """Order 10 at w tau up to 4 rad: the approximant's error is ~4e-13 there (it matches
+    2n = 20 terms of the series); order 9 would leave ~4e-11, so 1e-11 tells them apart."""
     tau = 0.1
     pd_ = st.pade_delay(tau, 10, 1)
     f = np.linspace(0.1, 4 / (2 * np.pi * tau), 50)
     h = pd_.frequency_response(f)[:, 0, 0]
-    np.testing.assert_allclose(h, np.exp(-2j * np.pi * f * tau), atol=1e-9)
+    np.testing.assert_allclose(h, np.exp(-2j * np.pi * f * tau), atol=1e-11)
 
 
 def test_loop_roots_against_a_pade_realization(lsm, reference):
@@ -225,10 +229,11 @@ def test_delayed_and_kicked_controllers():
     def inner(t, m):
         return np.full(3, next(calls))
 
-    ctrl = ff.Kicked(ff.Delayed(inner, 3), [1.0, 2.0, 3.0], 2)
-    out = np.array([ctrl(0.0, None) for _ in range(6)])
-    np.testing.assert_array_equal(out[:, 0], [1.0, 1.0, 0.0, 0.0, 1.0, 2.0])
-    np.testing.assert_array_equal(out[:2, 2], [3.0, 3.0])
+    # the kick lasts beyond the buffer's fill: it adds to the delayed force, not replaces it
+    ctrl = ff.Kicked(ff.Delayed(inner, 3), [1.0, 2.0, 3.0], 5)
+    out = np.array([ctrl(0.0, None) for _ in range(7)])
+    np.testing.assert_array_equal(out[:, 0], [1.0, 1.0, 1.0, 1.0 + 0.0, 1.0 + 1.0, 2.0, 3.0])
+    np.testing.assert_array_equal(out[:5, 2], [3.0, 3.0, 3.0, 3.0, 4.0])
     with pytest.raises(ParameterError, match="delay steps"):
         ff.Delayed(inner, -1)
     with pytest.raises(ParameterError, match="kick force"):
@@ -236,8 +241,10 @@ def test_delayed_and_kicked_controllers():
 
 
 def test_fit_mode_recovers_a_known_mode():
-    """One mode: exact to the optimizer's tolerance; a faster-decaying second mode that has
-    died out by the start of the window leaves it to ~its residual."""
+    """One mode: exact to the optimizer's tolerance. A faster-decaying second mode still
+    present in the window (from 0.5 s, 5 e^-4 ~ 0.1 of the first there) pulls the
+    one-mode fit by ~5e-5 in rate: 1e-4 holds it, a fit that ignored the window's start
+    or the second mode's decay would not."""
     t = np.arange(0, 6, 1e-3)
     y = np.column_stack(
         [np.exp(0.3 * t) * np.cos(2 * np.pi * 4.5 * t + 0.4), 0.2 * np.exp(0.3 * t) *
@@ -248,7 +255,7 @@ def test_fit_mode_recovers_a_known_mode():
     assert fit.freq == pytest.approx(4.5, rel=1e-9)
     assert fit.residual < 1e-8
     y2 = y + 5.0 * np.exp(-8.0 * t)[:, None] * np.cos(2 * np.pi * 11.0 * t)[:, None]
-    fit2 = st.fit_mode(t, y2, 3.0)
+    fit2 = st.fit_mode(t, y2, 0.5)
     assert fit2.sigma == pytest.approx(0.3, abs=1e-4)
     assert fit2.freq == pytest.approx(4.5, rel=1e-5)
 
@@ -294,6 +301,11 @@ def test_with_bus_mass_is_the_scaled_support_module(reference, osm):
         scale = np.abs(want.m_eb).max()
         assert np.abs(got.m_eb - want.m_eb).max() <= 1e-13 * scale
         assert np.abs(got.support.m_b - want.support.m_b).max() <= 1e-13 * scale
+        # everything else is the bus's mass alone: unchanged
+        for name in ("m_ef", "m_efb", "k_f", "c_f", "j_theta_f", "j_theta_b"):
+            np.testing.assert_array_equal(getattr(got, name), getattr(want, name))
+        for name in ("m_b12", "m_b22", "k_bm", "c_bm"):
+            np.testing.assert_array_equal(getattr(got.support, name), getattr(want.support, name))
 
 
 def test_stability_map_against_the_per_point_loci(reference, osm):
@@ -329,7 +341,34 @@ def test_stability_map_against_the_per_point_loci(reference, osm):
                 assert m.peak_gain[i, j] < 1.0
     # both kinds of point are in the test: finite margins and stable for any delay
     assert 0 < finite < len(factors) * len(dampings)
-    assert np.all(m.stable(0.02) == (m.delay_margin > 0.02))
+
+
+@pytest.mark.parametrize("scale", [1.0, 3.0, -3.0])
+def test_stability_map_verdict_without_delay(reference, osm, scale):
+    """The map's verdict without delay (margin 0: unstable) against the Nyquist test on a
+    20000-point grid seeded at the loop's poles, at light dampings (0.5-2 N*s/m: the
+    suspension resonances narrower than the map's grid) and with the paper's gains scaled
+    or reversed, so that both verdicts occur."""
+    filt = ff.Filters.from_control(reference.control)
+    body = _bus(reference)
+
+    def gains(c):
+        g = ff.gains(osm.with_damping(c), "exact")
+        return ff.Gains(acc=scale * g.acc, vel=scale * g.vel, dis=scale * g.dis, source="")
+
+    factors, dampings = [0.02, 0.1, 0.3], [0.5, 2.0, reference.actuators.c_f]
+    m = st.stability_map(osm, body, factors, dampings, gains, filt, np.geomspace(1e-2, 1e4, 800))
+    verdicts = set()
+    for i, k in enumerate(factors):
+        for j, c in enumerate(dampings):
+            plant = st.with_bus_mass(osm.with_damping(c), body, k)
+            fn = st.on_axis(st.loop_fn(plant, gains(c), filt, 0.0))
+            poles = st.open_loop_poles(plant, gains(c), filt)
+            truth = st.nyquist(fn, 1e-2, 1e4, points=20000, poles=poles).stable
+            assert (m.delay_margin[i, j] > 0) == truth, (k, c)
+            verdicts.add(truth)
+    if scale != 1.0:
+        assert verdicts == {True, False}
 
 
 def test_stability_map_mobility_is_eq_41_on_a_dense_grid(reference, osm):
@@ -348,14 +387,15 @@ def test_stability_map_mobility_is_eq_41_on_a_dense_grid(reference, osm):
     assert m.mobility[0] >= want * (1 - 1e-12)  # the refined peak is the true sup
 
 
-def test_winding_counts_like_nyquist():
-    """The map's count from samples against the adaptive test on the same loops, and a
-    grid too coarse to count gives None."""
-    for k in (0.5, 2.0):
-        fn = _diag_loop(k)
-        f = np.logspace(-3, 3, 3000)
-        det = np.linalg.det(np.eye(3) - fn(f))
-        assert st.winding(det) == st.nyquist(fn, 1e-3, 1e3).encirclements
+def test_winding_counts_the_closed_form():
+    """``k / (s + 1)^3`` on three channels in positive feedback: ``1 - k / (s + 1)^3`` has
+    no right-half-plane zero for k < 1 and one real one for k > 1 on each channel (three
+    encirclements, counted negative in this orientation, as :func:`nyquist` counts them);
+    a grid too coarse to count gives None."""
+    f = np.logspace(-3, 3, 3000)
+    for k, want in ((0.5, 0), (2.0, -3)):
+        det = np.linalg.det(np.eye(3) - _diag_loop(k)(f))
+        assert st.winding(det) == want
     assert st.winding(np.exp(1j * np.array([0.0, 1.0, 2.5]))) is None
 
 

@@ -236,6 +236,28 @@ class Nyquist:
         return self.encirclements == 0
 
 
+def resonance_grid(poles: ArrayLike, f_lo: float, f_hi: float) -> Array:
+    """Frequencies [Hz] that resolve each lightly damped pole ``p`` in ``f_lo``-``f_hi``:
+    41 points across ten half-power widths either side (steps of half a half-width,
+    ``zeta |p| / 2``), where a loop's phase turns fastest. A grid alone can step over a
+    resonance narrower than its spacing, and with it a whole turn of ``det(E - L)``."""
+    p = np.asarray(poles, dtype=complex)
+    p = p[(p.imag > 0) & (np.abs(p) > 0)]
+    fp = np.abs(p) / (2 * np.pi)
+    zeta = np.maximum(-p.real / np.abs(p), 1e-9)
+    keep = (fp > f_lo) & (fp < f_hi) & (zeta < 0.3)
+    out = (fp[keep, None] * (1.0 + zeta[keep, None] * np.linspace(-10.0, 10.0, 41))).ravel()
+    return np.asarray(out[(out > f_lo) & (out < f_hi)])
+
+
+def open_loop_poles(model: LinearModel, g: ff.Gains, filters: ff.Filters | None) -> CArray:
+    """The poles of the loop ``K C``: the plant's (Eq. 25, :func:`realization`) and the
+    controller's (:func:`psm.feedforward.controller_state_space`)."""
+    plant = np.linalg.eigvals(realization(model).a)
+    ctrl = np.linalg.eigvals(ff.controller_state_space(g, filters).a)
+    return np.asarray(np.r_[plant, ctrl], dtype=complex)
+
+
 def nyquist(
     fn: Callable[[Array], CArray],
     f_lo: float,
@@ -243,6 +265,7 @@ def nyquist(
     *,
     critical: float = 1.0,
     points: int = 4000,
+    poles: ArrayLike | None = None,
 ) -> Nyquist:
     """Winding number of ``det(E3 - L / critical)`` (critical point ``+1``: the loop's;
     ``-1``: the negative-feedback reading) over ``f_lo``-``f_hi`` [Hz], on a log grid
@@ -250,12 +273,17 @@ def nyquist(
     ``f_hi`` the loop must be small (its modulus below one there: no encirclement), which
     :attr:`Nyquist.tail_gain` reports; the negative frequencies mirror the positive ones
     (a real system), so the winding is twice that of the half line. The phase of ``det``
-    at ``f = 0`` is 0 or pi (a real matrix), so the half line starts from the real axis."""
+    at ``f = 0`` is 0 or pi (a real matrix), so the half line starts from the real axis.
+    ``poles`` (the loop's own, :func:`open_loop_poles`) add :func:`resonance_grid`: the
+    refinement only sees steps between samples, and a resonance narrower than the grid
+    can turn the phase by a whole turn between two of them."""
     if not 0.0 < f_lo < f_hi or not np.isfinite(f_hi):
         raise ParameterError("frequency range", (f_lo, f_hi), "need 0 < f_lo < f_hi < inf")
     if critical not in (1.0, -1.0):
         raise ParameterError("critical", critical, "must be +1 or -1")
     f = np.logspace(np.log10(f_lo), np.log10(f_hi), points)
+    if poles is not None:
+        f = np.unique(np.r_[f, resonance_grid(poles, f_lo, f_hi)])
     det = np.linalg.det(np.eye(3) - fn(f) / critical)
     for _ in range(MAX_REFINEMENTS):
         step = np.abs(np.angle(det[1:] / det[:-1]))
@@ -584,7 +612,7 @@ class StabilityMap:
     peak_gain: Array  # (nm, nc) largest locus modulus on the grid
     peak_freq: Array  # (nm, nc) [Hz] where
     mobility: Array  # (nm,) sup sigma(U22^-1 U21), the grid's peaks refined
-    refined: int  # points whose winding needed the adaptive Nyquist test
+    refined: int  # points whose winding the grid could not count (adaptive Nyquist test)
 
     def stable(self, delay: float) -> NDArray[np.bool_]:
         return np.asarray(self.delay_margin > check_delay(delay))
@@ -628,6 +656,25 @@ def _regula_falsi(g: Callable[[Array], Array], a: Array, b: Array, iterations: i
         if np.all(np.abs(b - a) < 1e-12) or np.all(gx == 0):
             break
     return np.asarray(x)
+
+
+#: Log-spaced points of the map's own Nyquist test where its grid cannot count a winding,
+#: beside the resonance points of the point's poles (:func:`resonance_grid`); the test
+#: refines further wherever a phase step exceeds :data:`MAX_PHASE_STEP`.
+FALLBACK_POINTS = 400
+
+
+def _resolves(f: Array, poles: CArray) -> bool:
+    """Whether the grid ``f`` steps by less than each lightly damped pole's half-power
+    width (``zeta f_p``) where it lies: else a winding counted on it may miss a turn."""
+    p = poles[(poles.imag > 0) & (np.abs(poles) > 0)]
+    fp = np.abs(p) / (2 * np.pi)
+    inside = (fp > f[0]) & (fp < f[-1])
+    if not inside.any():
+        return True
+    width = -p.real[inside] / (2 * np.pi)
+    step = np.interp(fp[inside], f[1:], np.diff(f))
+    return bool(np.all(width > step))
 
 
 def _by_modulus(lam: NDArray[np.complexfloating]) -> CArray:
@@ -761,12 +808,26 @@ def stability_map(
             x = _regula_falsi(modulus, np.log(f[cols]), np.log(f[cols + 1]))
             lc = grid.loci(m_j, g, rows, x)[np.arange(x.size), locus]
             tau = (np.angle(lc) % (2 * np.pi)) / (2 * np.pi * np.exp(x))
+        ctrl_poles = np.linalg.eigvals(ff.controller_state_space(g, filters).a)
         for i in range(nm):
-            n = winding(det[i])
+            poles = np.r_[
+                np.linalg.eigvals(realization(with_bus_mass(m_j, grid.body, float(fac[i]))).a),
+                ctrl_poles,
+            ]
+            n = winding(det[i]) if _resolves(f, poles) else None
+            if n is None:
+                # the det's zeros too: the closed loop's poles without delay
+                closed = closed_loop_poles(
+                    realization(with_bus_mass(m_j, grid.body, float(fac[i]))),
+                    ff.controller_state_space(g, filters),
+                )
+                poles = np.r_[poles, closed]
             if n is None:
                 refined += 1
                 fn = partial(grid.loop_of, m_j, g, i)
-                stable0 = nyquist(fn, float(f[0]), float(f[-1]), points=f.size).stable
+                stable0 = nyquist(
+                    fn, float(f[0]), float(f[-1]), points=FALLBACK_POINTS, poles=poles
+                ).stable
             else:
                 stable0 = n == 0
             mine = tau[rows == i]

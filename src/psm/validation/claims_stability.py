@@ -140,6 +140,16 @@ def loop(ctx: Context, c: Case, source: str, delay: float) -> Any:
     return st.on_axis(st.loop_fn(plant, c.gains, filters(ctx), delay))
 
 
+def loop_poles(ctx: Context, c: Case, source: str) -> CArray:
+    """The poles of the loop of ``source``: its plant's (Pinocchio's own linearization for
+    ``pinocchio``) and the controller's, where the Nyquist grid must resolve them."""
+    if source == "pinocchio":
+        ctrl = np.linalg.eigvals(ff.controller_state_space(c.gains, filters(ctx)).a)
+        return np.asarray(np.r_[np.linalg.eigvals(c.ss.a), ctrl], dtype=complex)
+    plant = c.appendix_a if source == "analytic" else c.exact
+    return st.open_loop_poles(plant, c.gains, filters(ctx))
+
+
 @dataclass(frozen=True)
 class Analysis:
     nyquist: st.Nyquist
@@ -159,8 +169,9 @@ def analysis(ctx: Context, c: Case, source: str, delay: float | None = None) -> 
         return ctx.cache[key]
     fn = loop(ctx, c, source, tau)
     lo, hi = NYQUIST_RANGE_HZ
-    ny = st.nyquist(fn, lo, hi, points=points(ctx))
-    ny_paper = st.nyquist(fn, lo, hi, critical=-1.0, points=points(ctx))
+    poles = loop_poles(ctx, c, source)
+    ny = st.nyquist(fn, lo, hi, points=points(ctx), poles=poles)
+    ny_paper = st.nyquist(fn, lo, hi, critical=-1.0, points=points(ctx), poles=poles)
     # the loci on a log grid of 0.35 % steps (full; 0.7 % quick) bracket every gain
     # crossover of one locus (the LSM's closest pair of one locus is 7 % apart), then
     # bisection refines each
@@ -426,8 +437,13 @@ def delay_margin(ctx: Context) -> Record:
         if np.isfinite(dm):
             # an independent path: the Nyquist test just inside and just outside
             lo, hi = NYQUIST_RANGE_HZ
-            inside = st.nyquist(loop(ctx, c, "exact", 0.99 * dm), lo, hi, points=points(ctx))
-            outside = st.nyquist(loop(ctx, c, "exact", 1.01 * dm), lo, hi, points=points(ctx))
+            poles = loop_poles(ctx, c, "exact")
+            inside = st.nyquist(
+                loop(ctx, c, "exact", 0.99 * dm), lo, hi, points=points(ctx), poles=poles
+            )
+            outside = st.nyquist(
+                loop(ctx, c, "exact", 1.01 * dm), lo, hi, points=points(ctx), poles=poles
+            )
             check[c.name] = {"inside": inside.stable, "outside": outside.stable}
     finite = {n: v for n, v in margins["exact"].items() if np.isfinite(v)}
     dev = max((abs(margins["pinocchio"][n] - v) / v for n, v in finite.items()), default=0.0)

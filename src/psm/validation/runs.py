@@ -130,24 +130,44 @@ def _pybullet(ctx: Context, key: str, job: Any) -> TimeHistory:
     elif isinstance(value, Future):
         if not value.done():
             _work_while(ctx, value)
-        if not value.done():
-            ctx.progress(f"waiting for the PyBullet worker: {key}")
-        value = value.result()
+        if not value.done() and value.cancel():
+            # not started yet: make it here rather than wait for the worker
+            j = ctx.cache[SUBMITTED][key]
+            ctx.progress(f"PyBullet (here, the worker being busy): {j.label}")
+            value = run_pybullet_job(j)
+        else:
+            if not value.done():
+                ctx.progress(f"waiting for the PyBullet worker: {key}")
+            value = value.result()
     ctx.cache[key] = value
     return value
 
 
 #: Cache key of the Pinocchio runs this process makes while it would wait for the worker.
 IDLE_WORK = "_idle_work"
+#: Cache key of the jobs handed to the worker, by their cache key.
+SUBMITTED = "_submitted"
 
 
 def _work_while(ctx: Context, future: Future[Any]) -> None:
     """Make the Pinocchio runs the claims will need later (:func:`prefetch`) while
-    ``future`` is not done. Every run is seeded and starts from rest, so the order in
-    which they are made does not change them."""
+    ``future`` is not done; then the PyBullet jobs the worker has not started, the last
+    handed first (cancelled there, made here), so that both processes stay busy. Every
+    run is seeded and starts from rest, and the same job gives the same record in either
+    process, so the order in which they are made does not change them."""
     todo: list[Any] = ctx.cache.get(IDLE_WORK, [])
     while todo and not future.done():
         todo.pop(0)()
+    submitted: dict[str, Any] = ctx.cache.get(SUBMITTED, {})
+    for key in reversed(list(submitted)):
+        if future.done():
+            return
+        pending = ctx.cache.get(key)
+        if pending is future or not isinstance(pending, Future) or not pending.cancel():
+            continue
+        j = submitted[key]
+        ctx.progress(f"PyBullet (here, the worker being busy): {j.label}")
+        ctx.cache[key] = run_pybullet_job(j)
 
 
 def _passive_job(ctx: Context, rpy_deg: tuple[float, float, float]) -> PyBulletJob:
@@ -514,7 +534,10 @@ def _submit_map(ctx: Context, claim_ids: list[str]) -> None:
 def _submit(ctx: Context, jobs: list[tuple[str, Any]], idle: list[Any]) -> None:
     if jobs:
         ctx.progress(f"{len(jobs)} PyBullet runs handed to a worker process")
+    submitted = ctx.cache.setdefault(SUBMITTED, {})
     for key, make in jobs:
         if key not in ctx.cache:
-            ctx.cache[key] = ctx.executor.submit(run_pybullet_job, make())
+            job = make()
+            submitted[key] = job
+            ctx.cache[key] = ctx.executor.submit(run_pybullet_job, job)
     ctx.cache[IDLE_WORK] = ctx.cache.get(IDLE_WORK, []) + idle
