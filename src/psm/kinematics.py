@@ -13,10 +13,10 @@ increment acting as ``R <- exp([delta theta]x) R``. To first order (Eq. 3)
     delta d = J_lp delta q_p - J_lb delta q_b,
     J_lp rows [n_i^T, (rho_i x n_i)^T], rho_i = R r_p,i;  J_lb rows [n_i^T, (r_b,i x n_i)^T].
 
-Here ``delta q_b`` is the base twist about the base origin, expressed in B; with the base
-at rest the platform twist ``delta q_p`` is about the base origin too (so that
-``J_pb = J_lp^-1 J_lb`` moves the platform rigidly with the base when the legs are locked:
-``J_theta_b = [0, E]``, the frame-free form of Eq. 39). Legs are ordered coarse 1-3, fine
+Here ``delta q_b`` is the base twist about the base origin and ``delta q_p`` the platform
+twist about the platform origin, both expressed in B; ``J_pb = J_lp^-1 J_lb`` moves the
+platform rigidly with the base when the legs are locked (``J_pb = [[E, -[t]x], [0, E]]``,
+so ``J_theta_b = [0, E]``, the frame-free form of Eq. 39). Legs are ordered coarse 1-3, fine
 4-6, so ``J_lp = [[N_c, M_pc], [N_f, M_pf]]`` (Eq. 6).
 
 Everything takes stacked poses: ``t`` of shape (..., 3), ``R`` of shape (..., 3, 3).

@@ -119,7 +119,8 @@ def stroke_reached(fine: Array, limit: float, t: float, *, stop: bool, engine: s
     """``None`` while every fine displacement [m] is inside the stroke ``limit`` [m] less
     :data:`STROKE_TOLERANCE`; otherwise why the run ends, raised as an
     :class:`~psm.errors.EngineError` unless ``stop`` (the caller then ends the record)."""
-    excess = float(np.max(np.abs(fine)))
+    a, b, c = fine.tolist()  # plain floats: this runs every step
+    excess = max(abs(a), abs(b), abs(c))
     if excess < limit - STROKE_TOLERANCE:
         return None
     why = f"a fine leg reached its stroke end at t = {t:.4f} s"

@@ -37,7 +37,7 @@ def leg_errors(analytic: LegMatrices, exact: LegMatrices) -> dict[str, float]:
 
 
 def effective_errors(case: PoseCase) -> dict[str, float]:
-    a, e = case.analytic.linear, case.exact
+    a, e = case.analytic.linear, case.pinocchio_exact
     return {
         "M_ef": rel(a.m_ef, e.m_ef),
         "M_efb": rel(a.m_efb, e.m_efb),

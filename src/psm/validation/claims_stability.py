@@ -4,7 +4,8 @@ Eq. 56-64; :mod:`psm.stability`).
 The four cases of the paper (OSM, LSM and both with the large fine damping) at (0, 0, 0)
 deg, with the paper's controller (Appendix A gains of each case, Eq. 55 filters) and the
 design's loop delay, in three frequency-domain sources: the paper's model (Appendix A
-plant), the exact plant (the analytic loop on Pinocchio's exact matrices) and Pinocchio's
+plant), the exact plant (the analytic loop on the exact matrices from the design,
+psm.kinetic) and Pinocchio's
 own linearization (its base-acceleration response to the fine forces, closed with the
 same controller; no Eq. 25-50 in that path). In the time domain, both engines run each
 case with the delay in the loop (a buffer of ``tau / dt`` steps) after a small kick of
@@ -520,7 +521,7 @@ def prediction(ctx: Context, c: Case, delay: float) -> Prediction:
     poles = st.closed_loop_poles(st.realization(c.exact), ctrl)
     poles = poles[(poles.real > LEFTMOST) & (np.abs(poles) > 0.5)]
     roots = st.loop_roots(fn, poles)
-    dt = ctx.design.disturbance.time_step
+    dt = runs.stability_dt(ctx.design)
     dctrl = ff.DiscreteFeedforward(c.gains, ctx.design.control, dt)
     phi, *_ = ff.discrete_loop(c.ss, dctrl, dt, 1)
     ns = phi.shape[0] - 3
@@ -824,9 +825,8 @@ def spots(ctx: Context) -> list[Spot]:
 
 
 def map_seconds(ctx: Context) -> float:
-    """Length of a spot-check record [s], quick or not: a shorter one could not tell the
-    side of any grid point near the boundary (|Re s| T / 2 >= 1)."""
-    return runs.STABILITY_SECONDS
+    """Length of a spot-check record [s], quick or not (:data:`runs.MAP_SECONDS`)."""
+    return runs.MAP_SECONDS
 
 
 def stability_map(ctx: Context) -> Record:
@@ -1026,7 +1026,7 @@ def mirror_prediction(ctx: Context, c: Case, delay: float) -> MirrorPrediction:
     poles = st.closed_loop_poles(c.ss, ctrl)
     near = poles[(np.abs(poles) * delay < PADE_REACH) & (poles.imag > 0) & (np.abs(poles) > 0.5)]
     root = complex(near[np.argmax(near.real)])
-    dt = mirror(ctx).disturbance.time_step
+    dt = runs.stability_dt(mirror(ctx))
     dctrl = ff.DiscreteFeedforward(c.gains, mirror(ctx).control, dt)
     phi, *_ = ff.discrete_loop(c.ss, dctrl, dt, 1)
     ns = phi.shape[0] - 3
@@ -1117,7 +1117,8 @@ def unmodeled_mode(ctx: Context) -> Record:
         detail=f"the variant designs/mirror.toml: the reference design with a "
         f"{pm.part.mass:g} kg secondary mirror on two sprung hinges, {pm.frequency:g} Hz and "
         f"{pm.damping_ratio:g} of critical with the rest of the payload held, in the URDF and "
-        "both engines only (the analytic model and Pinocchio's exact reduced matrices keep "
+        "both engines only (the analytic models, Appendix A and exact, and Pinocchio's exact "
+        "reduced matrices keep "
         "the payload rigid; the controller is the paper's, built from them). Pinocchio's "
         f"linearization carries it at {mode.imag / (2 * np.pi):.2f} Hz (the rest of the "
         "payload recoils). Stability (Pinocchio's loci, the design's delay): "

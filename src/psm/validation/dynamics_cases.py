@@ -1,8 +1,10 @@
 """Per-orientation models shared by the dynamics, transmissibility and time-domain claims:
-the analytic model (Appendix A), Pinocchio's closed configuration at the same pose, the
-analytic model on Pinocchio's exact matrices, and Pinocchio's own linearization. The
-models are built by the engine adapter (:mod:`psm.engines.pinocchio_dynamics`); this
-module only caches them in the run's context."""
+the analytic model (Appendix A), the exact analytic model (:mod:`psm.kinetic`, from the
+design alone: no URDF read), Pinocchio's closed configuration at the same pose, the
+analytic model on Pinocchio's exact reduced matrices (``pinocchio_exact``), and Pinocchio's
+own linearization.
+Pinocchio's models are built by the engine adapter (:mod:`psm.engines.pinocchio_dynamics`);
+this module only caches them in the run's context."""
 
 from __future__ import annotations
 
@@ -15,6 +17,7 @@ from numpy.typing import NDArray
 from psm.design import Design, SupportModule
 from psm.dynamics import LinearModel, PoseModel, appendix_a_model
 from psm.engines import pinocchio_dynamics as pd
+from psm.kinetic import exact_model_at
 from psm.statespace import StateSpace
 from psm.validation.context import Context
 
@@ -29,7 +32,8 @@ class PoseCase:
     analytic: PoseModel  # Appendix A
     pin: Any  # PinocchioModel of the design (and support module)
     q: Array  # Pinocchio closed configuration, every actuator in place
-    exact: LinearModel  # Eq. 25 with every matrix from Pinocchio (coarse locked)
+    exact: LinearModel  # Eq. 25 with the exact matrices from the design (psm.kinetic)
+    pinocchio_exact: LinearModel  # Eq. 25 with every matrix from Pinocchio (coarse locked)
 
 
 def _support_key(support: SupportModule | None) -> str:
@@ -57,7 +61,8 @@ def pose_case(
         analytic=analytic,
         pin=pin,
         q=state.q,
-        exact=pd.exact_linear_model(pin, state.q),
+        exact=exact_model_at(design, analytic.pose, support=support).linear,
+        pinocchio_exact=pd.exact_linear_model(pin, state.q),
     )
     ctx.cache[key] = case
     return case

@@ -23,6 +23,7 @@ from psm.validation import claims_dynamics as dyn
 from psm.validation import claims_feedforward as ffw
 from psm.validation import claims_harness as har
 from psm.validation import claims_kinematics as kin
+from psm.validation import claims_kinetic as kin_e
 from psm.validation import claims_stability as stb
 from psm.validation import claims_time as tim
 from psm.validation import claims_transmissibility as trn
@@ -52,6 +53,7 @@ CLAIMS: tuple[tuple[tuple[str, ...], ClaimFunction], ...] = (
     (("dynamics.appendix_a_ideal",), dyn.appendix_a_ideal),
     (("dynamics.appendix_a_error",), dyn.appendix_a_error),
     (("dynamics.effective_mass",), dyn.effective_mass),
+    (("dynamics.exact_kinetic_energy",), kin_e.exact_kinetic_energy),
     (("transmissibility.dc_gain_db",), trn.dc_gain),
     (("transmissibility.engines_db",), trn.engines_db),
     (("transmissibility.support_mode_invariance",), trn.support_mode_invariance),

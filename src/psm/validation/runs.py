@@ -340,15 +340,35 @@ def controlled_small_run(
     return ctx.cache[key]
 
 
-#: Length of the stability runs [s] (half in a quick run): the four cases at the design's
-#: delay, and the LSM beyond its delay margin, which must grow.
-STABILITY_SECONDS = 4.0
+#: Length of the stability runs [s]: the four cases at the design's delay (their verdict:
+#: the loop modes decay at 0.24 1/s or faster, so the last quarter's largest force falls
+#: below the first's within 2 s), and the LSM beyond its delay margin, which must grow
+#: (half in a quick run: its fitted half, 3 s or 1.5 s, still resolves its 0.74 1/s).
+STABILITY_SECONDS = 2.0
 UNSTABLE_SECONDS = 6.0
+#: Length of a spot check of the stability map [s], quick or not: its fitted half (2 s)
+#: must resolve the loop mode's rate of the points near the boundary (|Re s| T / 2 >= 1).
+MAP_SECONDS = 4.0
+
+
+#: The stability runs step at this multiple of the design's time step: they carry no
+#: disturbance, only the loop (4.5 Hz) and the controller's filters (stop band from
+#: 1 kHz); at 2e-4 s (5 kHz) the digital low-pass's stop edge sits at 0.4 of Nyquist
+#: (prewarped, as at 1e-4 s) and the stiffest explicit spring, a 300 Hz payload mode, at
+#: w dt = 0.38 (semi-implicit Euler is stable below 2). Every bound on these runs takes
+#: its discretization at this step (the stepped loop's pole).
+STABILITY_STEP_FACTOR = 2
+
+
+def stability_dt(design: Any) -> float:
+    """The step of the stability runs [s] (:data:`STABILITY_STEP_FACTOR`)."""
+    return float(STABILITY_STEP_FACTOR * design.disturbance.time_step)
 
 
 def stability_seconds(ctx: Context, name: str, delay: float) -> float:
-    full = STABILITY_SECONDS if delay == ctx.design.control.loop_delay else UNSTABLE_SECONDS
-    return full / 2 if ctx.quick else full
+    if delay == ctx.design.control.loop_delay:
+        return STABILITY_SECONDS
+    return UNSTABLE_SECONDS / 2 if ctx.quick else UNSTABLE_SECONDS
 
 
 def stability_job(ctx: Context, name: str, delay: float, design: Any = None) -> PyBulletJob:
@@ -360,7 +380,7 @@ def stability_job(ctx: Context, name: str, delay: float, design: Any = None) -> 
 
     c = cs.case(ctx, next(s for s in SUPPORT_CASES if s.name == name), design)
     d = ctx.design if design is None else design
-    dt = d.disturbance.time_step
+    dt = stability_dt(d)
     n = round(stability_seconds(ctx, name, delay) / dt)
     fine = [f"{leg}_slide" for leg in c.pose.pin.leg_names[3:]]
     support = d.support_module_light if c.spec.light else None
@@ -417,7 +437,7 @@ def map_spot_job(ctx: Context, spot: Any) -> PyBulletJob:
     from psm.validation import claims_stability as cs
 
     d = ctx.design
-    dt = d.disturbance.time_step
+    dt = stability_dt(d)
     n = round(cs.map_seconds(ctx) / dt)
     osm = cs.cases(ctx)[0]
     tag = f"map_{spot.factor:.6g}"
