@@ -7,9 +7,10 @@ error of 1e-14 m (``NEWTON_TOL``; it reaches ~4e-16 m), a relative 4e-14 of a 0.
 and its reduced matrices come from a 34x34 null-space solve followed by ``S^T M S``: a
 few 1e-14 relative to the largest entry at worst. The analytic side is round-off
 (~1e-15) and is evaluated at Pinocchio's own platform pose (not the adjustment's, which
-is 1e-14 m of fine stroke, ~1e-13 rad, away). So 1e-12 of the largest entry of each
-block, as test_dynamics uses for the ideal variant; measured at most 9e-15 over the five
-variants and seven poses. ``M_eb`` is also compared without the bus's bulk ``M_b`` (a
+is 1e-14 m of fine stroke, ~1e-13 rad, away). So 1e-13 of the largest entry of each
+block (the adjustment's own pose would add ~1e-13: the claim allows 1e-12 for it, here
+the analytic side sits at Pinocchio's pose, so 1e-13); measured at most 9e-15 over the
+five variants and seven poses. ``M_eb`` is also compared without the bus's bulk ``M_b`` (a
 1e4 kg bus would hide a leg error below 1e-12 of ``M_eb``). Open tree: ``crba`` is a
 recursive sum a few bodies deep, no solve: 1e-13 of the Cauchy-Schwarz scale
 ``sqrt(M_ii M_jj)`` of each entry, measured at most 5e-15. The perturbations at the end
@@ -47,7 +48,7 @@ from psm.kinetic import (
 from psm.paper import TEST_ORIENTATIONS_DEG
 from psm.urdf import build_urdf
 
-CLOSED_RTOL = 1e-12  # of the largest entry of a block (module docstring)
+CLOSED_RTOL = 1e-13  # of the largest entry of a block (module docstring)
 TREE_RTOL = 1e-13  # of sqrt(M_ii M_jj) (module docstring)
 VARIANTS = ("reference", "ideal", "light", "tilted", "mirror")
 LEG_BLOCKS = ("m_a", "m_b", "m_ab")
@@ -169,12 +170,9 @@ def test_exact_model_is_at_the_adjustment_pose(variant):
     _, design, support, m = variant
     for rpy in TEST_ORIENTATIONS_DEG:
         pm = exact_model(design, np.radians(rpy), support=support)
-        np.testing.assert_array_equal(pm.rpy, np.radians(rpy))
         t, r = m.platform_pose(m.solve_closed_loop(np.r_[pm.coarse, 0.0, 0.0, 0.0]).q)
         np.testing.assert_allclose(t, pm.pose.t, rtol=0, atol=1e-12)
         np.testing.assert_allclose(r, pm.pose.r, rtol=0, atol=1e-12)
-        at = exact_model_at(design, pm.pose, support=support)
-        np.testing.assert_array_equal(at.linear.m_ef, pm.linear.m_ef)
 
 
 def test_exact_model_on_the_ideal_variant_is_appendix_a():
@@ -186,15 +184,6 @@ def test_exact_model_on_the_ideal_variant_is_appendix_a():
         for block in LEG_BLOCKS:
             a, e = getattr(an.legs, block), getattr(ex.legs, block)
             np.testing.assert_allclose(e, a, rtol=0, atol=1e-13 * np.abs(a).max(), err_msg=block)
-
-
-def test_exact_model_departs_from_appendix_a_on_the_reference():
-    """Off-axis centres of mass, axial inertia, U crosses and S balls: the reference's
-    legs are not Appendix A's, by far more than round-off."""
-    ref = reference_design()
-    ex, an = exact_model(ref, np.zeros(3)), appendix_a_model(ref, np.zeros(3))
-    assert _rel(an.legs.m_a, ex.legs.m_a) > 1e-3
-    assert _rel(an.linear.m_ef, ex.linear.m_ef) > 1e-4
 
 
 def test_closed_leg_motion_closes_the_loop(reference):

@@ -5,10 +5,12 @@ and the U crosses written 50 % heavier by the generator fail the claim itself.
 
 Each change lies above the gate's bounds (1e-12 of a block's largest entry, 1e-13 of
 ``sqrt(M_ii M_jj)`` in the tree): a part's mass, inertia or centre of mass enters its own
-blocks linearly, so a 1e-6 change is ~1e-6 of that part's share of a block; the least
-visible, the 3.5 kg base plate's ixx against the bus's 4e4 kg*m^2 in ``M_eb`` and the
-tree's scale, still lands ~20 times above the bound. The analytic side reads the design,
-which is untouched.
+blocks linearly, so a 1e-6 change is ~1e-6 of that part's share of a block. The least
+visible are the small inertias beside the bus: the base plate's ixx (3.4e-2 kg*m^2)
+moves ``M_eb`` (4.5e4 kg*m^2 about the base origin) by only 7.5e-13, under the closed
+loop's bound, and is caught by the open tree, where each entry is weighed against its
+own diagonal. The analytic side reads the design, which is untouched; each test also
+checks that the same comparison passes without the change.
 """
 
 from __future__ import annotations
@@ -62,6 +64,12 @@ def _perturbed(text: str, link: str, change: str) -> str:
 
 
 @pytest.fixture(scope="module")
+def baseline(ctx):
+    """The unperturbed comparison on the design (the four test orientations)."""
+    return ck.ratio(ctx, ck.compare(ctx, ck.variants(ctx)[0], poses=0))
+
+
+@pytest.fixture(scope="module")
 def ctx(tmp_path_factory):
     c = Context(design=reference_design(), out_dir=tmp_path_factory.mktemp("ke"), quick=True,
                 verbose=False)  # fmt: skip
@@ -77,18 +85,71 @@ def test_every_link_carries_a_part(reference):
     assert arrays == {j.name for j in reference.support_module.array_joints}
 
 
-def test_the_design_passes(ctx):
-    v = ck.variants(ctx)[0]
-    assert ck.ratio(ctx, ck.compare(ctx, v, poses=0)) < 1.0
+def test_every_variant_passes(ctx):
+    """The claim's variants, each against its own URDF, and the tilt reaches Pinocchio
+    (its base turned at the mount as the design says)."""
+    from psm.rotations import rotation_base_from_platform
+
+    names = []
+    for v in ck.variants(ctx):
+        assert ck.ratio(ctx, ck.compare(ctx, v, poses=0)) < 1.0, v.name
+        names.append(v.name)
+    assert names == [
+        "design", "lighter support module", "tilted mount", "ideal variant",
+        "payload-mode variant",
+    ]  # fmt: skip
+    tilted = next(v for v in ck.variants(ctx) if v.name == "tilted mount")
+    m = ctx.pinocchio_for(tilted.design, tilted.support, tilted.tag)
+    m.platform_pose(m.solve_closed_loop(np.zeros(6)).q)  # runs the frame kinematics
+    # B's axes in S (psm.support: rotation_base_from_platform(mount_rpy) maps B -> S)
+    got = m.data.oMi[1].rotation.T @ m.data.oMf[m.base_frame].rotation
+    want = rotation_base_from_platform(ck.TILT_RPY)
+    np.testing.assert_allclose(got, want, atol=1e-12)
+    assert not np.allclose(want, np.eye(3), atol=1e-3)
 
 
 @pytest.mark.parametrize("change", CHANGES)
 @pytest.mark.parametrize("link", list(LINKS))
-def test_a_part_changed_in_the_urdf_only_fails(ctx, tmp_path, link, change):
+def test_a_part_changed_in_the_urdf_only_fails(ctx, baseline, tmp_path, link, change):
+    assert baseline < 1.0
     path = tmp_path / "p.urdf"
     path.write_text(_perturbed(build_urdf(ctx.design), link, change), encoding="utf-8")
     v = ck.variants(ctx)[0]
     assert ck.ratio(ctx, ck.compare(ctx, v, PinocchioModel(path), poses=0)) > 1.0
+
+
+@pytest.mark.parametrize("change", CHANGES)
+def test_the_payload_modes_part_changed_in_the_urdf_only_fails(ctx, tmp_path, change):
+    v = next(v for v in ck.variants(ctx) if v.name == "payload-mode variant")
+    assert ck.ratio(ctx, ck.compare(ctx, v, poses=0)) < 1.0
+    path = tmp_path / "p.urdf"
+    text = build_urdf(v.design)
+    path.write_text(_perturbed(text, v.design.payload_mode.name, change), encoding="utf-8")
+    assert ck.ratio(ctx, ck.compare(ctx, v, PinocchioModel(path), poses=0)) > 1.0
+
+
+def test_offset_joint_parts_are_handled(ctx, tmp_path):
+    """The shipped designs give the U cross and the S ball no centre-of-mass offset and
+    the ball an isotropic inertia: a variant with both offset and the cross's inertia
+    full (products of inertia) must still agree to the bounds."""
+    from dataclasses import replace
+
+    d = ctx.design
+    cross = replace(
+        d.parts.u_cross,
+        com=np.array([0.002, -0.001, 0.003]),
+        inertia=d.parts.u_cross.inertia + np.array(
+            [[0.0, 2e-6, -1e-6], [2e-6, 0.0, 1.5e-6], [-1e-6, 1.5e-6, 0.0]]
+        ),
+    )  # fmt: skip
+    ball = replace(d.parts.s_ball, com=np.array([0.0, 0.001, -0.002]))
+    odd = replace(d, name="offset_joints", parts=replace(d.parts, u_cross=cross, s_ball=ball))
+    path = tmp_path / "o.urdf"
+    path.write_text(build_urdf(odd), encoding="utf-8")
+    v = ck.Variant("offset joints", odd, None, "")
+    assert ck.ratio(ctx, ck.compare(ctx, v, PinocchioModel(path), poses=0)) < 1.0
+    # and the offsets matter: the design's own URDF against the variant's analytic side
+    assert ck.ratio(ctx, ck.compare(ctx, v, ctx.pinocchio_for(d), poses=0)) > 1.0
 
 
 def test_u_crosses_written_heavier_fail_the_claim(tmp_path, monkeypatch):

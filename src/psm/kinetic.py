@@ -375,15 +375,20 @@ def _base_twist(sm: SupportModule, cols: Array) -> Array:
 def _platform_bodies(
     design: Design, config: TreeConfiguration, base_twist: Array, rel: Array, mode_rates: Array
 ) -> list[Body]:
-    """Platform, payload (the rest of it with a payload mode), sockets and a mode's part,
+    """Platform, payload (less a payload mode's part at rest), sockets and the mode's part,
     B axes; ``rel`` (6, k) the platform twist relative to B in P axes, ``mode_rates``
     (2, k) the mode's joint rates."""
     p, t, r = design.parts, config.platform_t, config.platform_r
     at_t = _moved(base_twist, t)
     twist = np.vstack([at_t[:3] + r @ rel[:3], at_t[3:] + r @ rel[3:]])
     mode = design.payload_mode
-    payload = p.payload if mode is None else mode.remainder(p.payload)
-    bodies = [Body("platform", p.platform, r, twist), Body("payload", payload, r, twist)]
+    bodies = [Body("platform", p.platform, r, twist), Body("payload", p.payload, r, twist)]
+    if mode is not None:
+        # the rest of the payload as the whole less the mode's part at rest, both fixed in
+        # P (spatial inertia is linear in mass and inertia at a given centre of mass): no
+        # use of PayloadMode.remainder, which the URDF generator uses to write the rest
+        at_rest = replace(mode.part, mass=-mode.part.mass, inertia=-mode.part.inertia)
+        bodies.append(Body(f"{mode.name}_at_rest", at_rest, r, twist))
     for leg in design.legs:
         at_socket = _moved(twist, r @ leg.platform_joint)
         bodies.append(Body(f"{leg.name}_socket", p.s_socket, r, at_socket))

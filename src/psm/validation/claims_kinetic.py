@@ -9,7 +9,7 @@ linear model's ``M_ef``, ``M_efb``, ``M_eb`` (and ``M_eb`` less the bus's bulk, 
 orientations and seeded workspace samples; and the open tree's joint-space mass matrix
 (every joint free, the S closures not enforced) against ``crba`` at seeded random joint
 states, each entry relative to ``sqrt(M_ii M_jj)``. On the design under validation, its
-lighter support module, the ideal variant and a tilted mount.
+lighter support module, a tilted mount, the ideal variant and the payload-mode variant.
 """
 
 from __future__ import annotations
@@ -21,7 +21,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from psm import kinetic
-from psm.design import Design, SupportModule, ideal_design
+from psm.design import Design, SupportModule, ideal_design, mirror_design
 from psm.dynamics import effective, pose_for
 from psm.engines import pinocchio_dynamics as pd
 from psm.errors import WorkspaceError
@@ -172,6 +172,10 @@ def variants(ctx: Context) -> list[Variant]:
     ]
     if d.name != "ideal":
         out.append(Variant("ideal variant", ideal_design(), None, ""))
+    if d.payload_mode is None and d.name != "ideal":
+        # the shipped variant with a payload mode: the rest of the payload and the mode's
+        # part, which the URDF writes as separate links
+        out.append(Variant("payload-mode variant", mirror_design(), None, ""))
     return out
 
 

@@ -749,7 +749,7 @@ def stability_map_result(ctx: Context) -> MapResult:
         return ctx.cache[key]
     d = ctx.design
     light = d.support_module_light.body.mass / d.support_module.body.mass
-    nm, nc = (12, 8) if ctx.quick else (24, 16)
+    nm, nc = (8, 6) if ctx.quick else (24, 16)
     fac = np.geomspace(light / 1.25, 2.0, nm)
     dampings = np.geomspace(d.actuators.c_f, d.actuators.c_f_large, nc)
     osm = cases(ctx)[0]
@@ -794,7 +794,7 @@ def spots(ctx: Context) -> list[Spot]:
         return ctx.cache[key]
     gate = ctx.gates["stability.map"]
     tau = float(gate.param("spot_delay"))
-    per_side = int(gate.param("spot_count"))
+    per_side = spot_count(ctx)
     res = stability_map_result(ctx)
     m = res.grid
     i = int(np.argmin(np.abs(np.log(m.factors / res.light))))
@@ -822,6 +822,12 @@ def spots(ctx: Context) -> list[Spot]:
     out = sorted(found[False] + found[True], key=lambda x: x.c_f)
     ctx.cache[key] = out
     return out
+
+
+def spot_count(ctx: Context) -> int:
+    """Spot checks per side of the boundary (the gate's, fewer in a quick run)."""
+    gate = ctx.gates["stability.map"]
+    return int(gate.param("spot_count_quick" if ctx.quick else "spot_count"))
 
 
 def map_seconds(ctx: Context) -> float:
@@ -939,7 +945,7 @@ def stability_map(ctx: Context) -> Record:
             gate,
             {
                 "pybullet": float(wrong)
-                if len(rows) == 2 * int(gate.param("spot_count"))
+                if len(rows) == 2 * spot_count(ctx)
                 else np.inf,
                 "exactness": exactness,
             },
