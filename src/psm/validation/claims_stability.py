@@ -944,9 +944,7 @@ def stability_map(ctx: Context) -> Record:
         agreement=agreement_part(
             gate,
             {
-                "pybullet": float(wrong)
-                if len(rows) == 2 * spot_count(ctx)
-                else np.inf,
+                "pybullet": float(wrong) if len(rows) == 2 * spot_count(ctx) else np.inf,
                 "exactness": exactness,
             },
             f"{len(rows) - wrong} of {len(rows)} PyBullet spot checks on the side the map "
