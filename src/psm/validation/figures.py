@@ -618,16 +618,17 @@ def stability_map(
     ax.pcolormesh(mass, dampings, np.where(finite, np.nan, 1.0).T, shading="nearest",
                   cmap="Greys", vmin=0.0, vmax=5.0)  # fmt: skip
     fig.colorbar(mesh, ax=ax, label="delay margin [ms] (grey: stable for any delay)")
-    levels = [
-        t * 1e3 for t in delays if finite.any() and np.nanmin(shown) < t * 1e3 < np.nanmax(shown)
-    ]
+    lo = float(np.nanmin(shown)) if finite.any() else np.inf
+    levels = [t * 1e3 for t in delays if lo < t * 1e3]
     if levels:
-        cs = ax.contour(mass, dampings, np.where(finite, margin * 1e3, 1e6).T, levels=levels,
-                        colors="white", linewidths=1.0)  # fmt: skip
-        ax.clabel(cs, fmt=lambda v: f"{v:.0f} ms", fontsize=7)
-    missing = [
-        f"{t * 1e3:.0f}" for t in delays if t * 1e3 * (1 + 1e-9) < np.nanmin(shown, initial=np.inf)
-    ]
+        # an infinite margin drawn as 1 s: each slice's contour closes against it
+        field = np.where(finite, np.minimum(margin, 1.0), 1.0).T * 1e3
+        cs = ax.contour(mass, dampings, field, levels=levels, linewidths=1.6, cmap="autumn")
+        ax.clabel(cs, fmt=lambda v: f"{v:.0f} ms", fontsize=8)
+        for level, colour in zip(cs.levels, cs.get_edgecolor(), strict=False):
+            ax.plot([], [], color=colour, linewidth=1.6, label=f"boundary at {level:.0f} ms")
+        ax.legend(fontsize=7, loc="center right")
+    missing = [f"{t * 1e3:.0f}" for t in delays if t * 1e3 <= lo]
     for c in cases:
         ax.plot(c["mass"], c["c_f"], "r*", markersize=12, markeredgecolor="white")
         ax.annotate(c["name"], (c["mass"], c["c_f"]), xytext=(6, 4),
