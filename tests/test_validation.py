@@ -131,6 +131,13 @@ def test_report_and_environment(quick_run):
     assert payload["design"]["name"] == "reference"
     md = (out / "report.md").read_text(encoding="utf-8")
     assert "calibration target" in md
+    html = (out / "report.html").read_text(encoding="utf-8")
+    for c in payload["claims"]:
+        # every claim has its section in both reports, and its figure is shown
+        assert f"`{c['id']}`" in md, c["id"]
+        assert c["id"] in html, c["id"]
+        if c.get("figure"):
+            assert c["figure"] in md and c["figure"] in html, c["id"]
 
 
 def test_gates_cover_every_claim():

@@ -20,6 +20,7 @@ SECTIONS = (
     ),
     ("transmissibility", "Disturbance transmissibility (paper Eq. 29-46, Fig. 8, 11)"),
     ("feedforward", "Feedforward isolation (paper Eq. 47-55, Sec. 4.2, Fig. 8, 9, Table 2)"),
+    ("stability", "Stability of the internal loop (paper Eq. 56-64, Sec. 4.2, Fig. 10, 11)"),
 )
 CALIBRATION_NOTE = (
     "The six workspace limits are a calibration target: the reference geometry and coarse "
