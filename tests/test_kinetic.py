@@ -23,7 +23,6 @@ from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
-import pinocchio as pin
 import pytest
 from lxml import etree
 
@@ -47,6 +46,7 @@ from psm.kinetic import (
 )
 from psm.paper import TEST_ORIENTATIONS_DEG
 from psm.urdf import build_urdf
+from psm.validation import claims_kinetic as ck
 
 CLOSED_RTOL = 1e-13  # of the largest entry of a block (module docstring)
 TREE_RTOL = 1e-13  # of sqrt(M_ii M_jj) (module docstring)
@@ -105,37 +105,20 @@ def _closed(m: PinocchioModel, design: Design, support, rpy_deg):
     return exact_model_at(design, Pose(*m.platform_pose(q)), support=support), q
 
 
-def _rel(a: np.ndarray, b: np.ndarray) -> float:
-    """Largest difference relative to the largest entry of ``b``."""
-    return float(np.abs(a - b).max() / np.abs(b).max())
-
-
 def _leg_errors(legs: LegMatrices, m: PinocchioModel, q: np.ndarray) -> dict[str, float]:
     want = pd.exact_leg_matrices(m, q)
-    return {k: _rel(getattr(legs, k), getattr(want, k)) for k in LEG_BLOCKS}
-
-
-def _arm(m: PinocchioModel, q: np.ndarray) -> np.ndarray:
-    """Pinocchio's M_eb less the bulk M_b, summed from the legs' and the platform's own
-    reduced matrices (no cancellation against the 1e4 kg bus)."""
-    m, q = pd.rigid_payload(m, q)
-    out = 0.0
-    for bodies in ("legs", "platform"):
-        full, basis = pd.reduced_mass_matrix(m, q, "fine", bodies=bodies)
-        base = pd.Blocks.of(basis).base
-        out = out + full[np.ix_(base, base)]
-    return np.asarray(out)
+    return {k: ck.rel(getattr(legs, k), getattr(want, k)) for k in LEG_BLOCKS}
 
 
 def _model_errors(pm, m: PinocchioModel, q: np.ndarray) -> dict[str, float]:
     """Each block of the linear model against Pinocchio's; ``m_eb_arm`` is M_eb less the
     support module's bulk M_b (the 1e4 kg bus would hide a leg error at 1e-12 of M_eb)."""
     ex, an = pd.exact_linear_model(m, q), pm.linear
-    out = {k: _rel(getattr(an, k), getattr(ex, k)) for k in MODEL_BLOCKS}
+    out = {k: ck.rel(getattr(an, k), getattr(ex, k)) for k in MODEL_BLOCKS}
     arm = effective(pm.partition, pm.m_p, pm.legs, np.zeros((6, 6))).m_eb
-    out["m_eb_arm"] = _rel(arm, _arm(m, q))
+    out["m_eb_arm"] = ck.rel(arm, ck.pinocchio_arm(m, q))
     for k in ("m_b", "m_b12", "m_b22"):
-        out[k] = _rel(getattr(an.support, k), getattr(ex.support, k))
+        out[k] = ck.rel(getattr(an.support, k), getattr(ex.support, k))
     return out
 
 
@@ -213,48 +196,8 @@ def test_closed_leg_motion_closes_the_loop(reference):
 # the open tree against crba
 
 
-def _random_state(m: PinocchioModel, rng: np.random.Generator) -> np.ndarray:
-    """A random configuration: revolute joints within 0.5 rad, slides within 50 mm,
-    free-flyers anywhere near (uniform random unit quaternions)."""
-    q = pin.neutral(m.model)
-    for k in range(1, m.model.njoints):
-        j, name = m.model.joints[k], m.model.names[k]
-        if j.nq == 7:
-            quat = rng.normal(size=4)
-            q[j.idx_q : j.idx_q + 3] = rng.uniform(-0.05, 0.05, 3)
-            q[j.idx_q + 3 : j.idx_q + 7] = quat / np.linalg.norm(quat)  # (x, y, z, w)
-        else:
-            q[j.idx_q] = rng.uniform(-1, 1) * (0.05 if name.endswith("_slide") else 0.5)
-    return q
-
-
-def _tree_state(m: PinocchioModel, design: Design, support, q: np.ndarray):
-    """psm.kinetic's configuration for Pinocchio's ``q``, and the index of each of its
-    velocity labels in Pinocchio's ``v``: the root free-flyer is the support module (v =
-    LOCAL twist, S axes), ``platform_float`` the platform relative to the base (v = LOCAL
-    twist in P axes, its pose read back with Pinocchio's own kinematics), the 1-DOF joints
-    by name."""
-    model = m.model
-    one_dof = {model.names[k]: float(q[model.joints[k].idx_q]) for k in range(1, model.njoints)}
-    for free in ("root_joint", "platform_float"):
-        one_dof.pop(free)
-    t, r = m.platform_pose(q)
-    config = TreeConfiguration(joints=one_dof, platform_t=t, platform_r=r)
-    six = [f"{k}{a}" for k in ("v", "w") for a in "xyz"]
-    root, plat = m.v_index("root_joint"), m.v_index("platform_float")
-    index = [
-        root + six.index(label[3:])
-        if label.startswith("sm_")
-        else plat + six.index(label[3:])
-        if label.startswith("pl_")
-        else m.v_index(label)
-        for label in tree_velocity_labels(design, support)
-    ]
-    return config, np.array(index)
-
-
 def _tree_error(m: PinocchioModel, design: Design, support, q: np.ndarray) -> float:
-    config, index = _tree_state(m, design, support, q)
+    config, index = ck.tree_state(m, design, support, q)
     want = m.tree_mass_matrix(q)[np.ix_(index, index)]
     got, _ = tree_mass_matrix(design, config, support)
     d = np.sqrt(np.diag(want))
@@ -267,9 +210,9 @@ def test_tree_mass_matrix_is_crbas(variant):
     name, design, support, m = variant
     rng = np.random.default_rng(2188)
     for _ in range(4):
-        q = _random_state(m, rng)
+        q = ck.random_joint_state(m, rng)[0]
         assert _tree_error(m, design, support, q) < TREE_RTOL, name
-        config, index = _tree_state(m, design, support, q)
+        config, index = ck.tree_state(m, design, support, q)
         v = rng.normal(size=m.model.nv)
         want = 0.5 * v @ m.tree_mass_matrix(q) @ v
         labels = tree_velocity_labels(design, support)
@@ -320,5 +263,5 @@ def test_a_perturbed_urdf_is_caught(what, tmp_path, reference):
     pm, q = _closed(m, reference, None, (0.0, 0.0, 0.0))
     assert max(_leg_errors(pm.legs, m, q).values()) > 1e3 * CLOSED_RTOL
     assert max(_model_errors(pm, m, q).values()) > 1e3 * CLOSED_RTOL
-    q_tree = _random_state(m, np.random.default_rng(5))
+    q_tree = ck.random_joint_state(m, np.random.default_rng(5))[0]
     assert _tree_error(m, reference, None, q_tree) > 30 * TREE_RTOL

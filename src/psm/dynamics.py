@@ -115,19 +115,22 @@ def pose_for(design: Design, rpy: ArrayLike) -> tuple[Pose, Array]:
     return Pose(a.t, rotation_base_from_platform(a.rpy)), a.coarse
 
 
-def appendix_a_model(
+def pose_model(
     design: Design,
     rpy: ArrayLike,
+    pose: Pose,
+    coarse: Array,
+    legs: LegMatrices,
     *,
     support: SupportModule | None = None,
     c_f: float | None = None,
 ) -> PoseModel:
-    """The paper's model (Appendix A legs) at orientation ``rpy`` [rad]."""
+    """The model of Eq. 25-28 at ``pose`` (orientation ``rpy`` [rad], coarse
+    displacements ``coarse``) from the leg blocks ``legs``: Appendix A's or the exact ones
+    (:mod:`psm.kinetic`); platform, support module, springs and Jacobians alike."""
     g = Geometry.from_design(design)
-    pose, coarse = pose_for(design, rpy)
     p = partition(g, pose.t, pose.r)
     m_p = platform_mass(design, pose.r)
-    legs = leg_matrices(design, g, pose.t, pose.r)
     sm = support_matrices(design, support)
     eff = effective(p, m_p, legs, sm.m_b)
     a = design.actuators
@@ -144,9 +147,22 @@ def appendix_a_model(
     return PoseModel(
         rpy=np.asarray(rpy, dtype=float),
         pose=pose,
-        coarse=coarse,
+        coarse=np.asarray(coarse, dtype=float),
         partition=p,
         m_p=m_p,
         legs=legs,
         linear=linear,
     )
+
+
+def appendix_a_model(
+    design: Design,
+    rpy: ArrayLike,
+    *,
+    support: SupportModule | None = None,
+    c_f: float | None = None,
+) -> PoseModel:
+    """The paper's model (Appendix A legs) at orientation ``rpy`` [rad]."""
+    pose, coarse = pose_for(design, rpy)
+    legs = leg_matrices(design, Geometry.from_design(design), pose.t, pose.r)
+    return pose_model(design, rpy, pose, coarse, legs, support=support, c_f=c_f)

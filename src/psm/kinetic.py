@@ -59,7 +59,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from psm.appendix_a import LegMatrices
 from psm.design import PAYLOAD_MODE_AXES, Design, Leg, RigidPart, SupportModule
-from psm.dynamics import LinearModel, PoseModel, effective, platform_mass, pose_for
+from psm.dynamics import PoseModel, pose_for, pose_model
 from psm.errors import ParameterError, SingularConfigurationError
 from psm.inertia import part_inertia
 from psm.kinematics import (
@@ -69,10 +69,8 @@ from psm.kinematics import (
     Pose,
     displacements,
     leg_vectors,
-    partition,
 )
 from psm.rotations import exp_so3, rotation_base_from_platform, skew
-from psm.support import support_matrices
 
 Array = NDArray[np.float64]
 
@@ -259,24 +257,9 @@ def exact_model_at(
     convention is the physics, so ``M_ef``, ``M_efb``, ``M_eb`` in ``(d_f, q_b, x_m)`` are
     exact; a payload mode is at rest (``parts.payload`` is the whole payload)."""
     g = Geometry.from_design(design)
-    p = partition(g, pose.t, pose.r)
-    m_p = platform_mass(design, pose.r)
     legs = exact_leg_matrices(design, g, pose.t, pose.r)
-    sm = support_matrices(design, support)
-    eff = effective(p, m_p, legs, sm.m_b)
-    a = design.actuators
-    linear = LinearModel(
-        m_ef=eff.m_ef,
-        m_efb=eff.m_efb,
-        m_eb=eff.m_eb,
-        k_f=a.k_f * np.eye(3),
-        c_f=(a.c_f if c_f is None else c_f) * np.eye(3),
-        j_theta_f=p.j_theta_f,
-        j_theta_b=p.j_pb[3:],
-        support=sm,
-    )
     coarse = displacements(g, pose.t, pose.r)[COARSE]
-    return PoseModel(pose.rpy, pose, coarse, p, m_p, legs, linear)
+    return pose_model(design, pose.rpy, pose, coarse, legs, support=support, c_f=c_f)
 
 
 def exact_model(

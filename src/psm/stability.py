@@ -298,15 +298,14 @@ def nyquist(
             "frequency grid", f.size, "the phase of det(E - L) does not settle: a loop pole "
             "or zero on the imaginary axis?",
         )  # fmt: skip
-    steps = np.angle(det[1:] / det[:-1])
-    # the start: the phase of det at f_lo against the real axis it starts on at f = 0
-    start = np.angle(det[0] * np.sign(det[0].real or 1.0))
-    half = (start + float(np.sum(steps))) / (2 * np.pi)
+    # every phase step is now below MAX_PHASE_STEP: the samples count the winding
+    count = winding(det)
+    assert count is not None
     tail = float(np.max(np.abs(np.linalg.eigvals(fn(f[-1:])))))
     return Nyquist(
         freq=f,
         det=det,
-        encirclements=round(2 * half),
+        encirclements=count,
         critical=critical,
         closest=float(np.min(np.abs(det))),
         tail_gain=tail,
@@ -627,9 +626,9 @@ def with_bus_mass(model: LinearModel, body: Array, factor: float) -> LinearModel
 
 def winding(det: CArray) -> int | None:
     """Encirclements of the origin by ``det(E - L)`` over the whole imaginary axis from its
-    samples on a positive-frequency grid (the start taken against the real axis, as in
-    :func:`nyquist`); ``None`` where a phase step exceeds :data:`MAX_PHASE_STEP` (the grid
-    is too coarse to count)."""
+    samples on a positive-frequency grid (the start taken against the real axis, on which
+    ``det`` lies at ``f = 0``; :func:`nyquist` counts with it); ``None`` where a phase step
+    exceeds :data:`MAX_PHASE_STEP` (the grid is too coarse to count)."""
     steps = np.angle(det[1:] / det[:-1])
     if np.max(np.abs(steps)) > MAX_PHASE_STEP:
         return None
@@ -808,21 +807,15 @@ def stability_map(
             x = _regula_falsi(modulus, np.log(f[cols]), np.log(f[cols + 1]))
             lc = grid.loci(m_j, g, rows, x)[np.arange(x.size), locus]
             tau = (np.angle(lc) % (2 * np.pi)) / (2 * np.pi * np.exp(x))
-        ctrl_poles = np.linalg.eigvals(ff.controller_state_space(g, filters).a)
+        ctrl = ff.controller_state_space(g, filters)
+        ctrl_poles = np.linalg.eigvals(ctrl.a)
         for i in range(nm):
-            poles = np.r_[
-                np.linalg.eigvals(realization(with_bus_mass(m_j, grid.body, float(fac[i]))).a),
-                ctrl_poles,
-            ]
+            plant = realization(with_bus_mass(m_j, grid.body, float(fac[i])))
+            poles = np.r_[np.linalg.eigvals(plant.a), ctrl_poles]
             n = winding(det[i]) if _resolves(f, poles) else None
             if n is None:
                 # the det's zeros too: the closed loop's poles without delay
-                closed = closed_loop_poles(
-                    realization(with_bus_mass(m_j, grid.body, float(fac[i]))),
-                    ff.controller_state_space(g, filters),
-                )
-                poles = np.r_[poles, closed]
-            if n is None:
+                poles = np.r_[poles, closed_loop_poles(plant, ctrl)]
                 refined += 1
                 fn = partial(grid.loop_of, m_j, g, i)
                 stable0 = nyquist(

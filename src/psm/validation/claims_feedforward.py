@@ -155,14 +155,7 @@ def identify_per_wrench(
     u = at_base_origin(w, body_com_in_base(ctx.design))
     segment = SEGMENT / 2 if ctx.quick else SEGMENT
     est = h1(u, np.hstack([h.platform, h.base]), fs=1.0 / h.dt, nperseg=round(segment / h.dt))
-    band = (est.freq >= BAND[0]) & (est.freq <= BAND[1])
-    return H1Estimate(
-        freq=est.freq[band],
-        h=est.h[band],
-        coherence=est.coherence[band],
-        averages=est.averages,
-        inputs=est.inputs,
-    )
+    return est.within(*BAND)
 
 
 def _band(f: Array) -> NDArray[np.bool_]:

@@ -39,7 +39,7 @@ SUPPORT_BLOCKS = ("m_b", "m_b12", "m_b22")
 TILT_RPY = (0.1, -0.2, 0.3)
 
 
-def _rel(a: Array, b: Array) -> float:
+def rel(a: Array, b: Array) -> float:
     """Largest difference relative to the largest entry of ``b``."""
     scale = float(np.abs(b).max())
     return float(np.abs(np.asarray(a) - b).max() / scale) if scale > 0 else float(np.abs(a).max())
@@ -59,7 +59,7 @@ def samples(design: Design, count: int, seed: int) -> list[tuple[float, float, f
     return out
 
 
-def _arm(m: Any, q: Array) -> Array:
+def pinocchio_arm(m: Any, q: Array) -> Array:
     """Pinocchio's ``M_eb`` less the bulk ``M_b``: the legs' and the platform's own
     reduced matrices summed (no cancellation against the bus)."""
     m, q = pd.rigid_payload(m, q)
@@ -81,13 +81,13 @@ def closed_deviations(
     q = m.solve_closed_loop(np.r_[coarse, 0.0, 0.0, 0.0]).q
     pm = kinetic.exact_model_at(design, pose, support=support)
     legs = pd.exact_leg_matrices(m, q)
-    out = {f"leg_{k}": _rel(getattr(pm.legs, k), getattr(legs, k)) for k in LEG_BLOCKS}
+    out = {f"leg_{k}": rel(getattr(pm.legs, k), getattr(legs, k)) for k in LEG_BLOCKS}
     ex = pd.exact_linear_model(m, q)
-    out.update({k: _rel(getattr(pm.linear, k), getattr(ex, k)) for k in MODEL_BLOCKS})
-    out["m_eb_less_bus"] = _rel(effective(pm.partition, pm.m_p, pm.legs, np.zeros((6, 6))).m_eb,
-                                _arm(m, q))  # fmt: skip
+    out.update({k: rel(getattr(pm.linear, k), getattr(ex, k)) for k in MODEL_BLOCKS})
+    out["m_eb_less_bus"] = rel(effective(pm.partition, pm.m_p, pm.legs, np.zeros((6, 6))).m_eb,
+                                pinocchio_arm(m, q))  # fmt: skip
     for k in SUPPORT_BLOCKS:
-        out[f"support_{k}"] = _rel(getattr(pm.linear.support, k), getattr(ex.support, k))
+        out[f"support_{k}"] = rel(getattr(pm.linear.support, k), getattr(ex.support, k))
     return out
 
 

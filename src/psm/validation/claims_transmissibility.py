@@ -72,14 +72,7 @@ def identify(ctx: Context, resp: TimeHistory) -> H1Estimate:
         fs=1.0 / resp.dt,
         nperseg=round(segment / resp.dt),
     )
-    band = (est.freq >= BAND[0]) & (est.freq <= BAND[1])
-    return H1Estimate(
-        freq=est.freq[band],
-        h=est.h[band],
-        coherence=est.coherence[band],
-        averages=est.averages,
-        inputs=est.inputs,
-    )
+    return est.within(*BAND)
 
 
 def curves(ctx: Context, rpy_deg: tuple[float, float, float], *, with_pybullet: bool) -> Curves:

@@ -15,7 +15,7 @@ conservative count.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 from numpy.typing import NDArray
@@ -32,6 +32,11 @@ class H1Estimate:
     coherence: Array  # (n, p) multiple coherence of each output
     averages: int  # n_d, non-overlapping segments
     inputs: int  # q
+
+    def within(self, lo: float, hi: float) -> H1Estimate:
+        """The estimate on the frequencies from ``lo`` to ``hi`` [Hz] (both included)."""
+        band = (self.freq >= lo) & (self.freq <= hi)
+        return replace(self, freq=self.freq[band], h=self.h[band], coherence=self.coherence[band])
 
     def random_error(self) -> Array:
         """Normalized random error ``eps`` of each output row, (n, p) (module docstring);

@@ -388,20 +388,43 @@ def stability_job(ctx: Context, name: str, delay: float, design: Any = None) -> 
         urdf = ctx.urdf_path
     else:
         urdf = ctx.urdf_for(d, support, "" if support is None else support.name)
+    return _kicked_loop_job(
+        ctx, f"{n * dt:g} s of the {name} loop{' of ' + c.tag if c.tag else ''}, delay "
+        f"{delay * 1e3:.0f} ms", urdf, c.pose.analytic.coarse, n, dt, c.gains, d.control,
+        delay, None if c.c_f is None else dict.fromkeys(fine, c.c_f),
+    )  # fmt: skip
+
+
+def _kicked_loop_job(
+    ctx: Context,
+    label: str,
+    urdf: Any,
+    coarse: Array,
+    steps: int,
+    dt: float,
+    gains: Any,
+    control: Any,
+    delay: float,
+    damping: dict[str, float] | None,
+) -> PyBulletJob:
+    """A run of the loop with the paper's controller (``gains``) and ``delay`` [s] in
+    it, no disturbance, from rest after the kick of
+    :data:`claims_stability.KICK_N` on the first fine leg."""
+    from psm.validation import claims_stability as cs
+
     return PyBulletJob(
-        label=f"{n * dt:g} s of the {name} loop{' of ' + c.tag if c.tag else ''}, delay "
-        f"{delay * 1e3:.0f} ms",
+        label=label,
         urdf=str(urdf),
-        coarse=c.pose.analytic.coarse,
-        wrench=np.zeros((n, 6)),
+        coarse=coarse,
+        wrench=np.zeros((steps, 6)),
         dt=dt,
         settle_damping=ctx.settle_damping,
         point=np.zeros(3),
         controller=ControllerSpec(
-            c.gains, ctx.design.control, dt, False,
+            gains, control, dt, False,
             delay_steps=round(delay / dt), kick=(cs.KICK_N, 0.0, 0.0), kick_steps=cs.KICK_STEPS,
         ),
-        damping=None if c.c_f is None else dict.fromkeys(fine, c.c_f),
+        damping=damping,
     )  # fmt: skip
 
 
@@ -443,21 +466,11 @@ def map_spot_job(ctx: Context, spot: Any) -> PyBulletJob:
     tag = f"map_{spot.factor:.6g}"
     support = scaled_support(d.support_module, mass=spot.factor, name=tag)
     fine = [f"{leg}_slide" for leg in osm.pose.pin.leg_names[3:]]
-    return PyBulletJob(
-        label=f"{n * dt:g} s of the map point {spot.factor * d.support_module.body.mass:.0f} "
+    return _kicked_loop_job(
+        ctx, f"{n * dt:g} s of the map point {spot.factor * d.support_module.body.mass:.0f} "
         f"kg, {spot.c_f:.1f} N*s/m, delay {spot.delay * 1e3:.0f} ms",
-        urdf=str(ctx.urdf_for(d, support, tag)),
-        coarse=osm.pose.analytic.coarse,
-        wrench=np.zeros((n, 6)),
-        dt=dt,
-        settle_damping=ctx.settle_damping,
-        point=np.zeros(3),
-        controller=ControllerSpec(
-            cs.map_gains(ctx)(spot.c_f), d.control, dt, False,
-            delay_steps=round(spot.delay / dt), kick=(cs.KICK_N, 0.0, 0.0),
-            kick_steps=cs.KICK_STEPS,
-        ),
-        damping=dict.fromkeys(fine, spot.c_f),
+        ctx.urdf_for(d, support, tag), osm.pose.analytic.coarse, n, dt,
+        cs.map_gains(ctx)(spot.c_f), d.control, spot.delay, dict.fromkeys(fine, spot.c_f),
     )  # fmt: skip
 
 
