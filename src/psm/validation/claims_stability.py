@@ -1077,12 +1077,18 @@ def unmodeled_mode(ctx: Context) -> Record:
     f = np.linspace(lo, hi, 6001)  # 0.1 Hz: a tenth of the 1 % mode's half-power width
     s2 = tr.laplace(f) ** 2
     amp: dict[str, dict[str, Any]] = {}
+    curves: dict[str, dict[str, Array]] = {}
     at = int(np.argmin(np.abs(f - mode.imag / (2 * np.pi))))
     for label, c in (("rigid", case(ctx, SUPPORT_CASES[0])), ("mode", osm)):
         hf = c.ss.frequency_response(f)
         active = pinocchio_closed_loop(c.ss, hf, ff.k_we(c.gains, filters(ctx), f) / s2)
         passive = pd.transmissibility(c.ss, f)
         att = ff.attenuation_db(active, passive)
+        curves[label] = {
+            "passive": tr.singular_values(passive)[:, 0],
+            "active": tr.singular_values(active)[:, 0],
+            "ratio_db": att,
+        }
         j = int(np.argmax(att))
         amp[label] = {
             "db": float(att[j]),
@@ -1109,6 +1115,10 @@ def unmodeled_mode(ctx: Context) -> Record:
         ctx, case(ctx, next(sp for sp in SUPPORT_CASES if sp.name == name)), delay
     ).roots[0]
     within = amp["mode"]["db"] <= FEEDFORWARD_AMPLIFICATION_DB
+    path, fig = ctx.figure_path("stability_unmodeled_mode.png")
+    figures.unmodeled_mode(
+        f, curves, float(mode.imag / (2 * np.pi)), FEEDFORWARD_AMPLIFICATION_DB, path
+    )
     am, ar = amp["mode"]["at_mode"], amp["rigid"]["at_mode"]
     dm = rows["LSM"]["delay_margin_s"]
     return paper_record(
@@ -1118,6 +1128,7 @@ def unmodeled_mode(ctx: Context) -> Record:
         "its four verdicts",
         values={"pinocchio": amp["mode"]["db"], "pybullet": fit.sigma},
         reproduced=bool(within and same_verdicts),
+        figure=fig,
         detail=f"the variant designs/mirror.toml: the reference design with a "
         f"{pm.part.mass:g} kg secondary mirror on two sprung hinges, {pm.frequency:g} Hz and "
         f"{pm.damping_ratio:g} of critical with the rest of the payload held, in the URDF and "

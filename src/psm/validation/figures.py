@@ -692,3 +692,37 @@ def stability_transmissibility(
     axes[0, 0].legend(fontsize=6)
     fig.tight_layout()
     return _save(fig, path)
+
+
+def unmodeled_mode(
+    freq: Array,
+    curves: Mapping[str, Mapping[str, Array]],
+    mode_hz: float,
+    limit_db: float,
+    path: Path,
+) -> Figure:
+    """The payload mode the analytic model leaves out, in Pinocchio's closed loop (the
+    paper's controller, (0, 0, 0) deg): largest singular value of the passive and active
+    transmissibility, rigid payload and with the mode; below, their ratio in dB against
+    the paper's limit."""
+    fig, (ax, bx) = plt.subplots(2, 1, figsize=(8.0, 6.5), sharex=True)
+    colours = {"rigid": STYLE["pinocchio"]["color"], "mode": "#9467bd"}
+    for label, c in curves.items():
+        name = "rigid payload" if label == "rigid" else "with the mirror mode"
+        ax.semilogy(freq, c["passive"], color=colours[label], label=f"passive, {name}")
+        ax.semilogy(freq, c["active"], color=colours[label], linestyle="--",
+                    label=f"active, {name}")  # fmt: skip
+        bx.plot(freq, c["ratio_db"], color=colours[label], label=name)
+    for a in (ax, bx):
+        a.axvline(mode_hz, color="0.5", linewidth=0.8, linestyle=":")
+        a.grid(alpha=0.3, which="both")
+    bx.axhline(limit_db, color="black", linestyle="--", label=f"paper: at most {limit_db:g} dB")
+    ax.set_ylabel("largest singular value (Pinocchio)")
+    ax.set_title(f"secondary-mirror mode at {mode_hz:.1f} Hz (dotted), paper's controller",
+                 fontsize=9)  # fmt: skip
+    bx.set_ylabel("active over passive [dB]")
+    bx.set_xlabel("frequency [Hz]")
+    ax.legend(fontsize=7)
+    bx.legend(fontsize=7)
+    fig.tight_layout()
+    return _save(fig, path)
