@@ -2,9 +2,11 @@
 
 A :class:`Record` is one row of ``results.json`` in the format of docs/claims.md. Its status
 comes from the gate of its claim: ``pass``/``fail`` for agreement gates, ``reproduced``/
-``not reproduced`` for paper gates. A claim that is both carries its agreement part in
-``agreement``. :meth:`Record.gate_failed` says whether the CI gate fails on it: an
-agreement that fails, or a paper outcome other than the expected one.
+``not reproduced`` for paper gates, ``finding`` for a finding (a measurement with no
+paper outcome behind it: reported, never judged). A claim that is both paper (or finding)
+and agreement carries its agreement part in ``agreement``. :meth:`Record.gate_failed` says
+whether the CI gate fails on it: an agreement that fails, or a paper outcome other than the
+expected one (a finding fails only through its agreement part).
 """
 
 from __future__ import annotations
@@ -35,10 +37,16 @@ def gates_path() -> Path:
     return Path(str(packaged))
 
 
+#: The kinds of gate (docs/claims.md): an agreement, a paper claim with its expected outcome,
+#: a finding (no paper outcome: measured and reported), and either of the last two with an
+#: agreement part.
+KINDS = ("agreement", "paper", "paper+agreement", "finding", "finding+agreement")
+
+
 @dataclass(frozen=True)
 class Gate:
     id: str
-    kind: str  # "agreement", "paper" or "paper+agreement"
+    kind: str  # one of KINDS
     why: str
     unit: str = "-"
     tolerance: float | None = None  # agreement
@@ -75,7 +83,7 @@ def load_gates(path: Path | None = None) -> dict[str, Gate]:
             gates[cid] = Gate(id=cid, **g)
         except TypeError as exc:
             raise PsmError(f"gates file {path}: claim {cid!r}: {exc}") from None
-        if gates[cid].kind not in ("agreement", "paper", "paper+agreement"):
+        if gates[cid].kind not in KINDS:
             raise PsmError(f"gates file {path}: claim {cid!r} has kind {gates[cid].kind!r}")
     return gates
 
@@ -204,6 +212,32 @@ def paper_record(
         status="reproduced" if reproduced else "not reproduced",
         expected=gate.expected,
         calibration_target=gate.calibration_target,
+        detail=detail,
+        **fields,
+    )
+
+
+def finding_record(
+    gate: Gate,
+    *,
+    values: dict[str, Any],
+    detail: str,
+    paper: Any = None,
+    tolerance: float | None = None,
+    **fields: Any,
+) -> Record:
+    """The record of a finding: a measurement with no paper outcome behind it (status
+    ``finding``); only its agreement part, if any, can fail."""
+    if not gate.kind.startswith("finding"):
+        raise PsmError(f"gate {gate.id}: a finding record needs kind 'finding', not {gate.kind!r}")
+    return Record(
+        id=gate.id,
+        kind="finding",
+        unit=gate.unit,
+        paper=paper,
+        values=values,
+        tolerance=tolerance,
+        status="finding",
         detail=detail,
         **fields,
     )
