@@ -14,18 +14,51 @@ from psm.design import loads_design, shipped_design_text
 from psm.errors import UrdfError
 from psm.support import array_stiffness
 from psm.urdf import build_urdf, read_closures, read_springs, split_floating
+from psm.urdf_compare import urdf_differences
 
 URDF_DIR = Path(__file__).resolve().parents[1] / "urdf"
 
 
 @pytest.mark.parametrize(("name", "support", "filename"), SHIPPED_URDFS)
-def test_committed_urdf_is_regenerated_byte_for_byte(name, support, filename):
+def test_committed_urdf_is_up_to_date(name, support, filename):
+    """The committed file is what the generator writes today: the same structure (every
+    element, attribute, name, joint type and loop joint) and every number within
+    psm.urdf_compare.RTOL (1e-12) of its quantity's magnitude. Not byte for byte: the
+    numbers are written at full precision and come out of libm and a few dozen products,
+    which may differ by an ulp between CPUs (issue 13); 1e-12 bounds that round-off with
+    a factor of ~20 (the derivation is at RTOL)."""
     design = loads_design(shipped_design_text(name))
     sm = design.support_module_light if support == "light" else None
-    committed = (URDF_DIR / filename).read_text(encoding="utf-8")
-    assert build_urdf(design, sm) == committed, (
-        f"urdf/{filename} is stale: run `psm urdf` and commit the result"
+    diffs = urdf_differences(URDF_DIR / filename, build_urdf(design, sm))
+    assert not diffs, f"urdf/{filename} is stale: run `psm urdf` and commit it. " + "; ".join(
+        map(str, diffs[:5])
     )
+
+
+def _retext(text: str, old: str, new: str) -> str:
+    assert old in text
+    return text.replace(old, new, 1)
+
+
+def test_an_ulp_is_not_staleness_but_a_design_change_is(reference):
+    """The staleness check tolerates what another CPU changes (a last-digit flip, a zero
+    written as a tiny residual) and catches what a design change does: a number 1e-9 off
+    (1000x its tolerance), a renamed link, a changed joint type, a dropped loop joint."""
+    text = build_urdf(reference)
+    mass = next(iter(etree.fromstring(text.encode()).iter("mass"))).get("value")
+    x = float(mass)
+    ulp = float(np.nextafter(x, np.inf))
+    assert not urdf_differences(text, _retext(text, f'value="{mass}"', f'value="{ulp!r}"'))
+    assert not urdf_differences(text, text.replace('rpy="0 0 0"', 'rpy="0 1e-17 0"', 1))
+    moved = _retext(text, f'value="{mass}"', f'value="{x * (1 + 1e-9)!r}"')
+    where = [d.where for d in urdf_differences(text, moved)]
+    assert where == ["robot[psm_reference]/link[support_module]/inertial/mass@value[0]"]
+    renamed = text.replace('"platform"', '"platform2"')
+    assert any("!=" in d.what for d in urdf_differences(text, renamed))
+    retyped = _retext(text, 'name="c1_slide" type="prismatic"', 'name="c1_slide" type="revolute"')
+    assert any("'prismatic' != 'revolute'" in d.what for d in urdf_differences(text, retyped))
+    dropped = _drop(text, "//loop_joint[@name='f5_s']")
+    assert urdf_differences(text, dropped)
 
 
 @pytest.mark.parametrize("filename", [f for _, _, f in SHIPPED_URDFS])

@@ -28,9 +28,11 @@ The file is a tree plus closures (docs/engines.md, section "URDF and loop closur
   damping is the standard ``<dynamics damping>`` of the joint (``c_f`` [N*s/m] for the
   fine legs).
 
-Numbers are written as the shortest text that reads back as the same double, so the text
-is a pure function of the design and regenerating it reproduces the committed file byte
-for byte.
+Numbers are written as the shortest text that reads back as the same double, so the file
+carries the design's doubles exactly and, on one machine, regenerating it reproduces the
+committed file byte for byte. On another CPU a libm result may come out one ulp away and a
+last digit flip: whether a file is stale is decided by :mod:`psm.urdf_compare` (structure
+exactly, numbers within round-off), not by bytes.
 """
 
 from __future__ import annotations
