@@ -118,8 +118,8 @@ def test_every_claim_has_every_source(quick_run):
             "figure",
         ):
             assert key in record, f"{cid} lacks {key}"
-        assert record["kind"] in ("agreement", "paper")
-        assert record["status"] in ("pass", "fail", "reproduced", "not reproduced")
+        assert record["kind"] in ("agreement", "paper", "finding")
+        assert record["status"] in ("pass", "fail", "reproduced", "not reproduced", "finding")
         if record["figure"]:
             assert (out / record["figure"]).is_file()
 
@@ -148,6 +148,23 @@ def test_gates_cover_every_claim():
         assert gate.why.strip()
         if "agreement" in gate.kind:
             assert gate.tolerance is not None or gate.agreement_tolerance
+
+
+#: The quick run's results.json of the reference design, committed (issue 13). A change that
+#: moves a result on purpose regenerates it in the same commit:
+#: ``psm validate --quick --out /tmp/q && cp /tmp/q/results.json validation/expected/``.
+EXPECTED = Path(__file__).resolve().parents[1] / "validation" / "expected" / "results-quick.json"
+
+
+def test_quick_run_agrees_with_the_expected_file(quick_run, capsys):
+    """On any machine the quick run agrees with the committed one within each claim's gate
+    (psm compare: same verdicts, numbers within the claim's tolerance or the stated
+    round-off); bytes may differ across CPUs."""
+    from psm.cli import main
+
+    _, _, out = quick_run
+    code = main(["compare", str(EXPECTED), str(out / "results.json")])
+    assert code == 0, capsys.readouterr().out
 
 
 def test_same_inputs_same_results(quick_run, tmp_path):

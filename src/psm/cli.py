@@ -113,6 +113,12 @@ def cmd_calibrate(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_compare(args: argparse.Namespace) -> int:
+    from psm.validation.compare import main_compare
+
+    return main_compare(Path(args.a), Path(args.b), show_all=args.all)
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="psm", description=__doc__.split("\n")[0])
     sub = parser.add_subparsers(dest="command", required=True)
@@ -151,6 +157,14 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("calibrate", help="refit the reference layout to Table 1")
     p.set_defaults(func=cmd_calibrate)
+
+    p = sub.add_parser(
+        "compare", help="two results.json within each claim's gate (exit 1 on a difference)"
+    )
+    p.add_argument("a", metavar="A.json")
+    p.add_argument("b", metavar="B.json")
+    p.add_argument("--all", action="store_true", help="list every number that moved")
+    p.set_defaults(func=cmd_compare)
     return parser
 
 

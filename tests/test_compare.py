@@ -1,0 +1,133 @@
+"""``psm compare``: same verdicts, numbers within each claim's tolerance or the round-off."""
+
+from __future__ import annotations
+
+import copy
+import json
+from typing import Any
+
+import pytest
+
+from psm.cli import main
+from psm.errors import PsmError
+from psm.validation.compare import ATOL_RESIDUAL, RTOL, compare_results
+
+
+def _payload() -> dict[str, Any]:
+    """Three records of the shapes results.json holds: an agreement (tolerance 1e-8 on
+    its value), a paper claim with an agreement part (per-source tolerance on its
+    deviation) and a finding with an extra table."""
+    return {
+        "design": {"name": "d", "sha256": "abc"},
+        "environment": {"numpy": "2.4.6", "pin": "4.1.0"},
+        "mode": "quick",
+        "claims": [
+            {
+                "id": "x.agree", "kind": "agreement", "unit": "relative", "paper": None,
+                "values": {"analytic": 7.0e-11}, "tolerance": 1e-8, "status": "pass",
+                "detail": "d", "figure": None, "extra": {"worst_at": [0.1, 0.2]},
+            },
+            {
+                "id": "x.paper", "kind": "paper", "unit": "deg", "paper": 9.6,
+                "values": {"analytic": -9.33928123447, "pybullet": -9.33928123447},
+                "tolerance": 0.5, "status": "reproduced", "expected": "reproduced",
+                "detail": "d", "figure": "figures/w.png",
+                "agreement": {"status": "pass", "tolerance": {"pybullet": 4.1e-6},
+                              "deviation": {"pybullet": 1e-12}, "detail": "d"},
+            },
+            {
+                "id": "x.finding", "kind": "finding", "unit": "s", "paper": None,
+                "values": {"analytic": 0.111769970148}, "tolerance": None,
+                "status": "finding", "detail": "d", "figure": None,
+                "extra": {"margins": {"OSM": None, "LSM": 0.1117}, "count": 3},
+            },
+        ],
+    }  # fmt: skip
+
+
+def _moved(path: list[Any], value: Any) -> dict[str, Any]:
+    b = copy.deepcopy(_payload())
+    node: Any = b["claims"]
+    for k in path[:-1]:
+        node = node[k]
+    node[path[-1]] = value
+    return b
+
+
+def _differs(b: dict[str, Any]) -> list[str]:
+    return [f"{m.claim}:{m.where}" for m in compare_results(_payload(), b).differs]
+
+
+def test_the_same_payload_has_no_move():
+    cmp = compare_results(_payload(), _payload())
+    assert cmp.moves == [] and cmp.claims == 3
+
+
+def test_an_agreement_value_moves_within_its_tolerance_not_beyond():
+    # a round-off-level error may change by anything below the gate's 1e-8
+    assert _differs(_moved([0, "values", "analytic"], 3.0e-9)) == []
+    assert _differs(_moved([0, "values", "analytic"], 2.0e-8)) == ["x.agree:values.analytic"]
+
+
+def test_an_agreement_deviation_uses_its_sources_tolerance():
+    path = [1, "agreement", "deviation", "pybullet"]
+    assert _differs(_moved(path, 4.0e-6)) == []
+    assert _differs(_moved(path, 4.2e-6 + 1e-12)) == ["x.paper:agreement.deviation.pybullet"]
+
+
+def test_a_paper_value_moves_within_round_off_not_beyond():
+    x = -9.33928123447
+    assert _differs(_moved([1, "values", "analytic"], x * (1 + 0.5 * RTOL))) == []
+    assert _differs(_moved([1, "values", "analytic"], x * (1 + 2 * RTOL))) == [
+        "x.paper:values.analytic"
+    ]
+
+
+def test_residuals_agree_whatever_their_ratio_and_extra_numbers_are_compared():
+    b = _moved([0, "extra", "worst_at"], [0.1, 0.2 * (1 + 2 * RTOL)])
+    assert _differs(b) == ["x.agree:extra.worst_at[1]"]
+    b = _moved([2, "extra", "count"], 3)
+    b["claims"][2]["extra"]["margins"]["LSM"] = 0.1117
+    assert _differs(b) == []
+    tiny = _moved([2, "values", "analytic"], 0.3 * ATOL_RESIDUAL)
+    a = copy.deepcopy(_payload())
+    a["claims"][2]["values"]["analytic"] = 0.9 * ATOL_RESIDUAL
+    assert compare_results(a, tiny).differs == []
+
+
+def test_a_verdict_a_gate_or_a_claim_that_changed_differs():
+    assert _differs(_moved([1, "status"], "not reproduced")) == ["x.paper:status"]
+    assert _differs(_moved([1, "agreement", "status"], "fail")) == ["x.paper:agreement.status"]
+    assert _differs(_moved([1, "tolerance"], 0.6)) == ["x.paper:tolerance"]
+    assert _differs(_moved([2, "extra", "margins", "OSM"], 0.2)) == [
+        "x.finding:extra.margins.OSM"
+    ]
+    b = _payload()
+    del b["claims"][2]
+    assert _differs(b) == ["x.finding:claim"]
+    b = _payload()
+    b["design"]["sha256"] = "def"
+    assert _differs(b) == ["(run):design.sha256"]
+
+
+def test_the_command_prints_versions_and_what_moved(tmp_path, capsys):
+    a, b = tmp_path / "a.json", tmp_path / "b.json"
+    a.write_text(json.dumps(_payload()))
+    moved = _moved([1, "values", "analytic"], -9.3)
+    moved["environment"]["numpy"] = "2.3.5"
+    b.write_text(json.dumps(moved))
+    assert main(["compare", str(a), str(a)]) == 0
+    assert main(["compare", str(a), str(b)]) == 1
+    out = capsys.readouterr().out
+    assert "numpy: 2.4.6 (A) vs 2.3.5 (B)" in out
+    assert "x.paper" in out and "values.analytic" in out and "DIFFERS" in out
+
+
+def test_a_file_that_is_no_results_is_refused(tmp_path):
+    bad = tmp_path / "bad.json"
+    bad.write_text('{"claims": 3}')
+    from psm.validation.compare import load_results
+
+    with pytest.raises(PsmError, match="no 'claims' list"):
+        load_results(bad)
+    assert main(["compare", str(bad), str(bad)]) == 2
