@@ -136,18 +136,20 @@ def test_split_at_the_floating_joint(reference):
         split_floating(tree)
 
 
-def test_the_payload_mode_in_the_urdf(reference):
+def test_the_payload_mode_in_the_urdf(reference, tmp_path):
     """The mirror variant's URDF: the payload link is the rest of the payload, the part
     hangs on the two hinges (springs k = I_hinge (2 pi f)^2 as written by the design), the
     hinge link is massless; the reference has none of it; yourdfpy validates the file."""
     from psm.design import mirror_design
-    from psm.urdf import check_urdf
+    from psm.urdf import check_urdf, write_urdf
 
     mirror = mirror_design()
     mode = mirror.payload_mode
-    committed = URDF_DIR / "psm_mirror.urdf"
-    check_urdf(committed)
-    robot = yourdfpy.URDF.load(str(committed), build_scene_graph=False, load_meshes=False)
+    # the file generated here, so that its numbers and the design's come from one machine
+    # (the committed file is checked against it within round-off above)
+    generated = write_urdf(mirror, tmp_path / "psm_mirror.urdf")
+    check_urdf(generated)
+    robot = yourdfpy.URDF.load(str(generated), build_scene_graph=False, load_meshes=False)
     rest = mode.remainder(mirror.parts.payload)
     payload = robot.link_map["payload"].inertial
     assert payload.mass == rest.mass
@@ -162,7 +164,7 @@ def test_the_payload_mode_in_the_urdf(reference):
     np.testing.assert_array_equal(joint_x.origin[:3, 3], mode.root)
     np.testing.assert_array_equal(joint_x.axis, [1.0, 0.0, 0.0])
     np.testing.assert_array_equal(joint_y.axis, [0.0, 1.0, 0.0])
-    springs = {s.joint: s.stiffness for s in read_springs(committed)}
+    springs = {s.joint: s.stiffness for s in read_springs(generated)}
     for joint, k in zip(mode.joint_names, mode.stiffness(), strict=True):
         assert springs[joint] == k
     assert not set(mode.joint_names) & {s.joint for s in read_springs(build_urdf(reference))}
