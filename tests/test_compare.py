@@ -10,7 +10,11 @@ import pytest
 
 from psm.cli import main
 from psm.errors import PsmError
-from psm.validation.compare import ATOL_RESIDUAL, RTOL, compare_results
+from psm.validation.compare import Allowances, RoundOff, compare_results, load_allowances
+
+#: Allowances of these tests, not the gates file's, so that the tests do not move with it.
+RTOL, ATOL = 1e-6, 1e-9
+ALLOW = Allowances(RoundOff(RTOL, ATOL))
 
 
 def _payload() -> dict[str, Any]:
@@ -55,11 +59,11 @@ def _moved(path: list[Any], value: Any) -> dict[str, Any]:
 
 
 def _differs(b: dict[str, Any]) -> list[str]:
-    return [f"{m.claim}:{m.where}" for m in compare_results(_payload(), b).differs]
+    return [f"{m.claim}:{m.where}" for m in compare_results(_payload(), b, ALLOW).differs]
 
 
 def test_the_same_payload_has_no_move():
-    cmp = compare_results(_payload(), _payload())
+    cmp = compare_results(_payload(), _payload(), ALLOW)
     assert cmp.moves == [] and cmp.claims == 3
 
 
@@ -83,25 +87,50 @@ def test_a_paper_value_moves_within_round_off_not_beyond():
     ]
 
 
-def test_residuals_agree_whatever_their_ratio_and_extra_numbers_are_compared():
-    b = _moved([0, "extra", "worst_at"], [0.1, 0.2 * (1 + 2 * RTOL)])
-    assert _differs(b) == ["x.agree:extra.worst_at[1]"]
-    b = _moved([2, "extra", "count"], 3)
-    b["claims"][2]["extra"]["margins"]["LSM"] = 0.1117
-    assert _differs(b) == []
-    tiny = _moved([2, "values", "analytic"], 0.3 * ATOL_RESIDUAL)
+def test_residuals_agree_whatever_their_ratio():
     a = copy.deepcopy(_payload())
-    a["claims"][2]["values"]["analytic"] = 0.9 * ATOL_RESIDUAL
-    assert compare_results(a, tiny).differs == []
+    a["claims"][2]["values"]["analytic"] = 0.9 * ATOL
+    tiny = _moved([2, "values", "analytic"], 0.3 * ATOL)
+    assert compare_results(a, tiny, ALLOW).differs == []
+    assert compare_results(a, _moved([2, "values", "analytic"], 3 * ATOL), ALLOW).differs
+
+
+def test_an_extra_number_is_listed_when_it_moves_but_never_fails():
+    b = _moved([0, "extra", "worst_at"], [0.1, 0.2 * (1 + 2 * RTOL)])
+    cmp = compare_results(_payload(), b, ALLOW)
+    assert cmp.differs == []
+    assert [(m.where, m.moved) for m in cmp.moves] == [("extra.worst_at[1]", True)]
+    within = compare_results(_payload(), _moved([2, "extra", "count"], 3 + 1e-12), ALLOW)
+    assert [(m.where, m.moved, m.beyond) for m in within.moves] == [("extra.count", False, False)]
+
+
+def test_a_claims_own_round_off_is_used():
+    b = _moved([1, "values", "analytic"], -9.3393)
+    assert compare_results(_payload(), b, ALLOW).differs
+    own = Allowances(RoundOff(RTOL, ATOL), {"x.paper": RoundOff(0.0, 1e-3)})
+    assert compare_results(_payload(), b, own).differs == []
+
+
+def test_the_gates_files_compare_table_is_read_and_checked(tmp_path):
+    allow = load_allowances()
+    assert allow.default.rtol > 0 and "transmissibility.dc_gain_db" in allow.claims
+    bad = tmp_path / "gates.toml"
+    bad.write_text('[compare]\nrtol = -1.0\natol = 0.0\nwhy = "x"\n')
+    with pytest.raises(PsmError, match=r"\[compare\] rtol = -1.0: must be a finite number >= 0"):
+        load_allowances(bad)
+    bad.write_text('[compare]\nrtol = 1e-6\nwhy = "x"\n')
+    with pytest.raises(PsmError, match="has no 'atol'"):
+        load_allowances(bad)
+    bad.write_text("[claims]\n")
+    with pytest.raises(PsmError, match=r"no \[compare\] table"):
+        load_allowances(bad)
 
 
 def test_a_verdict_a_gate_or_a_claim_that_changed_differs():
     assert _differs(_moved([1, "status"], "not reproduced")) == ["x.paper:status"]
     assert _differs(_moved([1, "agreement", "status"], "fail")) == ["x.paper:agreement.status"]
     assert _differs(_moved([1, "tolerance"], 0.6)) == ["x.paper:tolerance"]
-    assert _differs(_moved([2, "extra", "margins", "OSM"], 0.2)) == [
-        "x.finding:extra.margins.OSM"
-    ]
+    assert _differs(_moved([2, "extra", "margins", "OSM"], 0.2)) == ["x.finding:extra.margins.OSM"]
     b = _payload()
     del b["claims"][2]
     assert _differs(b) == ["x.finding:claim"]

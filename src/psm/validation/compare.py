@@ -2,19 +2,21 @@
 
 Byte-identical ``results.json`` is a promise for two runs on one machine. Across machines
 (another CPU, another libm or BLAS build, other package versions) the floats differ in
-their last bits, and a long time-domain run or a deep notch carries the difference
+their last bits, and a long time-domain run, a fit or a deep notch carries the difference
 forward, so the promise there is agreement within each claim's gate:
 
-- the **verdicts** must be the same: each claim's status, its agreement part's status, and
-  the set of claims;
-- every **number** of a record (its values, its agreement deviations, and the numbers in
-  its ``extra``) may move by what the claim allows: the claim's own tolerance where the
-  number is the quantity its agreement gate bounds (a value or deviation of an agreement
-  gate, in the claim's unit), and otherwise the stated round-off of a recomputation,
-  :data:`RTOL` relative (numbers that are themselves round-off residuals, below
-  :data:`ATOL_RESIDUAL`, agree if both are);
-- the gates themselves (``tolerance``, ``paper``, ``unit``, ``kind``, ``expected``) and every
-  string must be equal: a different gates file is a different check, not a machine.
+- the **verdicts** must be the same: the set of claims, each claim's status and its
+  agreement part's status, and every string of a record (labels, per-case verdicts);
+- the **gates** must be the same (``tolerance``, ``paper``, ``unit``, ``kind``,
+  ``expected``, ``reference``): a different gates file is a different check, not a machine;
+- every **measured number** (a record's ``values`` and its agreement ``deviation``) may
+  move by what the claim allows: the claim's own tolerance where its agreement gate bounds
+  that number, else the stated round-off of a recomputation, ``rtol`` relative or
+  ``atol`` absolute, from the ``[compare]`` table of validation/gates.toml (a claim may
+  state its own there, with the reason);
+- the numbers of ``extra`` are the diagnostics behind a record (per-case details, a fit's
+  internals, a residual of each sample): they are listed when they move beyond the
+  stated round-off, and carry no gate of their own.
 
 A run of another design or mode is not comparable, and says so.
 """
@@ -23,6 +25,7 @@ from __future__ import annotations
 
 import json
 import math
+import tomllib
 from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -30,21 +33,63 @@ from typing import Any
 
 from psm.errors import PsmError
 
-#: Relative change allowed for a number with no tolerance of its own [-]. What a
-#: recomputation on another machine moves: results.json keeps 12 significant digits
-#: (gates._clean), an ulp-level change of the input propagates through the linear
-#: algebra with the condition numbers of the problem (below 1e4 for the matrices psm
-#: solves: homogenized cond(J_lp) < 20, the mass matrices' ~1e3) and through the engines'
-#: 4-16 s records of stable, damped dynamics, which do not amplify it without bound. The
-#: largest move measured between two builds (numpy 2.3 / scipy 1.16 against numpy 2.4 /
-#: scipy 1.17, and one against two BLAS threads) is stated in the README; 1e-6 covers it
-#: with room and is still far below any physical effect a claim reports (its digits are
-#: three to six).
-RTOL = 1e-6
-#: A number below this magnitude is a round-off residual (an identity checked to ~1e-15,
-#: a pole's real part of ~1e-7 1/s on a rigid-body mode): two residuals agree whatever
-#: their ratio [in the number's unit].
-ATOL_RESIDUAL = 1e-9
+
+@dataclass(frozen=True)
+class RoundOff:
+    """What a recomputation may move a number by: ``atol`` absolute, or ``rtol`` of the
+    larger magnitude, whichever is more."""
+
+    rtol: float
+    atol: float
+
+    def allows(self, a: float, b: float) -> bool:
+        return abs(a - b) <= max(self.atol, self.rtol * max(abs(a), abs(b)))
+
+    def __str__(self) -> str:
+        return f"{self.rtol:g} rel. or {self.atol:g}"
+
+
+@dataclass(frozen=True)
+class Allowances:
+    """The ``[compare]`` table of the gates file: the default round-off and the claims'
+    own."""
+
+    default: RoundOff
+    claims: dict[str, RoundOff] = field(default_factory=dict)
+
+    def of(self, claim: str) -> RoundOff:
+        return self.claims.get(claim, self.default)
+
+
+def _round_off(table: dict[str, Any], where: str) -> RoundOff:
+    for key in ("rtol", "atol", "why"):
+        if key not in table:
+            raise PsmError(f"gates file [{where}] has no {key!r}")
+    rtol, atol = table["rtol"], table["atol"]
+    for key, x in (("rtol", rtol), ("atol", atol)):
+        if not _number(x) or not math.isfinite(x) or x < 0:
+            raise PsmError(f"gates file [{where}] {key} = {x!r}: must be a finite number >= 0")
+    if not str(table["why"]).strip():
+        raise PsmError(f"gates file [{where}] has an empty 'why'")
+    return RoundOff(float(rtol), float(atol))
+
+
+def load_allowances(path: Path | None = None) -> Allowances:
+    """The ``[compare]`` table of validation/gates.toml (psm.validation.gates.gates_path)."""
+    from psm.validation.gates import gates_path
+
+    path = gates_path() if path is None else path
+    try:
+        table = tomllib.loads(path.read_text(encoding="utf-8")).get("compare")
+    except (OSError, tomllib.TOMLDecodeError) as exc:
+        raise PsmError(f"cannot read the gates file {path}: {exc}") from None
+    if not isinstance(table, dict):
+        raise PsmError(f"gates file {path} has no [compare] table")
+    claims = {
+        cid: _round_off(t, f"compare.claims.{cid!r}") for cid, t in table.get("claims", {}).items()
+    }
+    return Allowances(_round_off(table, "compare"), claims)
+
 
 #: Fields of a record that are the gate, not the measurement: compared for equality.
 GATE_FIELDS = ("kind", "unit", "paper", "tolerance", "expected", "reference")
@@ -59,17 +104,12 @@ class Move:
     a: Any
     b: Any
     allowed: str
-    beyond: bool
+    beyond: bool  # beyond what the claim allows: the comparison fails
+    moved: bool = False  # a diagnostic of 'extra' beyond the round-off: listed, not failed
 
     def row(self) -> tuple[str, ...]:
-        return (
-            self.claim,
-            self.where,
-            _show(self.a),
-            _show(self.b),
-            self.allowed,
-            "DIFFERS" if self.beyond else "within",
-        )
+        verdict = "DIFFERS" if self.beyond else "moved" if self.moved else "within"
+        return (self.claim, self.where, _show(self.a), _show(self.b), self.allowed, verdict)
 
 
 @dataclass
@@ -82,13 +122,14 @@ class Comparison:
     def differs(self) -> list[Move]:
         return [m for m in self.moves if m.beyond]
 
-    def table(self, *, all_moves: bool = False) -> str:
-        shown = self.moves if all_moves else self.differs
-        rows = [("claim", "where", "A", "B", "allowed", "")] + [m.row() for m in shown]
-        widths = [max(len(r[k]) for r in rows) for k in range(6)]
-        lines = ["  ".join(c.ljust(w) for c, w in zip(r, widths, strict=True)) for r in rows]
-        lines.insert(1, "  ".join("-" * w for w in widths))
-        return "\n".join(lines)
+
+def table(moves: list[Move]) -> str:
+    """The moves as an aligned text table."""
+    rows = [("claim", "where", "A", "B", "allowed", "")] + [m.row() for m in moves]
+    widths = [max(len(r[k]) for r in rows) for k in range(6)]
+    lines = ["  ".join(c.ljust(w) for c, w in zip(r, widths, strict=True)) for r in rows]
+    lines.insert(1, "  ".join("-" * w for w in widths))
+    return "\n".join(lines)
 
 
 def _show(x: Any) -> str:
@@ -132,20 +173,35 @@ def _agreement_tolerance(record: dict[str, Any], where: str) -> float | None:
 
 
 def _compare_number(
-    claim: str, where: str, a: float, b: float, tol: float | None, rtol: float
+    claim: str, where: str, a: float, b: float, tol: float | None, round_off: RoundOff
 ) -> Move | None:
     if a == b or (math.isnan(a) and math.isnan(b)):
         return None
-    diff = abs(a - b)
+    gated = not where.startswith("extra.")
     if tol is not None:
-        return Move(claim, where, a, b, f"{tol:g} (its tolerance)", not diff <= tol)
-    if abs(a) < ATOL_RESIDUAL and abs(b) < ATOL_RESIDUAL:
-        return Move(claim, where, a, b, f"both below {ATOL_RESIDUAL:g}", False)
-    allowed = rtol * max(abs(a), abs(b))
-    return Move(claim, where, a, b, f"{rtol:g} relative", not diff <= allowed)
+        within = abs(a - b) <= tol
+        return Move(claim, where, a, b, f"{tol:g} (its tolerance)", gated and not within)
+    if round_off.allows(a, b):
+        return Move(claim, where, a, b, str(round_off), False)
+    # an extra's number carries no gate of its own: listed, never failed
+    return Move(claim, where, a, b, str(round_off), gated, moved=not gated)
 
 
-def _compare_record(a: dict[str, Any], b: dict[str, Any], rtol: float, out: list[Move]) -> None:
+def _measured(record: dict[str, Any]) -> dict[str, Any]:
+    return dict(
+        _leaves(
+            {
+                "values": record.get("values", {}),
+                "agreement": {"deviation": (record.get("agreement") or {}).get("deviation", {})},
+                "extra": record.get("extra", {}),
+            }
+        )
+    )
+
+
+def _compare_record(
+    a: dict[str, Any], b: dict[str, Any], round_off: RoundOff, out: list[Move]
+) -> None:
     cid = str(a["id"])
     for key in ("status", *GATE_FIELDS):
         if a.get(key) != b.get(key):
@@ -153,21 +209,12 @@ def _compare_record(a: dict[str, Any], b: dict[str, Any], rtol: float, out: list
     sa, sb = (a.get("agreement") or {}).get("status"), (b.get("agreement") or {}).get("status")
     if sa != sb:
         out.append(Move(cid, "agreement.status", sa, sb, "equal", True))
-    measured: dict[str, dict[str, Any]] = {}
-    for side, rec in (("a", a), ("b", b)):
-        parts = {
-            "values": rec.get("values", {}),
-            "agreement": {"deviation": (rec.get("agreement") or {}).get("deviation", {})},
-            "extra": rec.get("extra", {}),
-        }
-        measured[side] = dict(_leaves(parts))
-    for where in sorted(set(measured["a"]) | set(measured["b"])):
-        x = measured["a"].get(where, _MISSING)
-        y = measured["b"].get(where, _MISSING)
+    ma, mb = _measured(a), _measured(b)
+    for where in sorted(set(ma) | set(mb)):
+        x, y = ma.get(where, _MISSING), mb.get(where, _MISSING)
         if _number(x) and _number(y):
-            move = _compare_number(
-                cid, where, float(x), float(y), _agreement_tolerance(a, where), rtol
-            )
+            tol = _agreement_tolerance(a, where)
+            move = _compare_number(cid, where, float(x), float(y), tol, round_off)
             if move is not None:
                 out.append(move)
         elif x != y:
@@ -184,11 +231,12 @@ def load_results(path: Path) -> dict[str, Any]:
     return data
 
 
-def compare_results(a: dict[str, Any], b: dict[str, Any], *, rtol: float = RTOL) -> Comparison:
+def compare_results(
+    a: dict[str, Any], b: dict[str, Any], allowances: Allowances | None = None
+) -> Comparison:
     """Every difference between two results.json payloads, each marked within or beyond
-    what its claim allows (module docstring)."""
-    if not (rtol >= 0.0 and math.isfinite(rtol)):
-        raise PsmError(f"rtol = {rtol!r}: must be a finite number >= 0")
+    what its claim allows (module docstring); ``allowances`` default to the gates file's."""
+    allowances = load_allowances() if allowances is None else allowances
     out = Comparison()
     ea, eb = a.get("environment", {}), b.get("environment", {})
     out.versions = {
@@ -197,11 +245,10 @@ def compare_results(a: dict[str, Any], b: dict[str, Any], *, rtol: float = RTOL)
         if ea.get(k) != eb.get(k)
     }
     da, db = a.get("design", {}), b.get("design", {})
-    for key in ("sha256",):
-        if da.get(key) != db.get(key):
-            out.moves.append(
-                Move("(run)", f"design.{key}", da.get(key), db.get(key), "equal", True)
-            )
+    if da.get("sha256") != db.get("sha256"):
+        out.moves.append(
+            Move("(run)", "design.sha256", da.get("sha256"), db.get("sha256"), "equal", True)
+        )
     if a.get("mode") != b.get("mode"):
         out.moves.append(Move("(run)", "mode", a.get("mode"), b.get("mode"), "equal", True))
     ca = {c["id"]: c for c in a["claims"]}
@@ -211,24 +258,26 @@ def compare_results(a: dict[str, Any], b: dict[str, Any], *, rtol: float = RTOL)
             here = ("present" if cid in ca else _MISSING, "present" if cid in cb else _MISSING)
             out.moves.append(Move(cid, "claim", *here, "in both", True))
             continue
-        _compare_record(ca[cid], cb[cid], rtol, out.moves)
+        _compare_record(ca[cid], cb[cid], allowances.of(cid), out.moves)
     out.claims = len(set(ca) & set(cb))
     return out
 
 
-def main_compare(path_a: Path, path_b: Path, *, rtol: float = RTOL, show_all: bool = False) -> int:
-    """The ``psm compare`` command: a table of what moved, exit 1 if anything moved beyond
-    what its claim allows."""
-    cmp = compare_results(load_results(path_a), load_results(path_b), rtol=rtol)
+def main_compare(path_a: Path, path_b: Path, *, show_all: bool = False) -> int:
+    """The ``psm compare`` command: the versions where they differ, a table of what moved
+    (beyond what its claim allows; every move with ``show_all``), exit 1 on a difference."""
+    cmp = compare_results(load_results(path_a), load_results(path_b))
     if cmp.versions:
         print("environments differ:")
         for k, (x, y) in cmp.versions.items():
             print(f"  {k}: {x} (A) vs {y} (B)")
-    if cmp.moves and (show_all or cmp.differs):
-        print(cmp.table(all_moves=show_all))
-    n_within = len(cmp.moves) - len(cmp.differs)
+    shown = cmp.moves if show_all else [m for m in cmp.moves if m.beyond or m.moved]
+    if shown:
+        print(table(shown))
     print(
         f"{cmp.claims} claims compared: {len(cmp.differs)} difference(s) beyond what the "
-        f"claims allow, {n_within} number(s) moved within it"
+        f"claims allow; {sum(m.moved for m in cmp.moves)} diagnostic number(s) of 'extra' "
+        f"moved beyond the round-off (no gate); "
+        f"{sum(not m.beyond and not m.moved for m in cmp.moves)} number(s) moved within it"
     )
     return 1 if cmp.differs else 0
