@@ -1,0 +1,268 @@
+"""A graph of pure, content-addressed tasks, run by Dask.
+
+A :class:`Task` is a module-level function and its arguments; its key is a hash of both
+(``dask.base.tokenize``), so the same computation asked for twice is one task, and a key
+never depends on a name or on the order in which tasks were asked for. An argument may be
+a :class:`Ref` to another task: the scheduler passes that task's result in its place.
+
+:class:`Scheduler` runs them in one of three modes, with the same results:
+
+- ``workers=0``: in this process, one task after the other in the order they were
+  submitted (every dependency is submitted before its dependents), with a plain traceback
+  for a task that raises: for debugging and for tests that need no processes;
+- ``workers=N``: a ``dask.distributed.LocalCluster`` of N worker processes, one thread
+  each;
+- ``address="tcp://HOST:8786"``: an existing Dask cluster (``dask scheduler`` and ``dask
+  worker``, or any deployment); its workers need psm installed, nothing else.
+
+In every mode each task runs with one BLAS thread (threadpoolctl), since the thread
+count changes the order of summation and so the last bits of a result. A task that raises
+is recorded (:class:`TaskError`) and its dependents fail with it; everything else goes on.
+A worker that dies costs its tasks a retry (``retries``), not the run.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import sys
+import time
+import traceback
+from collections import Counter
+from collections.abc import Callable, Iterable
+from dataclasses import dataclass, field
+from typing import Any
+
+from psm.errors import PsmError
+
+#: How often a task is retried after its worker died [-]: Dask reschedules the tasks of a
+#: lost worker; a task that raises is not retried (it would raise again).
+RETRIES = 2
+
+
+@dataclass(frozen=True)
+class Ref:
+    """A task's result, passed to another task as an argument."""
+
+    key: str
+
+
+@dataclass(frozen=True)
+class Task:
+    """A pure function of its arguments: ``fn(*args)``, ``fn`` a module-level function.
+
+    ``kind`` groups tasks for the progress display (an engine run, a claim, ...);
+    ``label`` says what the task computes, for progress lines and errors.
+    """
+
+    kind: str
+    fn: Callable[..., Any]
+    args: tuple[Any, ...]
+    label: str = ""
+
+    @property
+    def key(self) -> str:
+        from dask.base import tokenize
+
+        return f"{self.kind}-{tokenize(self.fn.__module__, self.fn.__qualname__, self.args)}"
+
+    @property
+    def deps(self) -> list[str]:
+        return [a.key for a in self.args if isinstance(a, Ref)]
+
+
+class TaskError(PsmError):
+    """A task raised: which task, and the error it raised (its type, message, traceback)."""
+
+    def __init__(self, label: str, error: BaseException, tb: str = "") -> None:
+        self.label = label
+        self.error = error
+        self.tb = tb
+        super().__init__(f"{label}: {type(error).__name__}: {error}")
+
+
+def _one_blas_thread(fn: Callable[..., Any], *args: Any) -> Any:
+    """``fn(*args)`` with one BLAS/OpenMP thread (the worker's side of every task)."""
+    from threadpoolctl import threadpool_limits
+
+    with threadpool_limits(limits=1):
+        return fn(*args)
+
+
+@dataclass
+class Progress:
+    """Tasks done and total, per kind, with the elapsed time and an estimate of what is
+    left; a live line on a terminal, plain lines otherwise."""
+
+    verbose: bool = True
+    stream: Any = field(default_factory=lambda: sys.stderr)
+    total: Counter[str] = field(default_factory=Counter)
+    done: Counter[str] = field(default_factory=Counter)
+    t0: float = field(default_factory=time.perf_counter)
+    _last: float = 0.0
+
+    @property
+    def live(self) -> bool:
+        return bool(getattr(self.stream, "isatty", lambda: False)())
+
+    def line(self) -> str:
+        elapsed = time.perf_counter() - self.t0
+        n, m = sum(self.done.values()), sum(self.total.values())
+        left = f", ~{elapsed * (m - n) / n:.0f} s left" if 0 < n < m else ""
+        kinds = ", ".join(f"{k} {self.done[k]}/{self.total[k]}" for k in sorted(self.total))
+        return f"[{elapsed:6.1f} s] {n}/{m} tasks ({kinds}){left}"
+
+    def added(self, task: Task) -> None:
+        self.total[task.kind] += 1
+
+    def finished(self, task: Task, failed: bool = False) -> None:
+        self.done[task.kind] += 1
+        if not self.verbose:
+            return
+        if self.live:
+            self.stream.write("\r\x1b[K" + self.line())
+            if sum(self.done.values()) == sum(self.total.values()):
+                self.stream.write("\n")
+            self.stream.flush()
+        else:
+            word = "FAILED" if failed else "done"
+            print(f"{self.line()}: {word} {task.label or task.kind}", file=self.stream)
+
+    def message(self, text: str) -> None:
+        if self.verbose:
+            prefix = "\r\x1b[K" if self.live else ""
+            elapsed = time.perf_counter() - self.t0
+            print(f"{prefix}[{elapsed:6.1f} s] {text}", file=self.stream, flush=True)
+
+
+class Scheduler:
+    """Runs :class:`Task` graphs in this process, on a local cluster or on a remote one
+    (module docstring). Use as a context manager: leaving it closes the cluster."""
+
+    def __init__(
+        self, workers: int | None = None, address: str | None = None, verbose: bool = True
+    ) -> None:
+        if workers is not None and (workers < 0 or workers != int(workers)):
+            raise PsmError(f"--workers {workers!r}: must be a whole number >= 0")
+        if workers is not None and address is not None and workers != 0:
+            raise PsmError(
+                "--workers sizes a local cluster; with --scheduler the cluster has its own"
+            )
+        self.workers = workers
+        self.address = address
+        self.progress = Progress(verbose=verbose)
+        self.tasks: dict[str, Task] = {}
+        self.results: dict[str, Any] = {}  # in-process mode
+        self.errors: dict[str, TaskError] = {}
+        self._futures: dict[str, Any] = {}
+        self._client: Any = None
+        self._cluster: Any = None
+
+    # ------------------------------------------------------------------ lifecycle
+    @property
+    def in_process(self) -> bool:
+        return self.address is None and self.workers == 0
+
+    def __enter__(self) -> Scheduler:
+        if self.in_process:
+            return self
+        from distributed import Client, LocalCluster
+
+        if self.address is not None:
+            self._client = Client(self.address)
+        else:
+            import os
+
+            n = self.workers if self.workers is not None else (os.cpu_count() or 1)
+            self._cluster = LocalCluster(
+                n_workers=n,
+                threads_per_worker=1,
+                processes=True,
+                dashboard_address=":0",
+                silence_logs=40,
+            )
+            self._client = Client(self._cluster)
+        n_workers = len(self._client.scheduler_info().get("workers", {}))
+        self.progress.message(
+            f"Dask cluster: {n_workers} worker(s), dashboard {self._client.dashboard_link}"
+        )
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    def close(self) -> None:
+        for thing in (self._client, self._cluster):
+            if thing is not None:
+                with contextlib.suppress(Exception):  # must not mask the run's own error
+                    thing.close()
+        self._client = self._cluster = None
+
+    # ------------------------------------------------------------------ graph
+    def submit(self, task: Task) -> Ref:
+        """Add ``task`` (once per key) and start it where a cluster runs; its dependencies
+        must have been submitted before it."""
+        key = task.key
+        if key in self.tasks:
+            return Ref(key)
+        for dep in task.deps:
+            if dep not in self.tasks:
+                raise PsmError(f"task {task.label or key}: dependency {dep} was not submitted")
+        self.tasks[key] = task
+        self.progress.added(task)
+        if self.in_process:
+            self._run_here(key, task)
+        else:
+            args = [self._futures[a.key] if isinstance(a, Ref) else a for a in task.args]
+            future = self._client.submit(
+                _one_blas_thread, task.fn, *args, key=key, pure=True, retries=RETRIES
+            )
+            future.add_done_callback(lambda f, t=task: self._done(t, f))
+            self._futures[key] = future
+        return Ref(key)
+
+    def _run_here(self, key: str, task: Task) -> None:
+        failed = next((self.errors[d] for d in task.deps if d in self.errors), None)
+        if failed is not None:
+            self.errors[key] = failed
+        else:
+            args = [self.results[a.key] if isinstance(a, Ref) else a for a in task.args]
+            try:
+                self.results[key] = _one_blas_thread(task.fn, *args)
+            except Exception as exc:  # noqa: BLE001 - recorded, the graph goes on
+                self.errors[key] = TaskError(task.label or key, exc, traceback.format_exc())
+        self.progress.finished(task, failed=key in self.errors)
+
+    def _done(self, task: Task, future: Any) -> None:
+        self.progress.finished(task, failed=future.status == "error")
+
+    def value(self, ref: Ref) -> Any:
+        """The result of ``ref`` (waiting for it on a cluster); raises :class:`TaskError`
+        if it or a dependency raised."""
+        (out,) = self.values([ref])
+        if isinstance(out, TaskError):
+            raise out
+        return out
+
+    def values(self, refs: Iterable[Ref]) -> list[Any]:
+        """The results of ``refs``, a :class:`TaskError` in place of each that raised."""
+        refs = list(refs)
+        if self.in_process:
+            return [self.errors.get(r.key, self.results.get(r.key)) for r in refs]
+        out = []
+        for r in refs:
+            try:
+                out.append(self._futures[r.key].result())
+            except Exception as exc:  # noqa: BLE001 - the task's own error, recorded
+                root = self._root_failure(r.key)
+                tb = self._futures[root].traceback()
+                text = "".join(traceback.format_tb(tb)) if tb is not None else ""
+                out.append(TaskError(self.tasks[root].label or root, exc, text))
+        return out
+
+    def _root_failure(self, key: str) -> str:
+        """The task that raised, of ``key`` and its failed dependencies (the one whose
+        dependencies all succeeded), so that a failure is named where it happened."""
+        for dep in self.tasks[key].deps:
+            if self._futures[dep].status == "error":
+                return self._root_failure(dep)
+        return key

@@ -1,0 +1,109 @@
+"""The task graph: content keys, the same results in every mode, errors and lost workers."""
+
+from __future__ import annotations
+
+import os
+import signal
+import sys
+import time
+
+import cloudpickle
+import pytest
+
+from psm.errors import PsmError
+from psm.validation.scheduler import Ref, Scheduler, Task, TaskError
+
+# the worker processes import psm, not the tests: send this module's functions by value
+cloudpickle.register_pickle_by_value(sys.modules[__name__])
+
+
+def add(a: float, b: float) -> float:
+    return a + b
+
+
+def slow_square(x: float, seconds: float) -> float:
+    time.sleep(seconds)
+    return x * x
+
+
+def fail(x: float) -> float:
+    raise ValueError(f"no good: {x}")
+
+
+def blas_threads() -> int:
+    from threadpoolctl import threadpool_info
+
+    return max(i["num_threads"] for i in threadpool_info() if i["user_api"] == "blas")
+
+
+def _graph(s: Scheduler) -> dict[str, Ref]:
+    a = s.submit(Task("leaf", add, (1.0, 2.0), "1 + 2"))
+    b = s.submit(Task("leaf", slow_square, (3.0, 0.0), "3^2"))
+    c = s.submit(Task("sum", add, (a, b), "a + b"))
+    bad = s.submit(Task("leaf", fail, (4.0,), "the failing one"))
+    after_bad = s.submit(Task("sum", add, (bad, c), "depends on the failing one"))
+    threads = s.submit(Task("leaf", blas_threads, (), "BLAS threads"))
+    return {"a": a, "b": b, "c": c, "bad": bad, "after_bad": after_bad, "threads": threads}
+
+
+def test_a_key_is_the_content_not_the_label_or_order():
+    one = Task("leaf", add, (1.0, 2.0), "one")
+    assert one.key == Task("leaf", add, (1.0, 2.0), "another label").key
+    assert one.key != Task("leaf", add, (2.0, 1.0), "one").key
+    assert one.key != Task("leaf", slow_square, (1.0, 2.0), "one").key
+    with Scheduler(workers=0, verbose=False) as s:
+        assert s.submit(one) == s.submit(Task("leaf", add, (1.0, 2.0), "again"))
+        assert len(s.tasks) == 1
+
+
+def _results(s: Scheduler) -> dict[str, object]:
+    refs = _graph(s)
+    out = dict(zip(refs, s.values(refs.values()), strict=True))
+    return {k: (str(v) if isinstance(v, TaskError) else v) for k, v in out.items()}
+
+
+def test_in_process_and_on_a_local_cluster_give_the_same_results():
+    with Scheduler(workers=0, verbose=False) as s:
+        here = _results(s)
+    with Scheduler(workers=2, verbose=False) as s:
+        there = _results(s)
+    assert here == there
+    assert here["c"] == 12.0
+    assert here["threads"] == 1  # one BLAS thread in every mode
+    assert here["bad"] == here["after_bad"] == "the failing one: ValueError: no good: 4.0"
+
+
+def test_a_failing_task_is_recorded_with_its_traceback():
+    with Scheduler(workers=0, verbose=False) as s:
+        ref = s.submit(Task("leaf", fail, (1.0,), "fails"))
+        with pytest.raises(TaskError, match=r"fails: ValueError: no good: 1\.0") as info:
+            s.value(ref)
+    assert "raise ValueError" in info.value.tb
+
+
+def test_a_dependency_must_be_submitted_first():
+    with (
+        Scheduler(workers=0, verbose=False) as s,
+        pytest.raises(PsmError, match="was not submitted"),
+    ):
+        s.submit(Task("sum", add, (Ref("leaf-unknown"), 1.0), "orphan"))
+
+
+@pytest.mark.parametrize("workers", [-1, 1.5])
+def test_a_bad_worker_count_is_refused(workers):
+    with pytest.raises(PsmError, match=f"--workers {workers!r}: must be a whole number >= 0"):
+        Scheduler(workers=workers)
+
+
+def test_a_killed_worker_costs_a_retry_not_the_run():
+    """Kill one of two worker processes while it runs a task: Dask reschedules its tasks
+    on the other (RETRIES), and every result arrives."""
+    with Scheduler(workers=2, verbose=False) as s:
+        refs = [s.submit(Task("leaf", slow_square, (float(x), 1.0), f"{x}^2")) for x in range(6)]
+        time.sleep(0.5)  # two tasks are running now, one on each worker
+        busy = [
+            addr for addr, keys in s._client.processing().items() if keys
+        ]  # workers with a task
+        pids = s._client.run(os.getpid, workers=busy[:1])
+        os.kill(next(iter(pids.values())), signal.SIGKILL)
+        assert s.values(refs) == [float(x * x) for x in range(6)]
