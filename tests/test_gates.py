@@ -9,6 +9,7 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
+from psm.design import content_hash
 from psm.errors import PsmError
 from psm.paper import TEST_ORIENTATIONS_DEG
 from psm.timedomain import TimeHistory
@@ -103,7 +104,7 @@ def test_plant_engines_fails_on_a_perturbed_mass(ctx):
     suspension resonances by 5e-6, which their quality factor (~80) turns into ~1e-3 of
     the plant near them: far beyond the 1e-6 tolerance."""
     assert claims_transmissibility.plant_engines(ctx).status == "pass"
-    keys = [k for k in ctx.cache if k.startswith(f"pose:{ctx.design.name}:osm:")]
+    keys = [k for k in ctx.cache if k.startswith(f"pose:{content_hash(ctx.design, None)}:")]
     assert len(keys) == len(TEST_ORIENTATIONS_DEG)
     saved = {k: ctx.cache[k] for k in keys}
     try:
@@ -149,7 +150,7 @@ def test_time_response_fails_on_a_slightly_wrong_linear_model(ctx):
     assert claims_time.time_response_engines(ctx).status == "pass"
     keys = [f"linear_run:{rpy}:zoh", f"linear_run:{rpy}:semi-implicit euler"]
     saved = {k: ctx.cache.pop(k) for k in keys}
-    ss_key = f"ss:pose:{ctx.design.name}:osm:{rpy}:None"
+    ss_key = f"ss:pose:{content_hash(ctx.design, None)}:{rpy}:None"
     ss = ctx.cache[ss_key]
     try:
         n = ss.a.shape[0] // 2
@@ -220,7 +221,7 @@ def test_max_attenuation_agreement_fails_on_a_perturbed_closed_loop(ctx):
     from psm.validation import claims_feedforward as cf
 
     assert cf.max_attenuation(ctx).agreement["status"] == "pass"
-    keys = [k for k in ctx.cache if k.startswith(f"ff_loop:{ctx.design.name}:")]
+    keys = [k for k in ctx.cache if k.startswith(f"ff_loop:{ctx.design.content_hash}:")]
     saved = {k: ctx.cache[k] for k in keys}
     try:
         for k in keys:
@@ -335,7 +336,7 @@ def _with_stiffer_pinocchio(ctx, factor):
 
     saved = {}
     for spec in SUPPORT_CASES:
-        key = f"stability_case:{spec.name}"
+        key = f"stability_case:{ctx.design.content_hash}:{spec.name}"
         c = cs.case(ctx, spec)
         saved[key] = c
         a = c.ss.a.copy()
@@ -478,7 +479,7 @@ def test_unmodeled_mode_fails_on_a_stretched_record(ctx):
 
     assert cs.unmodeled_mode(ctx).agreement["status"] == "pass"
     ((name, delay, design),) = cs.mirror_runs(ctx)
-    key = f"stability_run:pybullet:{design.name}:{name}:{delay}"
+    key = f"stability_run:pybullet:{design.content_hash}:{name}:{delay}"
     saved = ctx.cache[key]
     try:
         ctx.cache[key] = dc_replace(saved, t=saved.t * 1.1)

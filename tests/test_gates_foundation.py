@@ -18,6 +18,7 @@ import numpy as np
 import pytest
 
 from psm.appendix_a import idealize
+from psm.design import content_hash
 from psm.paper import TEST_ORIENTATIONS_DEG
 from psm.rotations import exp_so3, rotation_base_from_platform, rpy_from_rotation
 from psm.validation import claims_adjustment as ca
@@ -272,8 +273,8 @@ def test_effective_mass_fails_on_a_perturbed_pinocchio_m_ef(ctx):
     100 times the 1e-12 tolerance (unperturbed 4e-15); M_efb and M_eb stay at
     round-off."""
     assert cd.effective_mass(ctx).status == "pass"
-    name = idealize(ctx.design).name
-    keys = [f"pose:{name}:osm:{rpy}" for rpy in TEST_ORIENTATIONS_DEG]
+    variant = content_hash(idealize(ctx.design), None)
+    keys = [f"pose:{variant}:{rpy}" for rpy in TEST_ORIENTATIONS_DEG]
     saved = {k: ctx.cache[k] for k in keys}
     try:
         for k, case in saved.items():
@@ -361,7 +362,7 @@ def test_feedthrough_fails_when_one_path_of_g_p_is_off(ctx, monkeypatch, side):
     saved = {}
     if side == "pinocchio":
         for rpy in TEST_ORIENTATIONS_DEG:
-            key = f"ss:pose:{ctx.design.name}:osm:{rpy}:None"
+            key = f"ss:pose:{content_hash(ctx.design, None)}:{rpy}:None"
             saved[key] = ctx.cache[key]
             ctx.cache[key] = _scaled_outputs(saved[key], "platform", 1 + 1e-7)
     else:
@@ -385,7 +386,7 @@ def test_mobile_base_factor_fails_on_a_perturbed_pinocchio_mobility(ctx):
     before = ct.mobile_base_factor(ctx)
     assert before.status == "pass"
     rpy = TEST_ORIENTATIONS_DEG[0]
-    key = f"ss:pose:{ctx.design.name}:osm:{rpy}:None"
+    key = f"ss:pose:{content_hash(ctx.design, None)}:{rpy}:None"
     saved = ctx.cache[key]
     try:
         ctx.cache[key] = _scaled_outputs(saved, "base", 1 + 1e-5)

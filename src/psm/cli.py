@@ -1,18 +1,22 @@
 """The ``psm`` command: validate, urdf, adjust, workspace, calibrate.
 
 Every subcommand takes ``--design FILE`` (default: the shipped reference design). A bad
-design, an unreachable target or an engine that refuses a result ends with a one-line
-error naming the parameter, the value and the limit, and exit status 2.
+design, a bad option, an unreachable target or an engine that refuses a result (a
+:class:`~psm.errors.PsmError`) ends with a one-line error naming the parameter, the value
+and the limit, and exit status 2 (``--debug``: with its traceback). Any other exception is
+a bug of psm and propagates with its traceback.
 """
 
 from __future__ import annotations
 
 import argparse
 import sys
+import tempfile
+import traceback
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-from psm.errors import PsmError
+from psm.errors import ParameterError, PsmError
 
 if TYPE_CHECKING:
     from psm.design import Design
@@ -32,19 +36,39 @@ def _design(path: str | None) -> Design:
     return reference_design() if path is None else load_design(path)
 
 
+def output_folder(out: str, option: str = "--out") -> Path:
+    """The folder ``out``, created if need be, once it is known to take files: refused
+    before any work when it is a file, cannot be created or cannot be written."""
+    path = Path(out)
+    if path.exists() and not path.is_dir():
+        raise ParameterError(option, out, "is a file, not a folder")
+    try:
+        path.mkdir(parents=True, exist_ok=True)
+        with tempfile.TemporaryFile(dir=path):
+            pass
+    except OSError as exc:
+        raise ParameterError(
+            option, out, f"is not a folder psm can write to ({exc.strerror or exc})"
+        ) from None
+    return path
+
+
 def cmd_validate(args: argparse.Namespace) -> int:
     from psm.validation.runner import main_validate
 
-    return main_validate(_design(args.design), Path(args.out), quick=args.quick, only=args.only)
+    design = _design(args.design)
+    out = output_folder(args.out)
+    return main_validate(design, out, quick=args.quick, only=args.only)
 
 
 def cmd_urdf(args: argparse.Namespace) -> int:
     from psm.design import load_design, loads_design, shipped_design_text
     from psm.urdf import write_urdf
 
-    out = Path(args.out)
-    if args.design is not None:
-        design = load_design(args.design)
+    design_file = None if args.design is None else load_design(args.design)
+    out = output_folder(args.out)
+    if design_file is not None:
+        design = design_file
         path = write_urdf(design, out / f"psm_{design.name}.urdf")
         print(path)
         return 0
@@ -81,10 +105,15 @@ def cmd_adjust(args: argparse.Namespace) -> int:
 def cmd_workspace(args: argparse.Namespace) -> int:
     from psm.kinematics import Geometry
     from psm.paper import TABLE1_DEG
-    from psm.workspace import traverse_workspace
+    from psm.workspace import check_step, traverse_workspace
 
     design = _design(args.design)
-    result = traverse_workspace(Geometry.from_design(design), step=args.step * 1e-3)
+    g = Geometry.from_design(design)
+    try:
+        check_step(g.coarse_stroke, args.step * 1e-3)
+    except ParameterError as exc:
+        raise ParameterError("--step", f"{args.step:g} mm", exc.limit) from None
+    result = traverse_workspace(g, step=args.step * 1e-3)
     print(
         f"workspace of '{design.name}': {len(result.coarse)} boundary points, "
         f"{args.step:g} mm steps, fine legs at zero"
@@ -115,23 +144,30 @@ def cmd_calibrate(args: argparse.Namespace) -> int:
 
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="psm", description=__doc__.split("\n")[0])
+    # every subcommand takes --debug (a top-level one would be overwritten by the
+    # subcommand's default)
+    common = argparse.ArgumentParser(add_help=False)
+    common.add_argument("--debug", action="store_true", help="print a psm error's traceback too")
     sub = parser.add_subparsers(dest="command", required=True)
+
+    def add(name: str, help: str) -> argparse.ArgumentParser:
+        return sub.add_parser(name, help=help, parents=[common])
 
     def with_design(p: argparse.ArgumentParser) -> argparse.ArgumentParser:
         p.add_argument("--design", metavar="FILE", help="design TOML (default: reference)")
         return p
 
-    p = with_design(sub.add_parser("validate", help="compute every claim, write the report"))
+    p = with_design(add("validate", "compute every claim, write the report"))
     p.add_argument("--out", default="out", metavar="DIR", help="output folder (default: out)")
     p.add_argument("--quick", action="store_true", help="fewer samples (CI)")
     p.add_argument("--only", metavar="PREFIX", help="claims whose id starts with PREFIX")
     p.set_defaults(func=cmd_validate)
 
-    p = with_design(sub.add_parser("urdf", help="regenerate the URDF files"))
+    p = with_design(add("urdf", "regenerate the URDF files"))
     p.add_argument("--out", default="urdf", metavar="DIR", help="folder (default: urdf)")
     p.set_defaults(func=cmd_urdf)
 
-    p = with_design(sub.add_parser("adjust", help="coarse displacements for an orientation"))
+    p = with_design(add("adjust", "coarse displacements for an orientation"))
     p.add_argument(
         "--rpy",
         nargs=3,
@@ -145,23 +181,24 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--eps", type=float, default=None, help="stop at max |d_f| < EPS [m]")
     p.set_defaults(func=cmd_adjust)
 
-    p = with_design(sub.add_parser("workspace", help="workspace limits (Table 1)"))
+    p = with_design(add("workspace", "workspace limits (Table 1)"))
     p.add_argument("--step", type=float, default=2.0, help="traversal step [mm] (default 2)")
     p.set_defaults(func=cmd_workspace)
 
-    p = sub.add_parser("calibrate", help="refit the reference layout to Table 1")
+    p = add("calibrate", "refit the reference layout to Table 1")
     p.set_defaults(func=cmd_calibrate)
     return parser
 
 
 def main(argv: list[str] | None = None) -> int:
+    """Run one subcommand. A psm error (bad input, a refused result) prints one line and
+    returns 2; anything else is a bug and is raised with its traceback."""
     args = build_parser().parse_args(argv)
     try:
         return int(args.func(args))
     except PsmError as exc:
-        print(f"psm {args.command}: error: {exc}", file=sys.stderr)
-        return 2
-    except ValueError as exc:
+        if args.debug:
+            traceback.print_exc(file=sys.stderr)
         print(f"psm {args.command}: error: {exc}", file=sys.stderr)
         return 2
 

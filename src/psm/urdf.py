@@ -51,7 +51,7 @@ from psm.design import (
     RigidPart,
     SupportModule,
 )
-from psm.errors import UrdfError
+from psm.errors import ParameterError, UrdfError
 from psm.rotations import rpy_from_rotation
 from psm.support import array_damping, array_stiffness
 
@@ -383,9 +383,17 @@ def build_urdf(design: Design, support: SupportModule | None = None) -> str:
 
 
 def write_urdf(design: Design, path: str | Path, support: SupportModule | None = None) -> Path:
+    """Write the URDF of ``design`` on ``support`` to ``path`` (its folder created);
+    a path that cannot be written is refused with a :class:`ParameterError`."""
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    path.write_text(build_urdf(design, support), encoding="utf-8")
+    text = build_urdf(design, support)
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        path.write_text(text, encoding="utf-8")
+    except OSError as exc:
+        raise ParameterError(
+            "URDF path", str(path), f"cannot be written ({exc.strerror or exc})"
+        ) from None
     return path
 
 

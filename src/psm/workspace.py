@@ -16,6 +16,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
+from psm.errors import ParameterError
 from psm.kinematics import Geometry, Pose, forward_kinematics
 from psm.paper import WORKSPACE_STEP
 
@@ -23,25 +24,72 @@ Array = NDArray[np.float64]
 
 AXES = ("roll", "pitch", "yaw")
 
+#: Most boundary points a traversal takes [-]: forward kinematics of the whole boundary at
+#: once holds about 2.4 kB per point at its peak and takes about 0.1 ms per point
+#: (measured on the reference: 114 MB resident at 1,178 points, 394 MB and 16 s at
+#: 117,602), so this bounds a traversal near 1.2 GB and a minute (497,666 points: 1.25 GB,
+#: 57 s). The paper's 2 mm step on the reference stroke takes 1,178.
+MAX_BOUNDARY_POINTS = 500_000
+
+
+def _samples_count(stroke: tuple[float, float], step: float) -> int:
+    """Samples from end to end at spacing <= ``step`` (the ends at least)."""
+    lo, hi = stroke
+    return max(int(np.ceil((hi - lo) / step - 1e-9)), 1) + 1
+
+
+def boundary_point_count(samples: int) -> int:
+    """Points on the boundary of a cube grid of ``samples`` per edge: ``n^3 - (n - 2)^3``."""
+    return samples**3 - max(samples - 2, 0) ** 3
+
+
+def check_step(stroke: tuple[float, float], step: float) -> None:
+    """``step`` [m] is a positive, finite length that gives at most
+    :data:`MAX_BOUNDARY_POINTS` boundary points on ``stroke``; the refusal states the
+    finest step allowed [mm]."""
+    if not (np.isfinite(step) and step > 0.0):
+        raise ParameterError("step", step, "must be a positive, finite length")
+    count = boundary_point_count(_samples_count(stroke, step))
+    if count > MAX_BOUNDARY_POINTS:
+        length = stroke[1] - stroke[0]
+        n = 2
+        while boundary_point_count(n + 1) <= MAX_BOUNDARY_POINTS:
+            n += 1
+        finest_mm = length / (n - 1) * 1e3
+        shown = float(f"{finest_mm * (1 + 1e-6):.6g}")  # rounded up: it still fits
+        raise ParameterError(
+            "step",
+            step,
+            f"gives {count:,} boundary points over the {length * 1e3:g} mm coarse stroke, "
+            f"more than the {MAX_BOUNDARY_POINTS:,} a traversal may take (memory and time "
+            f"of the forward kinematics); the finest step is {shown:g} mm",
+        )
+
 
 def stroke_samples(stroke: tuple[float, float], step: float) -> Array:
     """Points from one stroke end to the other, both ends included, spacing <= ``step``."""
     lo, hi = stroke
-    if step <= 0.0:
-        raise ValueError(f"step = {step!r}: must be positive")
-    n = int(np.ceil((hi - lo) / step - 1e-9)) + 1
-    return np.linspace(lo, hi, n)
+    if not (np.isfinite(step) and step > 0.0):
+        raise ParameterError("step", step, "must be a positive, finite length")
+    return np.linspace(lo, hi, _samples_count(stroke, step))
 
 
 def coarse_boundary_grid(stroke: tuple[float, float], step: float = WORKSPACE_STEP) -> Array:
     """Coarse displacements [m] on the boundary of ``[lo, hi]^3``, shape (N, 3).
 
-    The six faces of the box sampled on the same grid, each point once.
+    The six faces of the box sampled on the same grid, each point once, in the order of
+    the full grid (first coordinate slowest); built slice by slice, never the whole cube.
     """
+    check_step(stroke, step)
     s = stroke_samples(stroke, step)
-    grid = np.stack(np.meshgrid(s, s, s, indexing="ij"), axis=-1).reshape(-1, 3)
-    on_face = np.any((grid == s[0]) | (grid == s[-1]), axis=1)
-    return np.asarray(grid[on_face])
+    plane = np.stack(np.meshgrid(s, s, indexing="ij"), axis=-1).reshape(-1, 2)
+    ring = plane[np.any((plane == s[0]) | (plane == s[-1]), axis=1)]
+    slices = [
+        np.column_stack([np.full(len(sel), x), sel])
+        for i, x in enumerate(s)
+        for sel in [plane if i in (0, len(s) - 1) else ring]
+    ]
+    return np.concatenate(slices)
 
 
 @dataclass(frozen=True)

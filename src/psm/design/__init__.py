@@ -64,6 +64,7 @@ from psm.design.schema import (
     PayloadMode,
     RigidPart,
     SupportModule,
+    content_hash,
 )
 
 __all__ = [
@@ -91,6 +92,7 @@ __all__ = [
     "check_geometry",
     "check_part",
     "check_payload_mode",
+    "content_hash",
     "design_from_dict",
     "ideal_design",
     "load_design",

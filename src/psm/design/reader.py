@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import difflib
 import hashlib
-import re
 import tomllib
 from importlib import resources
 from pathlib import Path
@@ -20,7 +19,9 @@ import numpy as np
 from psm.design.checks import (
     NOMINAL_LENGTH_TOLERANCE,
     U_AXIS_TOLERANCE,
+    check_filters,
     check_geometry,
+    check_name,
     check_part,
     check_payload_mode,
 )
@@ -149,6 +150,7 @@ def _unit(v: Array, path: str) -> Array:
 
 def _read_array_joint(t: _Table) -> ArrayJoint:
     name = t.string("name")
+    check_name(name, f"{t.path}.name")
     parent = t.string("parent", default="support_module")
     origin = t.vector("origin", "length", 3)
     axis = _unit(t.vector("axis", "ratio", 3), f"{t.path}.axis")
@@ -223,6 +225,7 @@ def _default_u_axis(n: Array) -> Array:
 def _read_leg_row(t: _Table) -> tuple[str, str, str, Array, Array, float | None, Array | None]:
     """One ``[[legs]]`` entry as read: path, name, kind, r_b, r_p, stated length, u axis."""
     name = t.string("name")
+    check_name(name, f"{t.path}.name")
     kind = t.string("kind")
     if kind not in ("coarse", "fine"):
         raise DesignError(f"{t.path}.kind", kind, "must be 'coarse' or 'fine'")
@@ -320,9 +323,19 @@ def _read_actuators(act: _Table) -> Actuators:
     act.finish()
     if k_f <= 0.0:
         raise DesignError("actuators.k_f", k_f, "the fine-leg spring must be positive")
-    for key, value in (("c_f", c_f), ("c_f_large", c_f_large)):
-        if value < 0.0:
-            raise DesignError(f"actuators.{key}", value, "damping must not be negative")
+    if not c_f > 0.0:
+        raise DesignError(
+            "actuators.c_f",
+            c_f,
+            "the fine-leg damping must be positive: with none the fine suspension modes "
+            "sit on the imaginary axis, where no stability verdict holds",
+        )
+    if not c_f_large >= c_f:
+        raise DesignError(
+            "actuators.c_f_large",
+            c_f_large,
+            f"the raised damping of the LD cases must be at least actuators.c_f = {c_f:g} N*s/m",
+        )
     return Actuators(coarse_stroke, fine_stroke, k_f, c_f, c_f_large)
 
 
@@ -379,10 +392,17 @@ def _read_disturbance(dst: _Table) -> Disturbance:
     if not 0.0 < band[0] < band[1]:
         raise DesignError("disturbance.band", band.tolist(), "need 0 < low < high")
     for key in ("force_rms", "torque_rms"):
-        if getattr(disturbance, key) < 0.0:
+        if not getattr(disturbance, key) > 0.0:
             raise DesignError(
-                f"disturbance.{key}", getattr(disturbance, key), "must not be negative"
+                f"disturbance.{key}",
+                getattr(disturbance, key),
+                "must be positive: the H1 identifications take all six wrench components "
+                "as inputs, and one without power makes their spectral matrix singular",
             )
+    if disturbance.seed < 0:
+        raise DesignError(
+            "disturbance.seed", disturbance.seed, "must be a non-negative integer (numpy's seed)"
+        )
     for key in ("duration", "time_step"):
         if getattr(disturbance, key) <= 0.0:
             raise DesignError(f"disturbance.{key}", getattr(disturbance, key), "must be positive")
@@ -403,55 +423,71 @@ def _read_optics(opt: _Table) -> Optics:
     return optics
 
 
-#: A payload mode's name: it names URDF links and joints (``<name>``, ``<name>_hinge``,
-#: ``<name>_x``, ``<name>_y``).
-_NAME = re.compile(r"[A-Za-z][A-Za-z0-9_]*")
+#: Fixed link and joint names of the URDF (:mod:`psm.urdf`), and the suffixes it puts
+#: after a leg's name.
+_URDF_FIXED = (
+    "support_module", "base", "mount", "platform", "platform_float", "payload", "payload_mount"
+)  # fmt: skip
+_URDF_LEG_SUFFIXES = (
+    "cross", "lower", "upper", "ball", "u1", "u2", "slide", "ball_mount", "socket",
+    "socket_mount", "s",
+)  # fmt: skip
 
 
-def _urdf_names(legs: tuple[Leg, ...], supports: tuple[SupportModule, ...]) -> set[str]:
-    """Link and joint names the URDF (:mod:`psm.urdf`) gives everything but a payload
-    mode: a mode named like one of them would make a second link or joint of that name."""
-    names = {"support_module", "base", "mount", "platform", "platform_float", "payload"}
-    names.add("payload_mount")
-    for leg in legs:
-        for suffix in ("cross", "lower", "upper", "ball", "u1", "u2", "slide", "ball_mount"):
-            names.add(f"{leg.name}_{suffix}")
-        names |= {f"{leg.name}_socket", f"{leg.name}_socket_mount", f"{leg.name}_s"}
-    for sm in supports:
-        for j in sm.array_joints:
-            names |= {j.name, f"{j.name}_body"}
-    return names
+def _check_urdf_names(design: Design) -> None:
+    """Every link and joint name of the URDF written on either support module is given
+    once (:mod:`psm.urdf` names them after the legs, array joints and payload mode; links
+    and joints are frames of one namespace in Pinocchio): a name that would make a second
+    one is refused with the field that made it."""
+    mode = design.payload_mode
+    for sm in (design.support_module, design.support_module_light):
+        made: list[tuple[str, str, str]] = [(n, "", n) for n in _URDF_FIXED]
+        for leg in design.legs:
+            path = f"legs[{leg.name}].name"
+            made += [(f"{leg.name}_{x}", path, leg.name) for x in _URDF_LEG_SUFFIXES]
+        for i, j in enumerate(sm.array_joints):
+            path = f"{sm.name}.array_joints[{i}].name"
+            made += [(j.name, path, j.name), (f"{j.name}_body", path, j.name)]
+        if mode is not None:
+            made += [
+                (n, "payload_mode.name", mode.name)
+                for n in (mode.name, f"{mode.name}_hinge", *mode.joint_names)
+            ]
+        seen: dict[str, str] = {}
+        for urdf_name, path, value in made:
+            if urdf_name in seen:
+                by = seen[urdf_name] or "the URDF's own"
+                raise DesignError(
+                    path,
+                    value,
+                    f"its URDF name {urdf_name!r} is already a link or joint (made by {by})",
+                )
+            seen[urdf_name] = path
 
 
-def _read_payload_mode(t: _Table, payload: RigidPart, taken: set[str]) -> PayloadMode:
+def _read_payload_mode(t: _Table, payload: RigidPart) -> PayloadMode:
     """``[payload_mode]``: a portion of the payload on two sprung hinges (docs/design-format.md)."""
     name = t.string("name")
     root = t.vector("root", "length", 3)
     frequency = t.quantity("frequency", "frequency")
     damping_ratio = t.quantity("damping_ratio", "ratio", default=0.0)
+    check_name(name, f"{t.path}.name")
     part = _read_part(t.table("part"), name, may_be_massless=False)
     t.finish()
-    if not _NAME.fullmatch(name):
-        raise DesignError(
-            f"{t.path}.name", name, "must be a letter then letters, digits or '_' (it names links)"
-        )
     mode = PayloadMode(
         name=name, root=root, part=part, frequency=frequency, damping_ratio=damping_ratio
     )
-    clash = sorted(taken & {name, f"{name}_hinge", *mode.joint_names})
-    if clash:
-        raise DesignError(
-            f"{t.path}.name", name, f"its URDF name {clash[0]!r} is already a link or joint"
-        )
     check_payload_mode(payload, mode, t.path)
     return mode
 
 
 def _read_design(data: dict[str, Any], source: str | None, digest: str | None) -> Design:
-    """Read every table in the file's order, refuse unknown ones, then check the geometry."""
+    """Read every table in the file's order, refuse unknown ones, then check the filters,
+    the URDF names and the geometry."""
     root = _Table(data, "")
     meta = root.table("design")
     name = meta.string("name")
+    check_name(name, "design.name")
     description = meta.string("description", default="")
     meta.finish()
     home_height, legs = _read_geometry(root)
@@ -473,9 +509,7 @@ def _read_design(data: dict[str, Any], source: str | None, digest: str | None) -
         disturbance=_read_disturbance(root.table("disturbance")),
         optics=_read_optics(root.table("optics")),
         payload_mode=(
-            _read_payload_mode(
-                root.table("payload_mode"), parts.payload, _urdf_names(legs, supports)
-            )
+            _read_payload_mode(root.table("payload_mode"), parts.payload)
             if root.has("payload_mode")
             else None
         ),
@@ -483,6 +517,9 @@ def _read_design(data: dict[str, Any], source: str | None, digest: str | None) -
         digest=digest,
     )
     root.finish()
+    dst = design.disturbance
+    check_filters(design.control, dst.time_step, dst.band)
+    _check_urdf_names(design)
     check_geometry(design)
     return design
 

@@ -8,9 +8,11 @@ file or checks a rule: :mod:`psm.design.reader` builds these objects from TOML a
 
 from __future__ import annotations
 
+import hashlib
 from collections.abc import Iterator
-from dataclasses import dataclass, field
-from typing import Literal
+from dataclasses import dataclass, field, fields, is_dataclass
+from functools import cached_property
+from typing import Any, Literal
 
 import numpy as np
 from numpy.typing import NDArray
@@ -220,7 +222,17 @@ class Design:
     optics: Optics
     payload_mode: PayloadMode | None = None  # optional flexible mode of the payload
     source: str | None = field(default=None, compare=False)
-    digest: str | None = field(default=None, compare=False)  # sha256 of the TOML text
+    #: sha256 of the TOML text the design was read from (None if built in code). A design
+    #: derived with ``dataclasses.replace`` keeps its origin's digest: key by
+    #: :attr:`content_hash`, not by this.
+    digest: str | None = field(default=None, compare=False)
+
+    @cached_property
+    def content_hash(self) -> str:
+        """sha256 of everything the design holds (:func:`content_hash`): equal for two
+        equal designs, different for two that differ in any number, name or text, whether
+        read from TOML or derived in code. Caches and generated files are keyed by it."""
+        return _sha256(_canonical_fields(self))
 
     @property
     def base_points(self) -> Array:
@@ -241,3 +253,51 @@ class Design:
     def home_translation(self) -> Array:
         """Platform origin in B at home [m]."""
         return np.array([0.0, 0.0, self.home_height])
+
+
+# --------------------------------------------------------------------------------------
+# content keys
+
+
+def _canonical(obj: Any) -> str:
+    """An exact, unambiguous text form of a design or any part of it: dataclasses by type
+    and compared fields, arrays by dtype, shape and bytes, floats in hex (every bit)."""
+    if isinstance(obj, Design):
+        return f"Design#{obj.content_hash}"
+    if is_dataclass(obj) and not isinstance(obj, type):
+        return _canonical_fields(obj)
+    if isinstance(obj, np.ndarray):
+        a = np.ascontiguousarray(obj)
+        return f"array({a.dtype.str},{a.shape},{a.tobytes().hex()})"
+    if isinstance(obj, bool | np.bool_):
+        return repr(bool(obj))
+    if isinstance(obj, int | np.integer):
+        return f"int({int(obj)})"
+    if isinstance(obj, float | np.floating):
+        return f"float({float(obj).hex()})"
+    if isinstance(obj, str):
+        return repr(obj)
+    if obj is None:
+        return "None"
+    if isinstance(obj, tuple | list):
+        return "(" + ",".join(_canonical(x) for x in obj) + ")"
+    raise TypeError(f"no canonical form for {type(obj).__name__}")
+
+
+def _canonical_fields(obj: Any) -> str:
+    items = ",".join(
+        f"{f.name}={_canonical(getattr(obj, f.name))}" for f in fields(obj) if f.compare
+    )
+    return f"{type(obj).__name__}({items})"
+
+
+def _sha256(text: str) -> str:
+    return hashlib.sha256(text.encode("utf-8")).hexdigest()
+
+
+def content_hash(*objects: Any) -> str:
+    """sha256 (hex) of the content of ``objects``, e.g. a design and the support module
+    a URDF is written for (``None`` for the design's own): the key of every cache and
+    generated file of a validation run, so that two designs that differ anywhere never
+    share one, whatever their names."""
+    return _sha256(_canonical(objects))

@@ -39,7 +39,7 @@ from psm.timedomain import TimeHistory
 from psm.validation import figures, runs
 from psm.validation.claims_transmissibility import (
     BAND,
-    SEGMENT,
+    h1_segment,
     pybullet_orientations,
     sigmas,
 )
@@ -110,7 +110,7 @@ def _k(g: ff.Gains, filters: ff.Filters | None, f: Array) -> CArray:
 
 def loop(ctx: Context, rpy_deg: tuple[float, float, float], design: Any = None) -> Loop:
     design = ctx.design if design is None else design
-    key = f"ff_loop:{design.name}:{rpy_deg}"
+    key = f"ff_loop:{design.content_hash}:{rpy_deg}"
     if key in ctx.cache:
         return ctx.cache[key]
     f = grid(ctx)
@@ -153,8 +153,8 @@ def identify_per_wrench(
     :func:`psm.engines.pinocchio_dynamics.transmissibility`)."""
     w = runs.excitation(ctx, rpy_deg).wrench[: h.samples]
     u = at_base_origin(w, body_com_in_base(ctx.design))
-    segment = SEGMENT / 2 if ctx.quick else SEGMENT
-    est = h1(u, np.hstack([h.platform, h.base]), fs=1.0 / h.dt, nperseg=round(segment / h.dt))
+    nperseg = round(h1_segment(ctx) / h.dt)
+    est = h1(u, np.hstack([h.platform, h.base]), fs=1.0 / h.dt, nperseg=nperseg)
     return est.within(*BAND)
 
 

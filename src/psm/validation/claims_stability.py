@@ -85,14 +85,15 @@ class Case:
 
     @property
     def label(self) -> str:
-        return f"{self.tag}:{self.name}" if self.tag else self.name
+        """The case's cache key: its design's content and the case's name."""
+        return f"{self.pose.design.content_hash}:{self.name}"
 
 
 def case(ctx: Context, spec: SupportCase, design: Any = None) -> Case:
     """The case ``spec`` on the design under validation, or on ``design`` (a variant)."""
     d = ctx.design if design is None else design
     tag = "" if design is None else d.name
-    key = f"stability_case:{tag + ':' if tag else ''}{spec.name}"
+    key = f"stability_case:{d.content_hash}:{spec.name}"
     if key in ctx.cache:
         return ctx.cache[key]
     support = d.support_module_light if spec.light else None

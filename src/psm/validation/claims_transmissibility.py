@@ -31,6 +31,15 @@ BAND = (0.1, 1000.0)
 #: 16 s, 16 non-overlapping segments (10 degrees of freedom beyond the 6 inputs); a quick
 #: run's quarter-length record gets half-length segments.
 SEGMENT = 1.0
+#: Order of the differences an identification takes of its record (accelerations from
+#: positions, :func:`identify`): each drops one sample.
+DIFFERENCES = 2
+
+
+def h1_segment(ctx: Context) -> float:
+    """Welch segment of the run's H1 identifications [s]: :data:`SEGMENT`, half of it in a
+    quick run (whose records are a quarter-length)."""
+    return SEGMENT / 2 if ctx.quick else SEGMENT
 
 
 def grid(ctx: Context) -> Array:
@@ -62,15 +71,14 @@ def _pybullet_h1(ctx: Context, rpy_deg: tuple[float, float, float]) -> tuple[H1E
 def identify(ctx: Context, resp: TimeHistory) -> H1Estimate:
     """Multi-input H1 of platform rotation per base motion from a time response, on the
     band of Fig. 8."""
-    segment = SEGMENT / 2 if ctx.quick else SEGMENT
     # The same filter on input and output leaves H unchanged: second differences
     # (accelerations) flatten the 1/f^2 spectrum of the free-floating motion, so that the
     # large low-frequency content cannot leak through the window into the high bins.
     est = h1(
-        np.diff(resp.base, 2, axis=0),
-        np.diff(resp.platform, 2, axis=0),
+        np.diff(resp.base, DIFFERENCES, axis=0),
+        np.diff(resp.platform, DIFFERENCES, axis=0),
         fs=1.0 / resp.dt,
-        nperseg=round(segment / resp.dt),
+        nperseg=round(h1_segment(ctx) / resp.dt),
     )
     return est.within(*BAND)
 

@@ -19,7 +19,9 @@ from typing import Any
 
 import numpy as np
 
-from psm.design import Design, SupportModule
+from psm.design import Design, SupportModule, content_hash
+from psm.design.checks import check_filters
+from psm.errors import DesignError
 from psm.kinematics import Geometry
 from psm.trajectories import Trajectory, paper_trajectories
 from psm.urdf import check_urdf, write_urdf
@@ -30,6 +32,11 @@ from psm.workspace import WorkspaceResult, traverse_workspace
 SEED = 2188
 #: A quick run's time-domain records are this fraction of the design's duration.
 QUICK_RECORD_FRACTION = 0.25
+#: Inputs of the suite's H1 identifications: the six components of the support wrench (or
+#: of the base motion). An estimate needs more Welch segments than inputs.
+H1_INPUTS = 6
+#: Hex digits of the content hash in a generated file's name.
+HASH_DIGITS = 12
 
 
 @dataclass
@@ -44,6 +51,7 @@ class Context:
     _cleanup: list[Callable[[], None]] = field(default_factory=list)
 
     def __post_init__(self) -> None:
+        self.check_design()
         self.out_dir.mkdir(parents=True, exist_ok=True)
         self.figures_dir.mkdir(parents=True, exist_ok=True)
         self._t0 = time.perf_counter()
@@ -73,6 +81,31 @@ class Context:
         d = self.design.disturbance.duration
         return d * QUICK_RECORD_FRACTION if self.quick else d
 
+    def check_design(self) -> None:
+        """What this run asks of the design beyond its own checks, refused before any
+        work: records long enough for the H1 identifications (more segments of
+        :func:`claims_transmissibility.h1_segment` than :data:`H1_INPUTS`, after the samples
+        its differences drop), and the controller's filters realizable at the stability
+        runs' step (:func:`psm.design.checks.check_filters`)."""
+        from psm.validation.claims_transmissibility import DIFFERENCES, h1_segment
+        from psm.validation.runs import stability_dt
+
+        d = self.design.disturbance
+        nperseg = round(h1_segment(self) / d.time_step)
+        need_samples = (H1_INPUTS + 1) * nperseg + DIFFERENCES
+        if round(self.record_length / d.time_step) < need_samples:
+            fraction = QUICK_RECORD_FRACTION if self.quick else 1.0
+            least = need_samples * d.time_step / fraction
+            run = f"a quick run's records are {fraction:.0%} of it" if self.quick else "a run"
+            raise DesignError(
+                "disturbance.duration",
+                d.duration,
+                f"too short for this run's H1 identifications ({run}, {self.record_length:g} "
+                f"s; each needs more than {H1_INPUTS} segments of {h1_segment(self):g} s, plus "
+                f"{DIFFERENCES} samples): at least {least:.6g} s",
+            )
+        check_filters(self.design.control, stability_dt(self.design), d.band)
+
     @cached_property
     def geometry(self) -> Geometry:
         return Geometry.from_design(self.design)
@@ -81,9 +114,7 @@ class Context:
     def urdf_path(self) -> Path:
         """The design's URDF, generated into the output folder and checked (yourdfpy
         loads and validates it, every leg has its closure)."""
-        path = write_urdf(self.design, self.out_dir / "urdf" / f"psm_{self.design.name}.urdf")
-        check_urdf(path)
-        return path
+        return self.urdf_for(self.design)
 
     @cached_property
     def workspace(self) -> WorkspaceResult:
@@ -103,22 +134,26 @@ class Context:
         return PinocchioModel(self.urdf_path)
 
     def urdf_for(self, design: Design, support: SupportModule | None = None, tag: str = "") -> Path:
-        """URDF of another design or support module, written once per tag and checked."""
-        name = f"psm_{design.name}{'_' + tag if tag else ''}.urdf"
-        key = f"urdf:{name}"
-        if key not in self.cache:
+        """URDF of a design on a support module (None: its own), written once per content
+        (:func:`psm.design.content_hash` of both: never shared by two designs that differ,
+        whatever their names) and checked; the file is named after the design, the tag and
+        that hash."""
+        key = content_hash(design, support)
+        if f"urdf:{key}" not in self.cache:
+            name = f"psm_{design.name}{'_' + tag if tag else ''}_{key[:HASH_DIGITS]}.urdf"
             path = write_urdf(design, self.out_dir / "urdf" / name, support)
             check_urdf(path)
-            self.cache[key] = path
-        return Path(self.cache[key])
+            self.cache[f"urdf:{key}"] = path
+        return Path(self.cache[f"urdf:{key}"])
 
     def pinocchio_for(
         self, design: Design, support: SupportModule | None = None, tag: str = ""
     ) -> Any:
-        """The Pinocchio model of another design or support module (cached per tag)."""
+        """The Pinocchio model of a design on a support module (cached per content, as
+        :meth:`urdf_for`)."""
         from psm.engines.pinocchio import PinocchioModel
 
-        key = f"pinocchio:{design.name}:{tag}"
+        key = f"pinocchio:{content_hash(design, support)}"
         if key not in self.cache:
             self.cache[key] = PinocchioModel(self.urdf_for(design, support, tag))
         return self.cache[key]

@@ -14,7 +14,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from psm.design import Design, SupportModule
+from psm.design import Design, SupportModule, content_hash
 from psm.dynamics import LinearModel, PoseModel, appendix_a_model
 from psm.engines import pinocchio_dynamics as pd
 from psm.kinetic import exact_model_at
@@ -36,10 +36,6 @@ class PoseCase:
     pinocchio_exact: LinearModel  # Eq. 25 with every matrix from Pinocchio (coarse locked)
 
 
-def _support_key(support: SupportModule | None) -> str:
-    return "osm" if support is None else support.name
-
-
 def pose_case(
     ctx: Context,
     design: Design,
@@ -48,7 +44,7 @@ def pose_case(
     support: SupportModule | None = None,
     tag: str = "",
 ) -> PoseCase:
-    key = f"pose:{design.name}:{tag or _support_key(support)}:{rpy_deg}"
+    key = f"pose:{content_hash(design, support)}:{rpy_deg}"
     if key in ctx.cache:
         return ctx.cache[key]
     analytic = appendix_a_model(design, np.radians(rpy_deg), support=support)

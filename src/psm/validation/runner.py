@@ -18,6 +18,7 @@ from pathlib import Path
 from typing import Any
 
 from psm.design import Design
+from psm.errors import ParameterError
 from psm.validation import claims_adjustment as adj
 from psm.validation import claims_dynamics as dyn
 from psm.validation import claims_feedforward as ffw
@@ -145,7 +146,7 @@ def selected(only: str | None) -> list[tuple[tuple[str, ...], ClaimFunction]]:
     chosen = [(ids, fn) for ids, fn in CLAIMS if any(i.startswith(only) for i in ids)]
     if not chosen:
         known = ", ".join(i for ids, _ in CLAIMS for i in ids)
-        raise ValueError(f"--only {only!r} matches no claim id (known: {known})")
+        raise ParameterError("--only", only, f"matches no claim id (known: {known})")
     return chosen
 
 

@@ -431,7 +431,7 @@ def _kicked_loop_job(
 def stability_run(
     ctx: Context, engine: str, name: str, delay: float, design: Any = None
 ) -> TimeHistory:
-    tag = "" if design is None else f"{design.name}:"
+    tag = "" if design is None else f"{design.content_hash}:"
     key = f"stability_run:{engine}:{tag}{name}:{delay}"
     if engine == "pybullet":
         return _pybullet(ctx, key, lambda: stability_job(ctx, name, delay, design))
@@ -549,7 +549,7 @@ def _submit_map(ctx: Context, claim_ids: list[str]) -> None:
 
         jobs_m = [
             (
-                f"stability_run:pybullet:{d.name}:{n}:{t}",
+                f"stability_run:pybullet:{d.content_hash}:{n}:{t}",
                 lambda n=n, t=t, d=d: stability_job(ctx, n, t, d),
             )
             for n, t, d in mirror_runs(ctx)

@@ -1,0 +1,333 @@
+"""Bad input is refused with an error naming the parameter, the value and the limit: names
+that would become paths, cache keys that two designs could share, options and design
+fields that gave a traceback, a NaN or a silently different result (issue 13, section 4).
+"""
+
+from __future__ import annotations
+
+from dataclasses import replace
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+from scipy import signal
+
+from psm import feedforward as ff
+from psm.cli import main
+from psm.design import content_hash, design_from_dict, reference_design, shipped_design_text
+from psm.design.checks import MAX_FILTER_ORDER, MAX_NAME_LENGTH, REALIZATION_RTOL
+from psm.errors import DesignError, ParameterError
+from psm.urdf import write_urdf
+from psm.validation.context import Context
+from psm.validation.identification import h1
+from psm.workspace import MAX_BOUNDARY_POINTS, coarse_boundary_grid, stroke_samples
+
+
+def _refused(tables: dict[str, Any], field: str, value: Any, *words: str) -> str:
+    """The design is refused naming ``field`` and ``value``, and the rule has ``words``."""
+    with pytest.raises(DesignError) as info:
+        design_from_dict(tables)
+    err = info.value
+    assert err.field == field, str(err)
+    assert err.value == value, str(err)
+    for w in words:
+        assert w in err.rule, str(err)
+    return str(err)
+
+
+def _design_file(tmp_path: Path, *pairs: str) -> Path:
+    """The reference design's text with each ``old`` replaced by ``new`` (once)."""
+    text = shipped_design_text("reference")
+    for old, new in zip(pairs[::2], pairs[1::2], strict=True):
+        assert old in text
+        text = text.replace(old, new, 1)
+    path = tmp_path / "design.toml"
+    path.write_text(text, encoding="utf-8")
+    return path
+
+
+# -- names ----------------------------------------------------------------------------------
+
+
+def test_a_design_name_that_is_a_path_writes_nothing(tmp_path, capsys):
+    design = _design_file(tmp_path, 'name = "reference"', 'name = "a/../../../../x"')
+    out = tmp_path / "o" / "u" / "t"
+    assert main(["urdf", "--design", str(design), "--out", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert "design.name = 'a/../../../../x'" in err and "must be an identifier" in err
+    assert not list(tmp_path.rglob("*.urdf"))  # before: tmp_path/o/x.urdf, outside --out
+
+
+@pytest.mark.parametrize(
+    ("where", "field"),
+    [
+        (("design", "name"), "design.name"),
+        (("legs", 0, "name"), "legs[0].name"),
+        (("support_module", "array_joints", 0, "name"), "support_module.array_joints[0].name"),
+    ],
+)
+@pytest.mark.parametrize("name", ["a/b", "..", "x y", "1st", "", "a" * (MAX_NAME_LENGTH + 1)])
+def test_names_are_identifiers(reference_tables, where, field, name):
+    t = reference_tables
+    for k in where[:-1]:
+        t = t[k]
+    old = t[where[-1]]
+    t[where[-1]] = name
+    if where[0] == "support_module":  # keep the child joint's parent reference
+        reference_tables["support_module"]["array_joints"][1]["parent"] = name
+        assert old == "wing_left_flap"
+    _refused(reference_tables, field, name, "identifier", f"at most {MAX_NAME_LENGTH}")
+
+
+@pytest.mark.parametrize(
+    ("name", "made_by"),
+    [("c1_u1", "legs[c1].name"), ("mount", "the URDF's own"), ("f5_socket", "legs[f5].name")],
+)
+def test_array_joint_names_that_name_a_link_or_joint_already(reference_tables, name, made_by):
+    joints = reference_tables["support_module_light"]["array_joints"]
+    joints[0]["name"] = name
+    joints[1]["parent"] = name
+    msg = _refused(
+        reference_tables, "support_module_light.array_joints[0].name", name, "already a link"
+    )
+    assert made_by in msg
+
+
+def test_an_array_joint_parent_that_names_no_joint(reference_tables):
+    reference_tables["support_module"]["array_joints"][1]["parent"] = "wing_left"
+    _refused(
+        reference_tables,
+        "support_module.array_joints[1].parent",
+        "wing_left",
+        "'support_module' or an earlier array joint",
+    )
+
+
+# -- cache keys and file names ----------------------------------------------------------------
+
+
+def test_content_hash_follows_the_content_not_the_name_or_the_file(reference):
+    again = design_from_dict(__import__("tomllib").loads(shipped_design_text("reference")))
+    assert again.digest is None and reference.digest is not None
+    assert again.content_hash == reference.content_hash  # same content, no TOML digest
+    stiffer = replace(reference, actuators=replace(reference.actuators, k_f=6e4))
+    assert stiffer.name == reference.name and stiffer.digest == reference.digest
+    assert stiffer.content_hash != reference.content_hash
+    moved = replace(reference, legs=(replace(reference.legs[0], name="c9"), *reference.legs[1:]))
+    assert moved.content_hash != reference.content_hash
+    light = reference.support_module_light
+    assert content_hash(reference, None) != content_hash(reference, light)
+    bumped = replace(light, body=replace(light.body, mass=np.nextafter(light.body.mass, 1e9)))
+    assert content_hash(reference, bumped) != content_hash(reference, light)  # one ulp
+
+
+def test_two_designs_of_one_name_share_no_urdf(tmp_path, reference):
+    ctx = Context(design=reference, out_dir=tmp_path, quick=True, verbose=False)
+    stiffer = replace(reference, actuators=replace(reference.actuators, k_f=6e4))
+    own, other = ctx.urdf_path, ctx.urdf_for(stiffer)
+    assert own != other
+    assert own.name.startswith("psm_reference_") and other.name.startswith("psm_reference_")
+    assert '"f4_slide" stiffness="50000"' in own.read_text()
+    assert '"f4_slide" stiffness="60000"' in other.read_text()
+    assert ctx.urdf_for(reference_design()) == own  # an equal design may share it
+    light = ctx.urdf_for(reference, reference.support_module_light, "light")
+    assert light not in (own, other) and light.name.startswith("psm_reference_light_")
+
+
+# -- options of the command ---------------------------------------------------------------------
+
+
+@pytest.mark.parametrize(
+    ("step", "words"),
+    [
+        ("0.01", ["--step = '0.01 mm'", "47,040,002 boundary points", f"{MAX_BOUNDARY_POINTS:,}"]),
+        ("nan", ["--step = 'nan mm'", "positive, finite"]),
+        ("inf", ["--step = 'inf mm'", "positive, finite"]),
+        ("-1", ["--step = '-1 mm'", "positive, finite"]),
+        ("0", ["--step = '0 mm'", "positive, finite"]),
+    ],
+)
+def test_workspace_step_refused(capsys, step, words):
+    assert main(["workspace", "--step", step]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("psm workspace: error:") and "Traceback" not in err
+    for w in words:
+        assert w in err, err
+
+
+def test_the_finest_step_the_refusal_states_is_taken(capsys):
+    main(["workspace", "--step", "0.01"])
+    finest = capsys.readouterr().err.rsplit("the finest step is ", 1)[1].split(" mm")[0]
+    stroke = reference_design().actuators.coarse_stroke
+    n = len(stroke_samples(stroke, float(finest) * 1e-3))
+    assert n**3 - (n - 2) ** 3 <= MAX_BOUNDARY_POINTS < (n + 1) ** 3 - (n - 1) ** 3
+
+
+def test_the_boundary_is_the_cube_grid_on_its_faces():
+    """Built slice by slice: the same points in the same order as the full grid filtered
+    to its faces (the definition), here small enough to build."""
+    for step in (0.002, 0.0035, 0.05):
+        s = stroke_samples((-0.012, 0.016), step)
+        grid = np.stack(np.meshgrid(s, s, s, indexing="ij"), axis=-1).reshape(-1, 3)
+        faces = grid[np.any((grid == s[0]) | (grid == s[-1]), axis=1)]
+        np.testing.assert_array_equal(coarse_boundary_grid((-0.012, 0.016), step), faces)
+    # a step longer than the stroke keeps both ends (before: 1e308 m gave one end only)
+    np.testing.assert_array_equal(stroke_samples((-0.012, 0.016), 1e308), [-0.012, 0.016])
+
+
+@pytest.mark.parametrize("command", [["urdf"], ["validate", "--quick", "--only", "nope."]])
+def test_out_on_a_file_or_an_unwritable_place(tmp_path, capsys, command):
+    afile = tmp_path / "afile"
+    afile.write_text("", encoding="utf-8")
+    assert main([*command, "--out", str(afile)]) == 2
+    err = capsys.readouterr().err
+    assert f"--out = '{afile}': is a file, not a folder" in err
+    assert main([*command, "--out", str(afile / "sub")]) == 2
+    err = capsys.readouterr().err
+    assert f"--out = '{afile / 'sub'}': is not a folder psm can write to" in err
+
+
+def test_write_urdf_to_an_unwritable_place(tmp_path, reference):
+    (tmp_path / "afile").write_text("", encoding="utf-8")
+    with pytest.raises(ParameterError, match=r"URDF path = .*cannot be written"):
+        write_urdf(reference, tmp_path / "afile" / "x.urdf")
+
+
+def test_a_psm_error_is_one_line_and_with_debug_its_traceback(capsys):
+    assert main(["workspace", "--step", "nan"]) == 2
+    assert "Traceback" not in capsys.readouterr().err
+    assert main(["workspace", "--debug", "--step", "nan"]) == 2
+    err = capsys.readouterr().err
+    assert "Traceback" in err and "ParameterError" in err
+    assert err.rstrip().endswith("--step = 'nan mm': must be a positive, finite length")
+
+
+def test_a_bug_is_not_hidden(monkeypatch):
+    """An exception that is not a psm error is a bug: it propagates, traceback and all
+    (before: any ValueError became one line)."""
+    import psm.cli
+
+    def broken(*args: Any, **kwargs: Any) -> None:
+        raise ValueError("a bug of psm")
+
+    monkeypatch.setattr(psm.workspace, "traverse_workspace", broken)
+    with pytest.raises(ValueError, match="a bug of psm"):
+        psm.cli.main(["workspace"])
+
+
+# -- design fields ----------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize(
+    ("table", "key", "value", "field", "words"),
+    [
+        ("disturbance", "seed", -1, "disturbance.seed", ["non-negative"]),
+        ("disturbance", "force_rms", 0.0, "disturbance.force_rms", ["must be positive"]),
+        ("disturbance", "torque_rms", 0.0, "disturbance.torque_rms", ["must be positive"]),
+        ("actuators", "c_f", 0.0, "actuators.c_f", ["must be positive"]),
+        ("actuators", "c_f_large", 10.0, "actuators.c_f_large", ["at least actuators.c_f = 23.2"]),
+        ("control", "highpass_corner", 1000.0, "control.highpass_corner", ["lowpass_stop = 1000"]),
+        ("control", "highpass_corner", 2e3, "control.highpass_corner", ["below the low-pass"]),
+        ("control", "lowpass_stop", 5000.0, "control.lowpass_stop", ["Nyquist", "5000 Hz"]),
+        (
+            "control",
+            "lowpass_order",
+            10**5,
+            "control.lowpass_order",
+            [f"at most {MAX_FILTER_ORDER}"],
+        ),
+    ],
+)
+def test_design_fields_refused(reference_tables, table, key, value, field, words):
+    reference_tables[table][key] = value
+    _refused(reference_tables, field, value, *words)
+
+
+@pytest.mark.parametrize(
+    ("change", "field", "value", "best"),
+    [
+        ({"lowpass_order": 30}, "control.lowpass_order", 30, 18),
+        ({"lowpass_stop": 100.0}, "control.lowpass_order", 9, 5),
+        ({"highpass_order": 3}, "control.highpass_order", 3, 2),
+    ],
+)
+def test_filters_that_do_not_realize(reference_tables, change, field, value, best):
+    reference_tables["control"].update(change)
+    _refused(
+        reference_tables,
+        field,
+        value,
+        f"(limit {REALIZATION_RTOL:g})",
+        f"the highest order that realizes at this band edge and step is {best}",
+    )
+
+
+def _run(zpk: tuple[np.ndarray, np.ndarray, float], u: np.ndarray) -> np.ndarray:
+    """The realized digital filter (psm.feedforward's state space) stepped over ``u``."""
+    a, b, c, d = ff._siso(zpk)
+    x = np.zeros(a.shape[0])
+    y = np.empty_like(u)
+    for i, ui in enumerate(u):
+        y[i] = c[0] @ x + d[0, 0] * ui
+        x = a @ x + b[:, 0] * ui
+    return y
+
+
+def test_a_refused_filter_is_wrong_where_it_runs(reference):
+    """The check's verdict by another path: the realized low-pass stepped in time against
+    scipy's second-order sections of the same design (sosfilt, well conditioned). The
+    shipped 9th-order filter at 1000 Hz agrees to round-off; moved to 100 Hz (refused,
+    highest order 5) the realization is off by far more than REALIZATION_RTOL, and the
+    order-5 one agrees."""
+    dt = reference.disturbance.time_step
+    u = np.random.default_rng(7).standard_normal(20_000)
+    errors = {}
+    for stop, order in ((1000.0, 9), (100.0, 9), (100.0, 5)):
+        control = replace(reference.control, lowpass_stop=stop, lowpass_order=order)
+        _, lp = ff.discrete_filters(control, dt)
+        ref = signal.sosfilt(signal.zpk2sos(*lp), u)
+        errors[stop, order] = np.max(np.abs(_run(lp, u) - ref)) / np.max(np.abs(ref))
+    assert errors[1000.0, 9] < REALIZATION_RTOL
+    assert errors[100.0, 5] < REALIZATION_RTOL
+    assert errors[100.0, 9] > 100 * REALIZATION_RTOL
+
+
+# -- what a run asks of the design -------------------------------------------------------------
+
+
+@pytest.mark.parametrize(
+    ("quick", "duration", "least"), [(False, 5.0, 7.0002), (True, 10.0, 14.0008)]
+)
+def test_a_duration_too_short_for_the_identification(tmp_path, reference, quick, duration, least):
+    """The minimum the refusal states: 7 Welch segments (more than the 6 wrench inputs) of
+    1 s (a quick run: 0.5 s of a quarter-length record), plus the 2 samples the second
+    differences drop, at 1e-4 s. Checked against the identification itself: a record of
+    the least length gives more averages than inputs, one sample less does not."""
+    short = replace(reference, disturbance=replace(reference.disturbance, duration=duration))
+    with pytest.raises(DesignError) as info:
+        Context(design=short, out_dir=tmp_path / "o", quick=quick, verbose=False)
+    err = info.value
+    assert err.field == "disturbance.duration" and err.value == duration
+    assert f"at least {least:g} s" in err.rule
+    assert not (tmp_path / "o").exists()  # refused before any work
+    dt = reference.disturbance.time_step
+    record = least * (0.25 if quick else 1.0)
+    nperseg = round((0.5 if quick else 1.0) / dt)
+    for samples, enough in ((round(record / dt), True), (round(record / dt) - 1, False)):
+        x = np.random.default_rng(1).standard_normal((samples, 6))
+        est = h1(np.diff(x, 2, axis=0), np.diff(x[:, :3], 2, axis=0), fs=1 / dt, nperseg=nperseg)
+        assert (est.averages > est.inputs) == enough
+    ok = replace(reference, disturbance=replace(reference.disturbance, duration=least))
+    Context(design=ok, out_dir=tmp_path / "ok", quick=quick, verbose=False)
+
+
+def test_a_stop_band_beyond_the_stability_runs_nyquist(tmp_path, reference_tables):
+    """3000 Hz is below Nyquist at the design's 1e-4 s step (load accepts it) but not at
+    the stability runs' 2e-4 s: the run refuses it before any work."""
+    reference_tables["control"]["lowpass_stop"] = 3000.0
+    design = design_from_dict(reference_tables)
+    with pytest.raises(DesignError) as info:
+        Context(design=design, out_dir=tmp_path / "o", quick=True, verbose=False)
+    assert info.value.field == "control.lowpass_stop" and info.value.value == 3000.0
+    assert "0.0002 s time step, 2500 Hz" in info.value.rule
