@@ -12,7 +12,7 @@ import pytest
 from psm.errors import PsmError
 from psm.paper import TEST_ORIENTATIONS_DEG
 from psm.timedomain import TimeHistory
-from psm.validation import claims_time, claims_transmissibility
+from psm.validation import claims_time, claims_transmissibility, runs
 from psm.validation.context import Context
 from psm.validation.gates import Gate, Record, agreement_record, load_gates, paper_record
 
@@ -318,6 +318,118 @@ def test_rms_rejection_agreement_fails_when_a_run_parts_from_the_model(ctx, runs
         ctx.cache.update(saved)
         _drop(ctx, "ff_table2:")
         ctx.cache.update(old)
+
+
+# --------------------------------------------------------------------------------------
+# the feedforward's time-domain thresholds come from gates.toml
+
+
+def _gates_with(tmp_path, old, new):
+    """The shipped gates file with ``old`` replaced by ``new``, loaded."""
+    from psm.validation.gates import gates_path
+
+    text = gates_path().read_text(encoding="utf-8")
+    assert text.count(old) == 1, old
+    path = tmp_path / "gates.toml"
+    path.write_text(text.replace(old, new), encoding="utf-8")
+    return load_gates(path)
+
+
+def test_the_settle_fraction_is_read_from_gates_toml(ctx, tmp_path):
+    """settle_fraction 0.5 instead of 0.25: Table 2's RMS is taken over the last half of
+    each record, as the detail says; the RMS is recomputed here from the runs."""
+    from psm import jitter
+    from psm.validation import claims_feedforward as cf
+
+    rpy = TEST_ORIENTATIONS_DEG[0]
+    shipped, old = ctx.gates, _drop(ctx, "ff_table2:") | _drop(ctx, "ff_predictions:")
+    try:
+        ctx.gates = _gates_with(tmp_path, "{ settle_fraction = 0.25", "{ settle_fraction = 0.5")
+        record = cf.rms_rejection(ctx)
+        assert "over the last 50% of the record" in record.detail
+        h = runs.controlled_run(ctx, "pinocchio", rpy, "paper")
+        table = record.extra["table"][str(rpy)]["pinocchio"]
+        # two evaluations of one RMS: round-off
+        np.testing.assert_allclose(
+            table["active"], jitter.rms(h.platform[h.samples // 2 :]), rtol=1e-12, atol=0
+        )
+    finally:
+        ctx.gates = shipped
+        _drop(ctx, "ff_table2:")
+        _drop(ctx, "ff_predictions:")
+        ctx.cache.update(old)
+    assert "over the last 75% of the record" in cf.rms_rejection(ctx).detail
+
+
+def test_the_closure_margin_and_power_falloff_are_read_from_gates_toml(ctx, tmp_path):
+    """closure_margin 1000 instead of 10 multiplies the closure part of every bound by
+    100 (the rest, a N, unchanged); power_falloff 1e-3 instead of 0.5 divides
+    |scaling - 1| by it."""
+    from psm.validation import claims_feedforward as cf
+
+    base = cf.model_agreement(ctx, "paper")
+    shipped = ctx.gates
+    try:
+        ctx.gates = _gates_with(
+            tmp_path,
+            "closure_margin = 10.0, power_falloff = 0.5",
+            "closure_margin = 1000.0, power_falloff = 1e-3",
+        )
+        moved = cf.model_agreement(ctx, "paper")
+    finally:
+        ctx.gates = shipped
+    a = runs.small_amplitude(ctx)
+    for rpy, row in base["pinocchio"].items():
+        linear = a * row["nonlinear"]
+        new = moved["pinocchio"][rpy]
+        # a sum of two products, round-off
+        assert new["bound"] - linear == pytest.approx(100.0 * (row["bound"] - linear), rel=1e-9)
+        pf = moved["power_falloff"][rpy]
+        assert pf["bound"] == 1e-3
+        assert pf["ratio"] == pytest.approx(abs(row["quadratic_scaling"] - 1.0) / 1e-3, rel=1e-12)
+
+
+def test_the_small_amplitude_is_read_from_gates_toml(ctx, tmp_path, monkeypatch):
+    """small_amplitude 0.02 instead of 0.01: the second Pinocchio runs (passive and
+    controlled) are driven by 0.02 of the wrench. The simulator is replaced by one that
+    returns what it was given."""
+
+    class Echo:
+        def run(self, wrench, **kw):
+            return np.asarray(wrench)
+
+    rpy = TEST_ORIENTATIONS_DEG[0]
+    shipped = ctx.gates
+    saved = _drop(ctx, "pinocchio_small_run:") | _drop(ctx, "controlled_small_run:")
+    monkeypatch.setattr(runs, "simulator", lambda c, r: Echo())
+    try:
+        ctx.gates = _gates_with(tmp_path, "small_amplitude = 0.01", "small_amplitude = 0.02")
+        assert runs.small_amplitude(ctx) == 0.02
+        w = runs.excitation(ctx, rpy).wrench
+        np.testing.assert_array_equal(runs.pinocchio_small_run(ctx, rpy), 0.02 * w)
+        small = runs.controlled_small_run(ctx, rpy, "paper")
+        np.testing.assert_array_equal(small, 0.02 * w[: len(small)])
+    finally:
+        ctx.gates = shipped
+        _drop(ctx, "pinocchio_small_run:")
+        _drop(ctx, "controlled_small_run:")
+        ctx.cache.update(saved)
+
+
+def test_the_papers_limits_come_from_psm_paper(ctx, monkeypatch):
+    """The 95 % of the time-domain claims is the paper's number in psm.paper, their one
+    home (gates.toml keeps no copy): asked for 99.999 % instead, every engine's rejection
+    (below 99.9 % on the reference design) falls short."""
+    from psm.validation import claims_feedforward as cf
+
+    gates = load_gates()
+    assert "reduction_pct" not in gates["feedforward.jitter_radius"].parameters
+    for claim in (cf.rms_rejection, cf.jitter_radius, cf.engine_floor):
+        assert claim(ctx).status == "reproduced"
+    monkeypatch.setattr(cf, "FEEDFORWARD_REJECTION_PCT", 99.999)
+    for claim in (cf.rms_rejection, cf.jitter_radius, cf.engine_floor):
+        record = claim(ctx)
+        assert record.status == "not reproduced", record.id
 
 
 # --------------------------------------------------------------------------------------

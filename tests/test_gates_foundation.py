@@ -224,6 +224,73 @@ def test_gradient_vs_newton_fails_when_the_gradient_solution_moves(ctx, monkeypa
     assert 1.8 < record.values["analytic"] < np.inf
 
 
+def test_fine_residual_fails_when_pinocchio_parts_from_the_analytic_residual(ctx, monkeypatch):
+    """Pinocchio's fine displacements read 1e-11 m larger (its configurations untouched):
+    they differ from the analytic ones by 1e-11 m, ten times the 1e-12 m tolerance
+    (unperturbed 4e-15 m); the paper part still holds (1e-11 m is far below eps). Read
+    2e-6 m larger, the mechanism would need more than eps = 1e-6 m: not reproduced."""
+    record = ca.fine_residual(ctx)
+    assert record.status == "reproduced" and record.agreement["status"] == "pass"
+    assert record.agreement["deviation"]["pinocchio"] < 1e-13
+    assert record.values["pinocchio"] < 1e-6
+    real = ctx.pinocchio.fine_positions
+    saved = _drop(ctx, "adjustment_engine_fine")
+    try:
+        for shift, status in ((1e-11, "reproduced"), (2e-6, "not reproduced")):
+            monkeypatch.setattr(ctx.pinocchio, "fine_positions", lambda q, s=shift: real(q) + s)
+            _drop(ctx, "adjustment_engine_fine")
+            record = ca.fine_residual(ctx)
+            assert record.agreement["status"] == "fail" and record.gate_failed()
+            assert record.agreement["deviation"]["pinocchio"] == pytest.approx(shift, rel=1e-3)
+            assert record.status == status
+    finally:
+        _drop(ctx, "adjustment_engine_fine")
+        ctx.cache.update(saved)
+
+
+def test_fine_residual_is_the_mechanisms_not_the_stopping_test(ctx, monkeypatch):
+    """The analytic inverse kinematics 1e-9 m off on every fine leg: the gradient method
+    then stops on a residual the mechanism does not have. Pinocchio, which solves the
+    URDF's closure, differs from it by 1e-9 m, beyond the 1e-12 m tolerance."""
+    import psm.adjustment as adjustment
+
+    real = adjustment.displacements
+
+    def off(g, t, r):
+        return real(g, t, r) + np.r_[0.0, 0.0, 0.0, 1e-9, 1e-9, 1e-9]
+
+    saved = _drop(ctx, "adjustment_")
+    try:
+        monkeypatch.setattr(adjustment, "displacements", off)
+        record = ca.fine_residual(ctx)
+        assert record.agreement["status"] == "fail"
+        assert record.agreement["deviation"]["pinocchio"] == pytest.approx(1e-9, rel=1e-2)
+    finally:
+        _drop(ctx, "adjustment_")
+        ctx.cache.update(saved)
+
+
+def test_the_finite_difference_step_is_read_from_gates_toml(ctx, tmp_path):
+    """fd_step = 1e-3 instead of 1e-6: the truncation error h^2/6 |d'''| ~ h^2 / L^2 grows
+    to ~1e-5 of the largest entry, beyond the 1e-8 tolerance, and the record names the
+    step it used."""
+    from psm.validation.gates import gates_path, load_gates
+
+    text = gates_path().read_text(encoding="utf-8")
+    assert "parameters = { fd_step = 1e-6 }" in text
+    path = tmp_path / "gates.toml"
+    path.write_text(text.replace("fd_step = 1e-6", "fd_step = 1e-3"), encoding="utf-8")
+    shipped = ctx.gates
+    assert ck.jacobian_fd(ctx).status == "pass"
+    try:
+        ctx.gates = load_gates(path)
+        record = ck.jacobian_fd(ctx)
+        assert record.status == "fail" and "(h = 0.001)" in record.detail
+        assert record.values["analytic"] > 1e-7
+    finally:
+        ctx.gates = shipped
+
+
 # --------------------------------------------------------------------------------------
 # harness and dynamics
 

@@ -29,7 +29,7 @@ REQUIRED = {
     },
     "workspace.test_orientations_reachable": "A",
     "adjustment.error_max_deg": "APB",
-    "adjustment.fine_residual_m": "A",
+    "adjustment.fine_residual_m": "AP",
     "adjustment.gradient_vs_newton": "A",
     "harness.mass_matrix_engines": "PB",
     "dynamics.appendix_a_ideal": "AP",
@@ -63,6 +63,7 @@ REQUIRED = {
 #: The source each comparison is measured against, where one is the reference (its value
 #: is then null): every other claim has a number from every source it names.
 REFERENCE = {
+    "kinematics.fk_pinocchio": "analytic",
     "harness.mass_matrix_engines": "pinocchio",
     "dynamics.appendix_a_ideal": "pinocchio",
     "dynamics.appendix_a_error": "pinocchio",

@@ -6,6 +6,14 @@ prototype). Every number the suite compares with the paper, or uses because the 
 used it, is defined here once; the values the paper states about the hardware (payload
 mass, support-module masses, damping, delay, filters) are design data and live in the
 design file (``psm/designs/reference.toml``).
+
+The numbers the paper states as its results (50 dB, 9 dB in 100-700 Hz, 95 %, 2e-8 deg,
+eps = 1e-6 m) are the pass limits of its paper gates, and this is their one home:
+``validation/gates.toml`` names them (``psm.paper.X``) and holds no copy. A paper gate
+judges the paper's own statement, so its limit has no reason of its own to write beside
+it; any other number would be another claim. ``gates.toml`` holds what is ours: the
+allowances around a paper value (``paper_tolerance``), the agreement tolerances and the
+thresholds of our methods, each with its reason.
 """
 
 from __future__ import annotations
@@ -30,8 +38,11 @@ TABLE1_DEG: dict[str, tuple[float, float]] = {
 #: The coarse joint-space boundary is traversed in steps of this [m] (Sec. 4.1).
 WORKSPACE_STEP = 2e-3
 
-#: The example tolerance of the adjustment on the fine displacements [m] (Sec. 2.3).
+#: The example tolerance of the adjustment on the fine displacements [m] (Sec. 2.3): the
+#: gradient iteration stops at ``max |d_f| < eps``.
 ADJUSTMENT_EPS = 1e-6
+#: The adjustment's pointing error [deg]: "error below 2 x 10^-8 degrees" (Sec. 5).
+ADJUSTMENT_ERROR_DEG = 2e-8
 
 
 @dataclass(frozen=True)

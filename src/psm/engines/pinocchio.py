@@ -255,6 +255,69 @@ class PinocchioModel:
             raise ConvergenceError("Pinocchio closed-loop projection", err, CLOSURE_BOUND, it)
         return ClosedLoopState(q=q, closure_error=err, iterations=it)
 
+    def solve_at_rotation(
+        self, coarse: Array, rotation: Array, q_guess: Array | None = None, max_iter: int = 50
+    ) -> ClosedLoopState:
+        """Closed-loop configuration with the three coarse slides at ``coarse`` [m] and the
+        platform at ``rotation`` (P->B, relative to the base): the fine slides are free, so
+        their positions in the result are the fine displacements that reach ``rotation``
+        with those coarse lengths.
+
+        Newton on the 18 closure equations and the three of the orientation error
+        ``log(R_target^T R)`` in the 12 U joints, the platform free-flyer and the fine
+        slides (21 unknowns); the orientation error's derivative is ``Jlog3`` times the
+        platform's angular velocity in its own frame (the base is not moved). Refused
+        (:class:`EngineError`) if the closure error stays above :data:`CLOSURE_BOUND` or
+        the orientation error above :data:`CLOSURE_BOUND` [rad]."""
+        if len(self.slides) != 6:
+            raise EngineError(ENGINE, "solve_at_rotation needs all six actuators unlocked")
+        target = np.asarray(rotation, dtype=float)
+        q = self.neutral() if q_guess is None else np.array(q_guess, dtype=float)
+        q[self.slide_q[:3]] = np.asarray(coarse, dtype=float)
+        free = np.concatenate([self.passive_v, self.slide_v[3:]])
+        platform_v = self.v_range("platform_float")
+        # the platform frame in its joint's frame: a joint rotation exp(w) turns the frame
+        # by exp(B^T w)
+        frame_rot = np.asarray(self.model.frames[self.platform_frame].placement.rotation)
+        err = turn = np.inf
+        for it in range(max_iter + 1):
+            _, r = self.platform_pose(q)
+            rel = target.T @ r
+            res = np.concatenate([self.closure_residual(q).ravel(), pin.log3(rel)])
+            err = float(np.max(np.abs(res[:18])))
+            turn = float(np.max(np.abs(res[18:])))
+            if (err <= NEWTON_TOL and turn <= NEWTON_TOL) or it == max_iter:
+                break
+            orient = np.zeros((3, self.model.nv))
+            orient[:, platform_v[3:]] = pin.Jlog3(rel) @ frame_rot.T  # LOCAL angular part
+            jac = np.vstack([self.closure_jacobian(q), orient])[:, free]
+            try:
+                step = np.linalg.solve(jac, -res)
+            except np.linalg.LinAlgError:
+                raise EngineError(
+                    ENGINE, "closure Jacobian at a held orientation is singular"
+                ) from None
+            dv = np.zeros(self.model.nv)
+            dv[free] = step
+            q = pin.integrate(self.model, q, dv)
+        if not (np.isfinite(err) and np.isfinite(turn)):
+            raise ConvergenceError(
+                "Pinocchio closure at a held orientation", err, CLOSURE_BOUND, it
+            )
+        if err > CLOSURE_BOUND or turn > CLOSURE_BOUND:
+            raise EngineError(
+                ENGINE,
+                f"closure at a held orientation after {max_iter} Newton steps (orientation "
+                f"error {turn:.1e} rad)",
+                err,
+                CLOSURE_BOUND,
+            )
+        return ClosedLoopState(q=q, closure_error=err, iterations=it)
+
+    def fine_positions(self, q: Array) -> Array:
+        """Positions of the three fine slides in ``q`` [m] (their displacements)."""
+        return np.asarray(q[self.slide_q[3:]], dtype=float)
+
     def solve_path(self, actuators: Array) -> list[Array]:
         """Closed-loop configurations along a sequence of actuator sets (N, 6) [m], each
         Newton solve warm-started from the previous configuration."""

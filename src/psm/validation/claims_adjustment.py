@@ -9,7 +9,7 @@ from numpy.typing import NDArray
 
 from psm.adjustment import Adjustment, adjust, adjust_path
 from psm.kinematics import FINE, forward_kinematics, jacobians
-from psm.paper import ADJUSTMENT_EPS
+from psm.paper import ADJUSTMENT_EPS, ADJUSTMENT_ERROR_DEG
 from psm.rotations import rotation_angle_between, rotation_base_from_platform, rpy_from_rotation
 from psm.trajectories import Trajectory
 from psm.validation import figures
@@ -76,18 +76,15 @@ def error_max(ctx: Context) -> Record:
         )
         for s in ("pinocchio", "pybullet")
     }
-    assert gate.paper_bound is not None
-    bound = gate.paper_bound
+    bound = ADJUSTMENT_ERROR_DEG
     failing = [s for s, v in worst.items() if not v < bound]
     # The paper's own stopping rule: gradient descent to eps = 1e-6 m; its coarse lengths
     # with the fine legs then at zero reach (analytic forward kinematics):
     g = ctx.geometry
     grad_err = 0.0
-    for r in runs:
-        for rpy in r.trajectory.rpy:
-            a = adjust(g, rpy, method="gradient", eps=ADJUSTMENT_EPS)
-            fk = forward_kinematics(g, np.r_[a.coarse, 0.0, 0.0, 0.0])
-            grad_err = max(grad_err, float(_angle_errors(rpy, fk.pose.r).max()))
+    for rpy, a in zip(_all_targets(ctx), _gradient(ctx), strict=True):
+        fk = forward_kinematics(g, np.r_[a.coarse, 0.0, 0.0, 0.0])
+        grad_err = max(grad_err, float(_angle_errors(rpy, fk.pose.r).max()))
     path, rel = ctx.figure_path("adjustment.png")
     figures.adjustment(
         [
@@ -137,24 +134,67 @@ def _all_targets(ctx: Context) -> Array:
     return np.vstack([r.rpy for r in ctx.trajectories])
 
 
+def _gradient(ctx: Context) -> list[Adjustment]:
+    """The paper's gradient method at its eps on every test target (made once)."""
+    key = "adjustment_gradient"
+    if key not in ctx.cache:
+        g = ctx.geometry
+        ctx.cache[key] = [
+            adjust(g, rpy, method="gradient", eps=ADJUSTMENT_EPS) for rpy in _all_targets(ctx)
+        ]
+    return list(ctx.cache[key])
+
+
+def engine_fine_displacements(ctx: Context) -> Array:
+    """Per test target (N, 3) [m]: the fine displacements Pinocchio needs to hold the
+    platform at the target with the coarse legs at the gradient method's lengths
+    (:meth:`~psm.engines.pinocchio.PinocchioModel.solve_at_rotation`, each solve started
+    from the previous target's configuration)."""
+    key = "adjustment_engine_fine"
+    if key not in ctx.cache:
+        model = ctx.pinocchio
+        ctx.progress("Pinocchio: fine displacements at the targets, coarse legs as adjusted")
+        out, q = [], None
+        for rpy, a in zip(_all_targets(ctx), _gradient(ctx), strict=True):
+            q = model.solve_at_rotation(a.coarse, rotation_base_from_platform(rpy), q).q
+            out.append(model.fine_positions(q))
+        ctx.cache[key] = np.array(out)
+    return np.asarray(ctx.cache[key])
+
+
 def fine_residual(ctx: Context) -> Record:
     gate = ctx.gates["adjustment.fine_residual_m"]
     g = ctx.geometry
     targets = _all_targets(ctx)
-    grad = max(
-        adjust(g, rpy, method="gradient", eps=ADJUSTMENT_EPS).fine_residual for rpy in targets
-    )
+    grad = _gradient(ctx)
+    own = np.array([a.displacements[FINE] for a in grad])
+    engine = engine_fine_displacements(ctx)
+    values = {
+        "analytic": float(np.max(np.abs(own))),
+        "pinocchio": float(np.max(np.abs(engine))),
+    }
+    dev = float(np.max(np.abs(engine - own)))
     newton = max(adjust(g, rpy).fine_residual for rpy in targets)
-    assert gate.paper_bound is not None
+    eps = ADJUSTMENT_EPS
     return paper_record(
         gate,
-        paper=gate.paper_bound,
-        values={"analytic": grad},
-        tolerance=gate.paper_bound,
-        reproduced=grad < gate.paper_bound,
-        detail=f"largest fine displacement left over {len(targets)} targets: paper's gradient "
-        f"method at eps = 1e-6 m {grad:.2e} m; Newton to 1e-14 m {newton:.1e} m",
-        extra={"gradient": grad, "newton": newton},
+        paper=eps,
+        values=values,
+        tolerance=eps,
+        reproduced=values["pinocchio"] < eps,
+        detail=f"largest fine displacement left over {len(targets)} targets by the paper's "
+        f"gradient method at eps = {eps:g} m: Pinocchio, the fine displacements that hold "
+        f"the platform at the target with the coarse legs as adjusted, "
+        f"{values['pinocchio']:.2e} m; analytic {values['analytic']:.2e} m, below eps by "
+        f"construction (the method's stopping test); Newton to 1e-14 m leaves "
+        f"{newton:.1e} m",
+        agreement=agreement_part(
+            gate,
+            {"pinocchio": dev},
+            f"Pinocchio's fine displacements against the analytic ones at each target: "
+            f"largest difference {dev:.1e} m",
+        ),
+        extra={"gradient": values["analytic"], "newton": newton},
     )
 
 
@@ -164,6 +204,7 @@ def gradient_vs_newton(ctx: Context) -> Record:
     targets = _all_targets(ctx)
     ratios, it_g, it_n, sec_g, sec_n, dc = [], [], [], [], [], []
     for rpy in targets:
+        # made here, not taken from _gradient: each solve is timed
         a = adjust(g, rpy, method="gradient", eps=ADJUSTMENT_EPS)
         b = adjust(g, rpy, method="newton", eps=ADJUSTMENT_EPS)
         n_f = jacobians(g, b.t, rotation_base_from_platform(rpy))[0][FINE, :3]

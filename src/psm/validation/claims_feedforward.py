@@ -53,9 +53,20 @@ CArray = NDArray[np.complex128]
 
 ENGINES = ("pinocchio", "pybullet")
 Rpy = tuple[float, float, float]
-#: The RMS of a record is taken after this fraction of it: the lightly damped suspension
-#: modes (~4.3 Hz, 0.7 % of critical) decay in 1/(zeta w) ~ 5 s, a quarter of 16 s.
-SETTLE_FRACTION = 0.25
+#: The gate whose parameters are the thresholds of every time-domain feedforward claim
+#: (``settle_fraction``, ``closure_margin``, ``power_falloff``; their reasons there).
+TIME_DOMAIN_GATE = "feedforward.rms_rejection_pct"
+
+
+def method_param(ctx: Context, name: str) -> float:
+    """A threshold of the time-domain feedforward claims, from :data:`TIME_DOMAIN_GATE`."""
+    return ctx.gates[TIME_DOMAIN_GATE].param(name)
+
+
+def settle_fraction(ctx: Context) -> float:
+    """The fraction of a record dropped before its RMS is taken (the suspension modes'
+    decay; gates.toml)."""
+    return method_param(ctx, "settle_fraction")
 
 
 def grid(ctx: Context) -> Array:
@@ -398,13 +409,13 @@ def ideal_exact(ctx: Context) -> Record:
 # time domain
 
 
-def _window(h: TimeHistory, samples: int | None = None) -> slice:
+def _window(ctx: Context, h: TimeHistory, samples: int | None = None) -> slice:
     n = h.samples if samples is None else samples
-    return slice(round(SETTLE_FRACTION * n), n)
+    return slice(round(settle_fraction(ctx) * n), n)
 
 
-def _rms(h: TimeHistory, samples: int | None = None) -> Array:
-    return jitter.rms(h.platform[_window(h, samples)])
+def _rms(ctx: Context, h: TimeHistory, samples: int | None = None) -> Array:
+    return jitter.rms(h.platform[_window(ctx, h, samples)])
 
 
 @dataclass(frozen=True)
@@ -428,8 +439,8 @@ def table2(ctx: Context, kind: str = "paper") -> Table2:
     for rpy in pybullet_orientations(ctx):
         for e in ENGINES:
             h = runs.controlled_run(ctx, e, rpy, kind)
-            passive[e][rpy] = _rms(runs.passive_run(ctx, e, rpy), h.samples)
-            active[e][rpy] = _rms(h)
+            passive[e][rpy] = _rms(ctx, runs.passive_run(ctx, e, rpy), h.samples)
+            active[e][rpy] = _rms(ctx, h)
     out = Table2(passive, active)
     ctx.cache[key] = out
     return out
@@ -455,7 +466,7 @@ def predictions(ctx: Context, kind: str = "paper") -> dict[str, dict[Rpy, jitter
         case = pose_case(ctx, ctx.design, rpy)
         w = runs.excitation(ctx, rpy)
         psd = w.psd(f)
-        length = runs.record_length(ctx, kind) * (1.0 - SETTLE_FRACTION)
+        length = runs.record_length(ctx, kind) * (1.0 - settle_fraction(ctx))
         theta0, _ = tr.wrench_response(case.exact, f)
         out["passive"][rpy] = jitter.predict_rms(f, jitter.output_psd(theta0 @ t, psd), length)
         k = ff.sampled_controller(runs.controller(ctx, rpy, kind), f)
@@ -502,7 +513,7 @@ def rms_rejection(ctx: Context) -> Record:
         reproduced=all(v > limit for v in worst.values()),
         figure=figure,
         detail=f"0.1-1000 Hz support-wrench noise, the paper's controller, RMS of each "
-        f"platform angle over the last {1 - SETTLE_FRACTION:.0%} of the record: smallest "
+        f"platform angle over the last {1 - settle_fraction(ctx):.0%} of the record: smallest "
         "rejection "
         + ", ".join(f"{e} {v:.2f} %" for e, v in worst.items())
         + f". At {o0} deg, Pinocchio passive "
@@ -515,7 +526,9 @@ def rms_rejection(ctx: Context) -> Record:
         + ", ".join(f"{x:.2e}" for x in TABLE2[TEST_ORIENTATIONS_DEG[0]].active)
         + "); the passive level is a calibration of the disturbance (theta_p1 at (0, 0, 0)"
         " deg predicted at 1.63e-5 rad against the paper's 1.65e-5)",
-        agreement=agreement_part(gate, _worst(agreement), _agreement_detail(agreement, "paper's")),
+        agreement=agreement_part(
+            gate, _worst(agreement), _agreement_detail(ctx, agreement, "paper's")
+        ),
         extra={
             "table": rows,
             "model_agreement": {
@@ -525,17 +538,13 @@ def rms_rejection(ctx: Context) -> Record:
     )
 
 
-#: Margin on the closure errors measured in a run (sampled every few hundred steps): the
-#: error follows the joint speeds (one step's drift, dt^2 v^2 / l), which change by far
-#: less than tenfold between samples in these runs.
-CLOSURE_MARGIN = 10.0
-
-
 def _closure_term(ctx: Context, runs_: list[TimeHistory], rms: float) -> float:
-    """The largest closure error measured in ``runs_`` (times :data:`CLOSURE_MARGIN`)
-    turned into a rotation over the smallest platform joint radius, relative to ``rms``."""
+    """The largest closure error measured in ``runs_`` (times ``closure_margin``: the runs
+    sample it every few hundred steps, gates.toml) turned into a rotation over the
+    smallest platform joint radius, relative to ``rms``."""
     radius = float(np.min(np.linalg.norm(ctx.design.platform_points, axis=1)))
-    return CLOSURE_MARGIN * max(h.closure_error for h in runs_) / radius / rms
+    margin = method_param(ctx, "closure_margin")
+    return margin * max(h.closure_error for h in runs_) / radius / rms
 
 
 def linear_loop(ctx: Context, rpy: Rpy, kind: str) -> tuple[Array, Array]:
@@ -554,13 +563,6 @@ def linear_loop(ctx: Context, rpy: Rpy, kind: str) -> tuple[Array, Array]:
     return ctx.cache[key]
 
 
-#: How far the small run's departure from the loop may scale from ``a`` times the full
-#: one's (``quadratic_scaling`` 1) for the cubic part to count as at most ``N``: with the
-#: quadratic and cubic parts aligned the scaling is ``1 - (1 - a) C / (Q + C)``, so 0.5
-#: keeps ``|C|`` within about half of ``N``; the reference design measures 0.94-1.003.
-POWER_FALLOFF = 0.5
-
-
 def _norm(x: Array) -> float:
     return float(np.sqrt(np.sum(x**2)))
 
@@ -571,12 +573,13 @@ def model_agreement(ctx: Context, kind: str) -> dict[str, dict[Rpy, dict[str, fl
     rotation with their bounds.
 
     ``pinocchio``: the linear part of the Pinocchio runs against the loop. The runs at full
-    amplitude ``y(1)`` and at ``a`` = :data:`runs.SMALL_AMPLITUDE` ``y(a)`` (over the small
+    amplitude ``y(1)`` and at ``a`` = :func:`runs.small_amplitude` ``y(a)`` (over the small
     run's window) separate the response's powers of the amplitude: ``N = |y(1) - y(a)/a|
     / (1 - a)`` is its amplitude-dependent part, and ``(y(a)/a - a y(1)) / (1 - a)`` its
     linear part up to ``a`` times the cubic part, which is bounded by ``a N`` (the powers
     fall off: the small run's departure from the loop is ``a`` of the full one's, which
-    ``power_falloff`` checks to :data:`POWER_FALLOFF`). The bound adds both runs' closure
+    ``power_falloff`` checks: its ``|scaling - 1|`` within the gate's ``power_falloff``,
+    gates.toml). The bound adds both runs' closure
     terms (:func:`_closure_term`; the small run's divided by ``a (1 - a)``, its weight).
     An error confined to the full-amplitude run moves ``N`` with it and is not seen here;
     ``pybullet_pinocchio`` sees it.
@@ -587,7 +590,8 @@ def model_agreement(ctx: Context, kind: str) -> dict[str, dict[Rpy, dict[str, fl
     the linear-part check, ``a N`` plus both closure terms: below it PyBullet cannot be
     told from Pinocchio at the level Pinocchio meets the model. Also reported, not gated:
     each engine's full-amplitude deviation from the loop, which is ``N``."""
-    a = runs.SMALL_AMPLITUDE
+    a = runs.small_amplitude(ctx)
+    falloff = method_param(ctx, "power_falloff")
     out: dict[str, dict[Rpy, dict[str, float]]] = {
         "pinocchio": {},
         "power_falloff": {},
@@ -597,7 +601,7 @@ def model_agreement(ctx: Context, kind: str) -> dict[str, dict[Rpy, dict[str, fl
         hist = {e: runs.controlled_run(ctx, e, rpy, kind) for e in ENGINES}
         small = runs.controlled_small_run(ctx, rpy, kind)
         theta, _ = linear_loop(ctx, rpy, kind)
-        ws = _window(small)
+        ws = _window(ctx, small)
         ref = theta[ws]
         norm = _norm(ref)
         rms = norm / np.sqrt(len(ref))
@@ -619,10 +623,10 @@ def model_agreement(ctx: Context, kind: str) -> dict[str, dict[Rpy, dict[str, fl
         }
         out["power_falloff"][rpy] = {
             "deviation": abs(scaling - 1.0),
-            "bound": POWER_FALLOFF,
-            "ratio": abs(scaling - 1.0) / POWER_FALLOFF,
+            "bound": falloff,
+            "ratio": abs(scaling - 1.0) / falloff,
         }
-        win = _window(hist["pinocchio"])
+        win = _window(ctx, hist["pinocchio"])
         ref = theta[win]
         norm = _norm(ref)
         rms = norm / np.sqrt(len(ref))
@@ -642,7 +646,9 @@ def _worst(agreement: dict[str, dict[Rpy, dict[str, float]]]) -> dict[str, float
     return {e: max(v["ratio"] for v in per.values()) for e, per in agreement.items()}
 
 
-def _agreement_detail(agreement: dict[str, dict[Rpy, dict[str, float]]], kind: str) -> str:
+def _agreement_detail(
+    ctx: Context, agreement: dict[str, dict[Rpy, dict[str, float]]], kind: str
+) -> str:
     worst = _worst(agreement)
     pin, pyb = agreement["pinocchio"], agreement["pybullet_pinocchio"]
     dev = {e: max(v["deviation"] for v in per.values()) for e, per in agreement.items()}
@@ -652,7 +658,7 @@ def _agreement_detail(agreement: dict[str, dict[Rpy, dict[str, float]]], kind: s
         f"the runs with the {kind} controller against Pinocchio's linearization closed with "
         "the same discrete controller, stepped as the engines step, same realization "
         "(normalized RMS differences of the platform rotation): the linear part of the "
-        f"Pinocchio runs (from {runs.SMALL_AMPLITUDE:g} and full amplitude) meets it to "
+        f"Pinocchio runs (from {runs.small_amplitude(ctx):g} and full amplitude) meets it to "
         f"{dev['pinocchio']:.1e}, {worst['pinocchio']:.2f} of its bound (the cubic part "
         "and the closures; the small run departs from the loop by "
         + ", ".join(f"{v['quadratic_scaling']:.3f}" for v in pin.values())
@@ -725,8 +731,8 @@ def jitter_radius(ctx: Context) -> Record:
             active = runs.controlled_run(ctx, e, rpy, "paper")
             passive = runs.passive_run(ctx, e, rpy)
             pts = {
-                "passive": jitter.image_points(passive.platform[_window(passive)], focal),
-                "active": jitter.image_points(active.platform[_window(active)], focal),
+                "passive": jitter.image_points(passive.platform[_window(ctx, passive)], focal),
+                "active": jitter.image_points(active.platform[_window(ctx, active)], focal),
             }
             sc = {k: jitter.scatter(v) for k, v in pts.items()}
             stats[e][o] = {f"{k}_radius_std_m": s.radius_std for k, s in sc.items()}
@@ -739,7 +745,7 @@ def jitter_radius(ctx: Context) -> Record:
         )
         for e in ENGINES
     }
-    limit = gate.param("reduction_pct")
+    limit = FEEDFORWARD_REJECTION_PCT
     path, figure = ctx.figure_path("jitter.png")
     figures.jitter(clouds, path)
     o0 = next(iter(clouds))
@@ -752,7 +758,7 @@ def jitter_radius(ctx: Context) -> Record:
         reproduced=all(v > limit for v in reduction.values()),
         figure=figure,
         detail=f"image point of a line of sight along the platform z axis, focal length "
-        f"{focal:g} m, over the last {1 - SETTLE_FRACTION:.0%} of each record: standard "
+        f"{focal:g} m, over the last {1 - settle_fraction(ctx):.0%} of each record: standard "
         f"deviation of its radius from the centroid, smallest reduction "
         + ", ".join(f"{e} {v:.1f} %" for e, v in reduction.items())
         + f"; at {o0} deg Pinocchio {s0['passive_radius_std_m']:.1e} m passive, "
@@ -777,7 +783,7 @@ def exact_gains(ctx: Context) -> Record:
         gate,
         paper="not studied (the paper's gains are Appendix A's)",
         agreement=agreement_part(
-            gate, _worst(agreement), _agreement_detail(agreement, "exact-gain")
+            gate, _worst(agreement), _agreement_detail(ctx, agreement, "exact-gain")
         ),
         values=rejection,
         reproduced=all(v > FEEDFORWARD_REJECTION_PCT for v in rejection.values()),
@@ -800,7 +806,7 @@ def _short_table(ctx: Context, kind: str) -> dict[str, dict[Rpy, Array]]:
     for rpy in pybullet_orientations(ctx):
         for e in ENGINES:
             short = runs.controlled_run(ctx, e, rpy, "exact").samples
-            out[e][rpy] = _rms(runs.controlled_run(ctx, e, rpy, kind), short)
+            out[e][rpy] = _rms(ctx, runs.controlled_run(ctx, e, rpy, kind), short)
     return out
 
 
@@ -816,7 +822,9 @@ def engine_floor(ctx: Context) -> Record:
     return paper_record(
         gate,
         paper="not studied",
-        agreement=agreement_part(gate, _worst(agreement), _agreement_detail(agreement, "ideal")),
+        agreement=agreement_part(
+            gate, _worst(agreement), _agreement_detail(ctx, agreement, "ideal")
+        ),
         values=rejection,
         reproduced=all(v > FEEDFORWARD_REJECTION_PCT for v in rejection.values()),
         detail="the ideal controller (exact gains, no filters, the measured base "

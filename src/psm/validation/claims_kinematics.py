@@ -21,9 +21,6 @@ from psm.workspace import stroke_samples
 
 Array = NDArray[np.float64]
 
-#: Central-difference step (m for translations, rad for rotations), see gates.toml.
-FD_STEP = 1e-6
-
 
 def workspace_grid_poses(ctx: Context) -> tuple[Array, Pose]:
     """The whole coarse joint-space grid (2 mm, boundary and interior), fine legs at zero,
@@ -34,29 +31,28 @@ def workspace_grid_poses(ctx: Context) -> tuple[Array, Pose]:
     return coarse, forward_kinematics(ctx.geometry, d).pose
 
 
-def _fd_jacobians(ctx: Context, pose: Pose) -> tuple[Array, Array]:
+def _moved(ctx: Context, pose: Pose, twist: Array) -> tuple[Array, Array]:
+    """Leg displacements [m] with the platform moved by the twist (dt, dw) about its
+    origin, and with the base moved by it about its origin (the platform fixed)."""
     g = ctx.geometry
+    dt, dw = twist[:3], twist[3:]
+    d_p = displacements(g, pose.t + dt, exp_so3(dw) @ pose.r)
+    moved = g.base_points @ exp_so3(dw).T + dt
+    legs = pose.t[:, None, :] + np.einsum("nij,kj->nki", pose.r, g.platform_points) - moved
+    return d_p, np.linalg.norm(legs, axis=-1) - g.nominal_lengths
+
+
+def _fd_jacobians(ctx: Context, pose: Pose, h: float) -> tuple[Array, Array]:
+    """``J_lp``, ``J_lb`` by central differences of step ``h`` (m, rad)."""
     n = pose.t.shape[0]
     j_lp = np.zeros((n, 6, 6))
     j_lb = np.zeros((n, 6, 6))
     for k in range(6):
         e = np.zeros(6)
-        e[k] = FD_STEP
-        plus = minus = None
-        for sign in (1.0, -1.0):
-            dt, dw = sign * e[:3], sign * e[3:]
-            d_p = displacements(g, pose.t + dt, exp_so3(dw) @ pose.r)
-            # the base moved by the twist (dt, dw) about its origin, the platform fixed:
-            moved = g.base_points @ exp_so3(dw).T + dt
-            legs = pose.t[:, None, :] + np.einsum("nij,kj->nki", pose.r, g.platform_points) - moved
-            d_b = np.linalg.norm(legs, axis=-1) - g.nominal_lengths
-            if sign > 0:
-                plus = (d_p, d_b)
-            else:
-                minus = (d_p, d_b)
-        assert plus is not None and minus is not None
-        j_lp[:, :, k] = (plus[0] - minus[0]) / (2 * FD_STEP)
-        j_lb[:, :, k] = -(plus[1] - minus[1]) / (2 * FD_STEP)  # delta d = -J_lb delta q_b
+        e[k] = h
+        (p_plus, b_plus), (p_minus, b_minus) = _moved(ctx, pose, e), _moved(ctx, pose, -e)
+        j_lp[:, :, k] = (p_plus - p_minus) / (2 * h)
+        j_lb[:, :, k] = -(b_plus - b_minus) / (2 * h)  # delta d = -J_lb delta q_b
     return j_lp, j_lb
 
 
@@ -64,7 +60,8 @@ def jacobian_fd(ctx: Context) -> Record:
     gate = ctx.gates["kinematics.jacobian_fd"]
     _, pose = workspace_grid_poses(ctx)
     j_lp, j_lb = jacobians(ctx.geometry, pose.t, pose.r)
-    fd_lp, fd_lb = _fd_jacobians(ctx, pose)
+    h = gate.param("fd_step")
+    fd_lp, fd_lb = _fd_jacobians(ctx, pose, h)
     err_lp = float(np.max(np.abs(j_lp - fd_lp)) / np.max(np.abs(j_lp)))
     err_lb = float(np.max(np.abs(j_lb - fd_lb)) / np.max(np.abs(j_lb)))
     worst = max(err_lp, err_lb)
@@ -73,7 +70,7 @@ def jacobian_fd(ctx: Context) -> Record:
         values={"analytic": worst},
         deviation=worst,
         detail=f"J_lp {err_lp:.2e}, J_lb {err_lb:.2e} against central differences "
-        f"(h = {FD_STEP:g}) at {len(pose.t)} poses of the 2 mm coarse grid",
+        f"(h = {h:g}) at {len(pose.t)} poses of the 2 mm coarse grid",
         extra={"J_lp": err_lp, "J_lb": err_lb, "poses": len(pose.t)},
     )
 
@@ -170,17 +167,19 @@ def fk_pinocchio(ctx: Context) -> Record:
     worst = max(max(dt), max(dr))
     return agreement_record(
         gate,
-        values={"analytic": fk.residual, "pinocchio": max(closure)},
+        values={"analytic": None, "pinocchio": worst},
+        reference="analytic",
         deviation=worst,
         source="pinocchio",
         detail=f"{len(d)} actuator sets (home, the 6 workspace extremes, random coarse and "
-        f"fine): platform position differs by at most {max(dt):.1e} m, orientation by "
-        f"{max(dr):.1e} rad; values are the analytic leg-length residual and the "
-        f"Pinocchio closure error [m]",
+        f"fine): Pinocchio's platform pose against the analytic one, position differs by "
+        f"at most {max(dt):.1e} m, orientation by {max(dr):.1e} rad (the value, the larger); "
+        f"solver residuals: analytic leg lengths {fk.residual:.1e} m, Pinocchio closure "
+        f"{max(closure):.1e} m",
         extra={
             "position_m": max(dt),
             "rotation_rad": max(dr),
             "samples": len(d),
-            "deviation": worst,
+            "residual_m": {"analytic": fk.residual, "pinocchio": max(closure)},
         },
     )

@@ -13,7 +13,8 @@ record must stay within a bound made of three parts, each computed, none fitted:
   Euler against its exact solution (a half-step shift of positions, ``~ w dt / 2``);
 - ``N``, the amplitude-dependent part of the response, which a linearization drops:
   measured with the Pinocchio simulator as ``y(A) - y(a A) / a`` over ``1 - a``, from a
-  second run at ``a`` = 1 % of the amplitude (quadratic terms fall by ``a`` there);
+  second run at ``a`` = 1 % of the amplitude (quadratic terms fall by ``a`` there;
+  ``small_amplitude`` in gates.toml);
 - ``K``, the engine's closure bound (the largest closure error the adapter accepts)
   turned into a rotation over the smallest platform joint radius, relative to the RMS of
   the platform groups (closures do not move the base).
@@ -82,7 +83,7 @@ def compare(ctx: Context, rpy_deg: tuple[float, float, float]) -> dict[str, dict
         "pybullet": runs.pybullet_run(ctx, rpy_deg),
     }
     small = runs.pinocchio_small_run(ctx, rpy_deg)
-    a = runs.SMALL_AMPLITUDE
+    a = runs.small_amplitude(ctx)
     radius = float(np.min(np.linalg.norm(ctx.design.platform_points, axis=1)))
     closure = closure_bounds()
     out = {}
@@ -128,7 +129,9 @@ def _figure_row(ctx: Context, rpy_deg: tuple[float, float, float]) -> dict[str, 
         return np.asarray(np.sqrt(s[1:]))
 
     freq = signal.welch(rel["analytic"], fs=fs, nperseg=nperseg)[0][1:]
-    nonlinear = p.relative_platform[:, 0] - small.relative_platform[:, 0] / runs.SMALL_AMPLITUDE
+    nonlinear = p.relative_platform[:, 0] - small.relative_platform[:, 0] / runs.small_amplitude(
+        ctx
+    )
     pin_c, pyb_c = figures.STYLE["pinocchio"]["color"], figures.STYLE["pybullet"]["color"]
     euler_rel = euler.relative_platform[:, 0]
     series = {
@@ -233,7 +236,7 @@ def time_response_engines(ctx: Context) -> Record:
                 "dt_s": h.dt,
                 "latency_s": h.latency,
                 "duration_s": h.duration,
-                "small_amplitude": runs.SMALL_AMPLITUDE,
+                "small_amplitude": runs.small_amplitude(ctx),
             },
         },
     )

@@ -144,7 +144,8 @@ def pybullet_bound_db(
     c: Curves, coherence: float, k_sigma: float = 3.0
 ) -> tuple[NDArray[np.bool_], Array]:
     """:func:`h1_bound_db` of a curve set's PyBullet identification."""
-    assert c.pybullet is not None and c.pybullet_sv is not None
+    if c.pybullet is None or c.pybullet_sv is None:
+        raise ValueError(f"{c.rpy_deg} deg: no PyBullet identification to bound")
     return h1_bound_db(c.pybullet, c.pybullet_sv, coherence, k_sigma)
 
 
@@ -191,13 +192,13 @@ def dc_gain(ctx: Context) -> Record:
         "pinocchio": max(vals_p, key=abs),
         "pybullet": max(vals_b, key=abs),
     }
-    assert gate.paper_tolerance is not None
-    ok = all(abs(v) <= gate.paper_tolerance for v in values.values())
+    tol = gate.paper_tol()
+    ok = all(abs(v) <= tol for v in values.values())
     return paper_record(
         gate,
         paper=0.0,
         values=values,
-        tolerance=gate.paper_tolerance,
+        tolerance=tol,
         reproduced=ok,
         detail=f"largest singular value of G_P at {BAND[0]} Hz (analytic on exact matrices, "
         f"Pinocchio's linearization) and at DC (PyBullet: platform rotation after a "
@@ -220,8 +221,13 @@ def engines_db(ctx: Context) -> Record:
     unjudged: set[float] = set()
     for c in with_b:
         judged, bound = pybullet_bound_db(c, coherence, k_sigma)
-        assert c.pybullet is not None and c.pybullet_sv is not None
-        assert c.pinocchio_on_pybullet is not None and c.integrator_db is not None
+        if (
+            c.pybullet is None
+            or c.pybullet_sv is None
+            or c.pinocchio_on_pybullet is None
+            or c.integrator_db is None
+        ):
+            raise ValueError(f"{c.rpy_deg} deg: the PyBullet comparison is incomplete")
         bound = bound + c.integrator_db
         diff = np.abs(tr.db(c.pybullet_sv) - tr.db(c.pinocchio_on_pybullet))
         judged_n += int(judged.sum())
@@ -282,7 +288,8 @@ def _panel(c: Curves, coherence: float) -> dict[str, object]:
     }
     if c.pybullet is not None:
         judged, _ = pybullet_bound_db(c, coherence)
-        assert c.pybullet_sv is not None
+        if c.pybullet_sv is None:
+            raise ValueError(f"{c.rpy_deg} deg: no PyBullet singular values")
         panel["pybullet_freq"] = c.pybullet.freq[judged]
         panel["pybullet"] = c.pybullet_sv[judged]
     return panel
@@ -314,13 +321,13 @@ def support_mode_invariance(ctx: Context) -> Record:
         "analytic": max(float(np.max(np.abs(s - sv_a[0]))) for s in sv_a),
         "pinocchio": max(float(np.max(np.abs(s - sv_p[0]))) for s in sv_p),
     }
-    assert gate.paper_tolerance is not None
-    ok = all(v <= gate.paper_tolerance for v in dev.values())
+    tol = gate.paper_tol()
+    ok = all(v <= tol for v in dev.values())
     return paper_record(
         gate,
         paper="independent of the support module",
         values=dev,
-        tolerance=gate.paper_tolerance,
+        tolerance=tol,
         reproduced=ok,
         figure=cases_figure(ctx),
         detail="largest change of the singular values of G_P (0.1-1000 Hz, at (0, 0, 0) deg) "

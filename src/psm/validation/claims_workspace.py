@@ -66,14 +66,14 @@ def workspace_limits(ctx: Context) -> list[Record]:
             a, p, b = limits_a[ax][j], limits_p[ax][j], limits_b[ax][j]
             dev = {"pinocchio": abs(p - a), "pybullet": abs(b - a)}
             residual = a - paper
-            assert gate.paper_tolerance is not None
-            reproduced = abs(residual) <= gate.paper_tolerance
+            tol = gate.paper_tol()
+            reproduced = abs(residual) <= tol
             records.append(
                 paper_record(
                     gate,
                     paper=paper,
                     values={"analytic": a, "pinocchio": p, "pybullet": b},
-                    tolerance=gate.paper_tolerance,
+                    tolerance=tol,
                     reproduced=reproduced,
                     detail=f"{ax} {side} {a:.4f} deg against Table 1 {paper} deg (residual "
                     f"{residual:+.4f} deg): a calibration target of the reference geometry, "

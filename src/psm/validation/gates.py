@@ -14,7 +14,8 @@ from __future__ import annotations
 import math
 import os
 import tomllib
-from dataclasses import asdict, dataclass, field
+from collections.abc import Callable
+from dataclasses import asdict, dataclass, field, fields
 from importlib import resources
 from pathlib import Path
 from typing import Any
@@ -41,6 +42,65 @@ def gates_path() -> Path:
 #: a finding (no paper outcome: measured and reported), and either of the last two with an
 #: agreement part.
 KINDS = ("agreement", "paper", "paper+agreement", "finding", "finding+agreement")
+#: The outcomes a paper gate may expect.
+OUTCOMES = ("reproduced", "not reproduced")
+
+#: What a parameter must be, by name of the check: (test, what the error says it must be).
+_CHECKS: dict[str, tuple[Callable[[float], bool], str]] = {
+    "positive": (lambda x: x > 0.0, "a positive number"),
+    "fraction": (lambda x: 0.0 <= x < 1.0, "a fraction in [0, 1)"),
+    "probability": (lambda x: 0.0 < x < 1.0, "a probability in (0, 1)"),
+    "at least one": (lambda x: x >= 1.0, "a number of at least 1"),
+    "count": (lambda x: x >= 0.0 and float(x).is_integer(), "a whole number >= 0"),
+}
+
+#: The parameters each claim's method reads (``gate.param``), with the check each must
+#: pass. :func:`load_gates` refuses a file where one is missing or fails its check, and
+#: a parameter that no method reads (a misspelt name would otherwise go unread). A
+#: threshold shared by several claims has one home, the claim named here, and the others
+#: read it from there.
+PARAMETERS: dict[str, dict[str, str]] = {
+    "kinematics.jacobian_fd": {"fd_step": "positive"},
+    "kinematics.conditioning": {"max_condition": "at least one"},
+    "dynamics.appendix_a_error": {"attenuation_db": "positive"},
+    "dynamics.exact_kinetic_energy": {
+        "closed_rtol": "positive",
+        "tree_rtol": "positive",
+        "samples": "count",
+        "samples_quick": "count",
+        "tree_states": "count",
+        "seed": "count",
+    },
+    "transmissibility.engines_db": {
+        "coherence": "probability",
+        "family_alpha": "probability",
+        "bound_ratio": "positive",
+    },
+    "transmissibility.feedthrough": {"far_hz": "positive"},
+    # also read by the feedforward agreement parts (psm.validation.runs)
+    "dynamics.time_response_engines": {"small_amplitude": "probability"},
+    # also read by feedforward.rms_prediction, jitter_radius, exact_gains, engine_floor
+    # and the PyBullet part of max_attenuation_db
+    "feedforward.rms_rejection_pct": {
+        "settle_fraction": "fraction",
+        "closure_margin": "at least one",
+        "power_falloff": "positive",
+    },
+    "feedforward.rms_prediction": {"family_alpha": "probability"},
+    "stability.growth_rate": {"unstable_delay_factor": "at least one"},
+    "stability.map": {"spot_delay": "positive", "spot_count": "count", "spot_count_quick": "count"},
+}
+
+#: Optional fields a claim's method reads: the file must give them for that claim.
+REQUIRED_FIELDS: dict[str, tuple[str, ...]] = {
+    "transmissibility.dc_gain_db": ("paper_tolerance",),
+    "transmissibility.support_mode_invariance": ("paper_tolerance",),
+    **{
+        f"workspace.{axis}_{side}_deg": ("paper_tolerance",)
+        for axis in ("roll", "pitch", "yaw")
+        for side in ("min", "max")
+    },
+}
 
 
 @dataclass(frozen=True)
@@ -53,7 +113,6 @@ class Gate:
     agreement_tolerance: dict[str, float] = field(default_factory=dict)
     expected: str | None = None  # paper
     paper_tolerance: float | None = None
-    paper_bound: float | None = None
     calibration_target: bool = False
     parameters: dict[str, float] = field(default_factory=dict)  # thresholds of the method
 
@@ -63,6 +122,12 @@ class Gate:
             raise PsmError(f"gate {self.id}: gates.toml has no parameters.{name}")
         return float(self.parameters[name])
 
+    def paper_tol(self) -> float:
+        """The allowance of a paper gate around the paper's value (``paper_tolerance``)."""
+        if self.paper_tolerance is None:
+            raise PsmError(f"gate {self.id}: gates.toml has no paper_tolerance")
+        return self.paper_tolerance
+
     def agreement_tol(self, source: str) -> float:
         if self.tolerance is not None:
             return self.tolerance
@@ -71,20 +136,121 @@ class Gate:
         return self.agreement_tolerance[source]
 
 
+_FIELDS = {f.name for f in fields(Gate)} - {"id"}
+
+
+def _number(where: str, name: str, x: Any, *, bound: bool) -> float:
+    """``x`` as a finite float (a bound also non-negative), else a PsmError naming
+    ``where`` and ``name``."""
+    if isinstance(x, bool) or not isinstance(x, int | float):
+        raise PsmError(f"{where}: {name} = {x!r} is not a number")
+    if not math.isfinite(x):
+        raise PsmError(f"{where}: {name} = {x!r} is not finite")
+    if bound and x < 0:
+        raise PsmError(f"{where}: {name} = {x!r} is a bound and must not be negative")
+    return float(x)
+
+
+def _gate(where: str, cid: str, g: Any) -> Gate:
+    """One claim's table checked field by field (module docs: what each kind needs)."""
+    if not isinstance(g, dict):
+        raise PsmError(f"{where}: claims.{cid!r} is not a table")
+    unknown = sorted(set(g) - _FIELDS)
+    if unknown:
+        raise PsmError(f"{where}: unknown field(s) {', '.join(unknown)} (known: {sorted(_FIELDS)})")
+    kind = g.get("kind")
+    if kind not in KINDS:
+        raise PsmError(f"{where}: kind = {kind!r}, expected one of {KINDS}")
+    for name in ("why", "unit"):
+        if name in g and not isinstance(g[name], str):
+            raise PsmError(f"{where}: {name} = {g[name]!r} is not a string")
+    if not str(g.get("why", "")).strip():
+        raise PsmError(f"{where}: why is missing or empty (every gate states its reason)")
+    if not isinstance(g.get("calibration_target", False), bool):
+        raise PsmError(f"{where}: calibration_target = {g['calibration_target']!r}, not true/false")
+    paper, agreement = kind.startswith("paper"), kind.endswith("agreement")
+    if paper and g.get("expected") not in OUTCOMES:
+        raise PsmError(
+            f"{where}: expected = {g.get('expected')!r}, a paper gate needs one of {OUTCOMES}"
+        )
+    if not paper and "expected" in g:
+        raise PsmError(
+            f"{where}: a {kind} gate has no expected outcome (expected = {g['expected']!r})"
+        )
+    if not paper and "paper_tolerance" in g:
+        raise PsmError(f"{where}: paper_tolerance on a {kind} gate, which judges no paper value")
+    tol = {k: g[k] for k in ("tolerance", "agreement_tolerance") if k in g}
+    if agreement and len(tol) != 1:
+        raise PsmError(
+            f"{where}: an agreement gate needs exactly one of tolerance (scalar) or "
+            f"agreement_tolerance (per source), has {sorted(tol) or 'neither'}"
+        )
+    if not agreement and tol:
+        raise PsmError(
+            f"{where}: {', '.join(sorted(tol))} on a {kind} gate, which has no agreement part"
+        )
+    out = dict(g)
+    if "tolerance" in g:
+        out["tolerance"] = _number(where, "tolerance", g["tolerance"], bound=True)
+    if "agreement_tolerance" in g:
+        per = g["agreement_tolerance"]
+        if not isinstance(per, dict) or not per:
+            raise PsmError(f"{where}: agreement_tolerance = {per!r} is not a table of sources")
+        out["agreement_tolerance"] = {
+            s: _number(where, f"agreement_tolerance.{s}", v, bound=True) for s, v in per.items()
+        }
+    if "paper_tolerance" in g:
+        out["paper_tolerance"] = _number(where, "paper_tolerance", g["paper_tolerance"], bound=True)
+    for name in REQUIRED_FIELDS.get(cid, ()):
+        if name not in g:
+            raise PsmError(f"{where}: {name} is missing (the claim's method reads it)")
+    out["parameters"] = _parameters(where, cid, g.get("parameters", {}))
+    return Gate(id=cid, **out)
+
+
+def _parameters(where: str, cid: str, given: Any) -> dict[str, float]:
+    if not isinstance(given, dict):
+        raise PsmError(f"{where}: parameters = {given!r} is not a table")
+    wanted = PARAMETERS.get(cid, {})
+    unread = sorted(set(given) - set(wanted))
+    if unread:
+        raise PsmError(
+            f"{where}: parameters.{', parameters.'.join(unread)} read by no method "
+            f"(this claim reads {sorted(wanted) or 'none'})"
+        )
+    out = {}
+    for name, check in wanted.items():
+        if name not in given:
+            raise PsmError(f"{where}: parameters.{name} is missing (the claim's method reads it)")
+        x = _number(where, f"parameters.{name}", given[name], bound=False)
+        test, what = _CHECKS[check]
+        if not test(x):
+            raise PsmError(f"{where}: parameters.{name} = {given[name]!r} must be {what}")
+        out[name] = x
+    return out
+
+
 def load_gates(path: Path | None = None) -> dict[str, Gate]:
+    """The gates file, every field checked: a kind of :data:`KINDS`; a paper gate's
+    ``expected`` one of :data:`OUTCOMES`; an agreement gate's tolerance, scalar or per
+    source; bounds finite and non-negative; ``why`` given; every parameter a method
+    reads (:data:`PARAMETERS`) present and valid and none other; the fields of
+    :data:`REQUIRED_FIELDS`; no unknown field. A file that fails any is refused with a
+    :class:`~psm.errors.PsmError` naming the claim and the field."""
     path = gates_path() if path is None else path
     try:
         data = tomllib.loads(path.read_text(encoding="utf-8"))
     except (OSError, tomllib.TOMLDecodeError) as exc:
         raise PsmError(f"cannot read the gates file {path}: {exc}") from None
-    gates = {}
-    for cid, g in data.get("claims", {}).items():
-        try:
-            gates[cid] = Gate(id=cid, **g)
-        except TypeError as exc:
-            raise PsmError(f"gates file {path}: claim {cid!r}: {exc}") from None
-        if gates[cid].kind not in KINDS:
-            raise PsmError(f"gates file {path}: claim {cid!r} has kind {gates[cid].kind!r}")
+    extra = sorted(set(data) - {"claims"})
+    if extra:
+        raise PsmError(f"gates file {path}: unknown table(s) {', '.join(extra)} (only [claims])")
+    claims = data.get("claims", {})
+    if not isinstance(claims, dict):
+        raise PsmError(f"gates file {path}: claims is not a table")
+    gates = {cid: _gate(f"gates file {path}: claim {cid!r}", cid, g) for cid, g in claims.items()}
+    for cid in sorted((set(PARAMETERS) | set(REQUIRED_FIELDS)) - set(gates)):
+        raise PsmError(f"gates file {path}: claim {cid!r} is missing (its method reads it)")
     return gates
 
 

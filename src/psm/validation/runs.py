@@ -32,10 +32,15 @@ Array = NDArray[np.float64]
 
 #: Length of the runs with no input at all (each engine's noise floor) [s]: 10^4 steps.
 NOISE_FLOOR_SECONDS = 1.0
-#: Amplitude of the second Pinocchio run that separates the amplitude-dependent part of
-#: the response [-]: a quadratic nonlinearity falls by this factor relative to the linear
-#: part, so the scaled-down run divided by it is linear to 1 %.
-SMALL_AMPLITUDE = 0.01
+#: The gate whose ``small_amplitude`` is the amplitude of the second Pinocchio runs.
+SMALL_AMPLITUDE_GATE = "dynamics.time_response_engines"
+
+
+def small_amplitude(ctx: Context) -> float:
+    """Amplitude [-] of the second Pinocchio run that separates the amplitude-dependent
+    part of the response (``small_amplitude`` of :data:`SMALL_AMPLITUDE_GATE` in
+    gates.toml, with its reason)."""
+    return ctx.gates[SMALL_AMPLITUDE_GATE].param("small_amplitude")
 
 
 @dataclass(frozen=True)
@@ -98,6 +103,12 @@ class PyBulletJob:
     point: Array
     controller: ControllerSpec | None = None
     damping: dict[str, float] | None = None
+
+    def spec(self) -> ControllerSpec:
+        """The controller of a controlled run (refused on a passive one)."""
+        if self.controller is None:
+            raise ValueError(f"run {self.label!r} has no controller")
+        return self.controller
 
 
 def run_pybullet_job(job: PyBulletJob) -> TimeHistory:
@@ -209,13 +220,14 @@ def pinocchio_run(ctx: Context, rpy_deg: tuple[float, float, float]) -> TimeHist
 
 
 def pinocchio_small_run(ctx: Context, rpy_deg: tuple[float, float, float]) -> TimeHistory:
-    """The Pinocchio run of the same wrench times :data:`SMALL_AMPLITUDE`."""
+    """The Pinocchio run of the same wrench times :func:`small_amplitude`."""
     key = f"pinocchio_small_run:{rpy_deg}"
     if key not in ctx.cache:
         w = excitation(ctx, rpy_deg)
-        ctx.progress(f"Pinocchio simulator: the same at {SMALL_AMPLITUDE:g} of the amplitude")
+        a = small_amplitude(ctx)
+        ctx.progress(f"Pinocchio simulator: the same at {a:g} of the amplitude")
         ctx.cache[key] = simulator(ctx, rpy_deg).run(
-            SMALL_AMPLITUDE * w.wrench, dt=w.dt, point=body_com_in_base(ctx.design)
+            a * w.wrench, dt=w.dt, point=body_com_in_base(ctx.design)
         )
     return ctx.cache[key]
 
@@ -307,10 +319,9 @@ def controlled_run(
         return _pybullet(ctx, key, lambda: _controlled_job(ctx, rpy_deg, kind))
     if key not in ctx.cache:
         job = _controlled_job(ctx, rpy_deg, kind)
-        assert job.controller is not None
         ctx.progress(f"Pinocchio simulator: {job.label}")
         ctx.cache[key] = simulator(ctx, rpy_deg).run(
-            job.wrench, dt=job.dt, controller=job.controller.build(), point=job.point
+            job.wrench, dt=job.dt, controller=job.spec().build(), point=job.point
         )
     return ctx.cache[key]
 
@@ -319,22 +330,22 @@ def controlled_small_run(
     ctx: Context, rpy_deg: tuple[float, float, float], kind: str
 ) -> TimeHistory:
     """The Pinocchio run with the controller ``kind`` under the same wrench times
-    :data:`SMALL_AMPLITUDE`, over the first :data:`VARIANT_FRACTION` of the record (a
+    :func:`small_amplitude`, over the first :data:`VARIANT_FRACTION` of the record (a
     causal run from rest: the full-amplitude run's first samples are the same run at full
     amplitude)."""
     key = f"controlled_small_run:{rpy_deg}:{kind}"
     if key not in ctx.cache:
         job = _controlled_job(ctx, rpy_deg, kind)
-        assert job.controller is not None
+        a = small_amplitude(ctx)
         n = round(ctx.record_length * VARIANT_FRACTION / job.dt)
         ctx.progress(
             f"Pinocchio simulator: {n * job.dt:g} s at {rpy_deg} deg, {kind} feedforward, "
-            f"{SMALL_AMPLITUDE:g} of the amplitude"
+            f"{a:g} of the amplitude"
         )
         ctx.cache[key] = simulator(ctx, rpy_deg).run(
-            SMALL_AMPLITUDE * job.wrench[:n],
+            a * job.wrench[:n],
             dt=job.dt,
-            controller=job.controller.build(),
+            controller=job.spec().build(),
             point=job.point,
         )
     return ctx.cache[key]
@@ -441,14 +452,13 @@ def stability_run(
         from psm.engines.pinocchio_sim import Simulator
 
         job = stability_job(ctx, name, delay)
-        assert job.controller is not None
         ctx.progress(f"Pinocchio simulator: {job.label}")
         from psm.paper import SUPPORT_CASES
         from psm.validation import claims_stability as cs
 
         c = cs.case(ctx, next(s for s in SUPPORT_CASES if s.name == name))
         sim = Simulator(c.pose.pin, c.pose.q, damping=job.damping)
-        ctx.cache[key] = sim.run(job.wrench, dt=job.dt, controller=job.controller.build())
+        ctx.cache[key] = sim.run(job.wrench, dt=job.dt, controller=job.spec().build())
     return ctx.cache[key]
 
 
