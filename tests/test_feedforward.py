@@ -11,6 +11,8 @@ from psm import feedforward as ff
 from psm import transmissibility as tr
 from psm.dynamics import appendix_a_model
 from psm.errors import ParameterError, SingularConfigurationError
+from psm.kinematics import COARSE, FINE
+from psm.rotations import exp_so3
 from psm.statespace import StateSpace
 from psm.timedomain import Measurement
 
@@ -33,9 +35,46 @@ def test_gains_match_eq_52_written_with_the_leg_blocks(pm, gains):
     np.testing.assert_allclose(
         gains.acc, ff.gains_eq52(pm), rtol=0, atol=1e-13 * np.abs(gains.acc).max()
     )
-    w = np.linalg.solve(pm.linear.j_theta_f, pm.linear.j_theta_b)
-    np.testing.assert_allclose(gains.dis, -pm.linear.k_f @ w, rtol=1e-15)
-    np.testing.assert_allclose(gains.vel, -pm.linear.c_f @ w, rtol=1e-15)
+
+
+def _fine_to_hold(geometry, pose, twist):
+    """The fine displacements [m] that keep the platform's orientation when the base
+    moves by ``twist`` (dt, dw) about its origin, the coarse legs locked: Newton on the
+    coarse lengths for the platform origin, then the fine lengths (the nonlinear
+    kinematics; no Jacobian of psm)."""
+    moved = geometry.base_points @ exp_so3(twist[3:]).T + twist[:3]
+    tips = pose.r @ geometry.platform_points.T
+
+    def lengths(t, base):
+        return np.linalg.norm(t + tips.T - base, axis=1)
+
+    rest = lengths(pose.t, geometry.base_points)
+    t = pose.t.copy()
+    for _ in range(20):
+        legs = t + tips.T - moved
+        res = lengths(t, moved)[COARSE] - rest[COARSE]
+        n = legs[COARSE] / np.linalg.norm(legs[COARSE], axis=1)[:, None]
+        t = t - np.linalg.solve(n, res)
+    return (lengths(t, moved) - rest)[FINE]
+
+
+def test_displacement_and_velocity_gains_cancel_the_fine_legs_stretch(pm, gains, geometry):
+    """K_dis and K_vel (Eq. 53-54) against the mechanism: a base motion with the coarse
+    legs locked and the platform's orientation held stretches the fine legs by d_f, whose
+    spring and damper forces the gains must cancel, so K_dis = K_f dd_f/dq_b and K_vel =
+    C_f dd_f/dq_b. The derivative by central differences (h = 1e-6 m, rad) of the
+    nonlinear kinematics: truncation h^2 / L^2 ~ 1e-11 and round-off 1e-16 m / h ~ 1e-10
+    of the O(1) entries (measured 3e-10); 1e-8 of the largest gain leaves a factor of 30."""
+    h = 1e-6
+    dd = np.zeros((3, 6))
+    for k in range(6):
+        e = np.zeros(6)
+        e[k] = h
+        dd[:, k] = (_fine_to_hold(geometry, pm.pose, e) - _fine_to_hold(geometry, pm.pose, -e)) / (
+            2 * h
+        )
+    for gain, coefficient in ((gains.dis, pm.linear.k_f), (gains.vel, pm.linear.c_f)):
+        np.testing.assert_allclose(gain, coefficient @ dd, rtol=0, atol=1e-8 * np.abs(gain).max())
 
 
 def test_k_wop_is_u12_minus_u11_w(pm, gains):

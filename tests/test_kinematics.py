@@ -129,7 +129,8 @@ def test_fine_legs_alone_rotate_the_platform(geometry):
     np.testing.assert_allclose(w, p.j_theta_f @ dd[FINE], rtol=0, atol=2e-12)
     # and the translation follows J_tf; the coarse columns of J_lp^-1 play no part
     np.testing.assert_allclose(fk.pose.t - t, p.j_tf @ dd[FINE], rtol=0, atol=2e-12)
-    np.testing.assert_array_equal(p.j_pf, p.j_lp_inv[:, FINE])
+    # J_pf (Eq. 52's platform twist per fine displacement) against the same motion
+    np.testing.assert_allclose(np.r_[fk.pose.t - t, w], p.j_pf @ dd[FINE], rtol=0, atol=2e-12)
 
 
 def test_check_strokes_names_leg_and_excess(geometry):

@@ -1,5 +1,8 @@
-"""The paper's numbers as transcribed in psm.paper, checked against each other: every
-check here uses only the printed values and arithmetic, no psm computation."""
+"""The paper's numbers as transcribed in psm.paper, checked against each other where the
+paper states a thing twice (Table 2's rejections and its RMS values, its text's 95 %,
+Table 1 and the test orientations, Fig. 10 and the LSM verdict): only the printed values
+and arithmetic, no psm computation. Copies of a transcription checked against themselves
+are not here."""
 
 from __future__ import annotations
 
@@ -62,71 +65,42 @@ def test_half_unit():
     assert half_unit(99.3) == pytest.approx(0.05, rel=1e-12)
 
 
-def test_table2_is_keyed_by_the_test_orientations():
-    assert len(paper.TEST_ORIENTATIONS_DEG) == 4
-    assert len(set(paper.TEST_ORIENTATIONS_DEG)) == 4
-    assert set(paper.TABLE2) == set(paper.TEST_ORIENTATIONS_DEG)
-    assert paper.TEST_ORIENTATIONS_DEG[0] == (0.0, 0.0, 0.0)
-
-
-def test_table2_active_is_below_passive_and_rejections_meet_the_claim():
-    for orientation, row in paper.TABLE2.items():
-        for p, a, rej in zip(row.passive, row.active, row.rejection_pct, strict=True):
-            assert 0.0 < a < p, orientation
-            assert 0.0 < rej < 100.0, orientation
-    # the smallest rejection of any channel, 96.9 % (docs/conventions.md), is above
-    # the paper's claim of 95 %
+def test_table2_meets_the_papers_own_95_percent():
+    """Two statements of the paper agree: Table 2's smallest rejection is above the 95 %
+    its text claims (Sec. 4.2) and psm judges the engines against."""
     smallest = min(min(row.rejection_pct) for row in paper.TABLE2.values())
-    assert smallest == 96.9
     assert smallest > paper.FEEDFORWARD_REJECTION_PCT
 
 
 @pytest.mark.parametrize("orientation", paper.TEST_ORIENTATIONS_DEG)
 def test_test_orientations_are_inside_table1(orientation):
+    """The orientations of Sec. 4.2 lie inside the workspace of Table 1."""
     for angle, axis in zip(orientation, ("roll", "pitch", "yaw"), strict=True):
         lo, hi = paper.TABLE1_DEG[axis]
         assert lo < angle < hi, (axis, angle, lo, hi)
 
 
-def test_table1_brackets_zero_and_exceeds_8_5_deg():
-    assert set(paper.TABLE1_DEG) == {"roll", "pitch", "yaw"}
+def test_table1_covers_the_conclusions_8_5_deg():
+    """Sec. 5 says every angle can be adjusted "within the range of +-8.5 deg": Table 1's
+    limits all lie beyond it."""
     for lo, hi in paper.TABLE1_DEG.values():
-        # "every limit beyond +-8.5 deg" (docs/conventions.md)
         assert lo < -8.5 and hi > 8.5
 
 
-def test_support_cases_have_one_unstable_case_the_lsm():
-    cases = paper.SUPPORT_CASES
-    assert [c.name for c in cases] == ["OSM", "LSM", "LDOSM", "LDLSM"]
-    unstable = [c for c in cases if not c.stable]
-    assert len(unstable) == 1
-    assert unstable[0].name == "LSM"
-    assert unstable[0].light and not unstable[0].large_damping
-    # the four cases are the four combinations of (light, large damping), once each
-    assert {(c.light, c.large_damping) for c in cases} == {
-        (False, False),
-        (True, False),
-        (False, True),
-        (True, True),
-    }
-    # the names say what they are: L = light, LD = large damping
-    for c in cases:
-        assert c.large_damping == c.name.startswith("LD")
-        assert c.light == c.name.removeprefix("LD").startswith("L")
-
-
 def test_lsm_loop_numbers_agree_with_its_verdict():
-    # the gain exceeds 0 dB between the two gain crossovers; the phase crosses -180 deg
-    # inside that interval, so the gain margin is negative, as is the phase margin:
-    # both say unstable, as the paper does
+    """Fig. 10's numbers against the paper's LSM verdict: the gain exceeds 0 dB between
+    the two gain crossovers and the phase crosses -180 deg inside that interval, so the
+    margins are negative, which says unstable, as the paper's LSM case does."""
     f1, f2 = paper.LSM_GAIN_CROSSOVERS_HZ
     assert f1 < paper.LSM_PHASE_CROSSOVER_HZ < f2
     assert paper.LSM_PHASE_MARGIN_DEG < 0.0
+    (lsm,) = [c for c in paper.SUPPORT_CASES if c.name == "LSM"]
+    assert not lsm.stable
 
 
 def test_feedforward_claims_are_in_the_disturbance_band(reference):
+    """The paper's 100-700 Hz band lies inside the reference design's disturbance band,
+    so the claim about it can be tested at all."""
     lo, hi = paper.FEEDFORWARD_AMPLIFICATION_BAND_HZ
     band_lo, band_hi = reference.disturbance.band
     assert band_lo < lo < hi < band_hi
-    assert paper.FEEDFORWARD_MAX_ATTENUATION_DB > 0.0
-    assert paper.FEEDFORWARD_AMPLIFICATION_DB > 0.0

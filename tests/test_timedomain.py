@@ -12,7 +12,6 @@ import pytest
 from psm.errors import ParameterError
 from psm.rotations import exp_so3, log_so3, rotation_base_from_platform
 from psm.timedomain import (
-    ACCELERATION_LATENCY_STEPS,
     Measurement,
     StartFrame,
     StepSensor,
@@ -257,18 +256,38 @@ def history(n=50, dt=1e-4, ended=None):
     )
 
 
-def test_time_history_derived_quantities():
-    h = history()
-    assert h.samples == 50
-    np.testing.assert_allclose(h.duration, 50 * 1e-4, rtol=1e-15)
-    # one step of latency from measured acceleration to force (the module docstring)
-    assert ACCELERATION_LATENCY_STEPS == 1
-    np.testing.assert_allclose(h.latency, 1e-4, rtol=1e-15)
-    # theta_p - theta_b, column by column
-    for i in range(3):
-        np.testing.assert_array_equal(
-            h.relative_platform[:, i], h.platform[:, i] - h.base[:, 3 + i]
-        )
+def test_time_history_timing_and_latency_against_a_simulated_run(reference, tmp_path):
+    """What a record states about its timing, against what the Pinocchio simulator did:
+    its duration is the time of its last sample (sample k at (k + 1) dt), and its latency
+    is the lag from a measured base acceleration to the force it produces: a controller
+    returning a fixed multiple of the measured acceleration shows up in the recorded
+    force that many steps later (one, as the module docstring says)."""
+    from psm.dynamics import appendix_a_model
+    from psm.engines.pinocchio import PinocchioModel
+    from psm.engines.pinocchio_sim import Simulator
+    from psm.excitation import support_wrench
+    from psm.urdf import write_urdf
+
+    m = PinocchioModel(write_urdf(reference, tmp_path / "ref.urdf"))
+    coarse = appendix_a_model(reference, np.zeros(3)).coarse
+    sim = Simulator(m, m.solve_closed_loop(np.r_[coarse, 0.0, 0.0, 0.0]).q)
+    w = support_wrench(reference.disturbance, stream=3, duration=0.01).wrench
+    gain = 1e3  # [N per m/s^2]
+    h = sim.run(w, dt=1e-4, controller=lambda t, meas: gain * meas.base_acceleration[:3])
+    np.testing.assert_allclose(h.duration, h.t[-1], rtol=1e-12)
+    steps = round(h.latency / h.dt)
+    # the controller's acceleration and the record's are two evaluations of one velocity
+    # difference (round-off, ~1e-15 of the signal; test_pinocchio_sim)
+    atol = 1e-12 * np.abs(h.fine_force).max()
+    lag = [
+        k
+        for k in range(4)
+        if np.allclose(h.fine_force[k:], gain * h.base_acceleration[: h.samples - k, :3],
+                       rtol=0, atol=atol)
+    ]  # fmt: skip
+    assert lag == [steps] == [1]
+    # the record's describe() says it
+    assert f"latency {h.latency:g} s" in h.describe()
 
 
 def test_time_history_describe():

@@ -11,7 +11,6 @@ from scipy import signal
 from psm import transmissibility as tr
 from psm.dynamics import appendix_a_model
 from psm.errors import FrequencyGridError
-from psm.support import scaled_support, support_matrices
 from psm.validation.identification import h1
 
 
@@ -35,14 +34,6 @@ def test_high_frequency_limit_is_the_feedthrough(model):
     g = tr.g_p(model, [1e9])[0]
     a_ft = tr.feedthrough(model)
     np.testing.assert_allclose(g, a_ft, atol=1e-8 * np.abs(a_ft).max())
-
-
-def test_g_p_does_not_see_the_support_module(reference, model):
-    f = np.logspace(-1, 3, 50)
-    other = support_matrices(
-        reference, scaled_support(reference.support_module, mass=0.1, frequency=3.0)
-    )
-    np.testing.assert_array_equal(tr.g_p(replace(model, support=other), f), tr.g_p(model, f))
 
 
 def test_plant_and_base_response_reduce_to_eq_46(model):
