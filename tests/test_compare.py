@@ -124,6 +124,9 @@ def test_the_gates_files_compare_table_is_read_and_checked(tmp_path):
     bad.write_text("[claims]\n")
     with pytest.raises(PsmError, match=r"no \[compare\] table"):
         load_allowances(bad)
+    bad.write_text('[compare]\nrtol = 1e-6\natol = 0.0\nwhy = "x"\nrtl = 1.0\n')
+    with pytest.raises(PsmError, match=r"\[compare\]: unknown field\(s\) rtl"):
+        load_allowances(bad)
 
 
 def test_a_verdict_a_gate_or_a_claim_that_changed_differs():

@@ -28,7 +28,7 @@ def _value(x: Any) -> str:
     if isinstance(x, float):
         return "nan" if math.isnan(x) else ("inf" if x == math.inf else repr(x))
     if isinstance(x, dict):
-        return "{ " + ", ".join(f"{k} = {_value(v)}" for k, v in x.items()) + " }"
+        return "{ " + ", ".join(f"{json.dumps(k)} = {_value(v)}" for k, v in x.items()) + " }"
     raise TypeError(x)
 
 

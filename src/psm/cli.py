@@ -194,9 +194,7 @@ def build_parser() -> argparse.ArgumentParser:
     p = add("calibrate", "refit the reference layout to Table 1")
     p.set_defaults(func=cmd_calibrate)
 
-    p = sub.add_parser(
-        "compare", help="two results.json within each claim's gate (exit 1 on a difference)"
-    )
+    p = add("compare", "two results.json within each claim's gate (exit 1 on a difference)")
     p.add_argument("a", metavar="A.json")
     p.add_argument("b", metavar="B.json")
     p.add_argument("--all", action="store_true", help="list every number that moved")

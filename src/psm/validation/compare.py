@@ -85,9 +85,22 @@ def load_allowances(path: Path | None = None) -> Allowances:
         raise PsmError(f"cannot read the gates file {path}: {exc}") from None
     if not isinstance(table, dict):
         raise PsmError(f"gates file {path} has no [compare] table")
-    claims = {
-        cid: _round_off(t, f"compare.claims.{cid!r}") for cid, t in table.get("claims", {}).items()
-    }
+    return allowances_from_table(table)
+
+
+def allowances_from_table(table: dict[str, Any]) -> Allowances:
+    """The ``[compare]`` table checked: ``rtol``, ``atol`` (finite, >= 0) and ``why`` for
+    the default and for every claim under ``claims``, and nothing else."""
+    unknown = sorted(set(table) - {"rtol", "atol", "why", "claims"})
+    if unknown:
+        raise PsmError(f"gates file [compare]: unknown field(s) {', '.join(unknown)}")
+    claims: dict[str, RoundOff] = {}
+    for cid, t in table.get("claims", {}).items():
+        where = f"compare.claims.{cid!r}"
+        extra = sorted(set(t) - {"rtol", "atol", "why"})
+        if extra:
+            raise PsmError(f"gates file [{where}]: unknown field(s) {', '.join(extra)}")
+        claims[cid] = _round_off(t, where)
     return Allowances(_round_off(table, "compare"), claims)
 
 

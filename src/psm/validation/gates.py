@@ -242,9 +242,15 @@ def load_gates(path: Path | None = None) -> dict[str, Gate]:
         data = tomllib.loads(path.read_text(encoding="utf-8"))
     except (OSError, tomllib.TOMLDecodeError) as exc:
         raise PsmError(f"cannot read the gates file {path}: {exc}") from None
-    extra = sorted(set(data) - {"claims"})
+    extra = sorted(set(data) - {"claims", "compare"})
     if extra:
-        raise PsmError(f"gates file {path}: unknown table(s) {', '.join(extra)} (only [claims])")
+        raise PsmError(
+            f"gates file {path}: unknown table(s) {', '.join(extra)} (only [claims], [compare])"
+        )
+    if "compare" in data:  # psm compare's round-off (psm.validation.compare), checked here too
+        from psm.validation.compare import allowances_from_table
+
+        allowances_from_table(data["compare"])
     claims = data.get("claims", {})
     if not isinstance(claims, dict):
         raise PsmError(f"gates file {path}: claims is not a table")
