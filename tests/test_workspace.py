@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from psm.adjustment import adjust
-from psm.errors import StrokeError
+from psm.errors import ParameterError, StrokeError
 from psm.trajectories import PLANES, paper_trajectories, quadrilateral, random_walk
 from psm.workspace import coarse_boundary_grid, stroke_samples, traverse_workspace
 
@@ -79,3 +79,10 @@ def test_paper_trajectories(geometry):
         with pytest.raises(StrokeError):
             adjust(geometry, beyond)
         adjust(geometry, corner)
+
+
+def test_a_random_walk_with_no_reachable_step_is_refused(geometry):
+    """A step wider than the workspace (60 deg, where every limit is under 17 deg): no
+    draw is reachable from home, refused with the point and the step, not a traceback."""
+    with pytest.raises(ParameterError, match=r"random walk from .*\[0\.0, 0\.0, 0\.0\].*60 deg"):
+        random_walk(geometry, steps=1, step=np.radians(60.0))

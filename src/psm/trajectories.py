@@ -16,7 +16,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from psm.adjustment import adjust
-from psm.errors import StrokeError
+from psm.errors import ParameterError, StrokeError
 from psm.kinematics import Geometry
 
 Array = NDArray[np.float64]
@@ -90,8 +90,13 @@ def random_walk(
             if reachable(g, candidate):
                 path.append(candidate)
                 break
-        else:  # pragma: no cover - a workspace this small is refused before
-            raise RuntimeError("random walk found no reachable step in 1000 draws")
+        else:
+            raise ParameterError(
+                "random walk from (roll, pitch, yaw) [deg]",
+                np.round(np.degrees(path[-1]), 4).tolist(),
+                f"no reachable point {np.degrees(step):g} deg away in 1000 draws: the "
+                "workspace there is narrower than the walk's step",
+            )
     return Trajectory("random walk", np.array(path))
 
 
