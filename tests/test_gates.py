@@ -51,7 +51,6 @@ def test_thresholds_live_in_gates_toml():
     assert engines.param("coherence") == 0.99
     assert engines.param("family_alpha") == 0.01
     assert engines.param("bound_ratio") == 1.0
-    assert gates["dynamics.appendix_a_error"].param("attenuation_db") == 50.0
     assert gates["transmissibility.feedthrough"].param("far_hz") == 1e9
     with pytest.raises(PsmError, match=r"no parameters\.nope"):
         engines.param("nope")
@@ -59,28 +58,19 @@ def test_thresholds_live_in_gates_toml():
 
 def test_claims_read_their_thresholds_from_the_file(tmp_path, reference):
     """Changing a threshold in gates.toml changes the claim's outcome: the code holds
-    none of its own. Appendix A's 1.5 % error caps a feedforward near 36 dB, so asking
-    for 30 dB instead of 50 makes it reproduced; the worst cond(J_lp), 8.6, fails a limit
-    of 5."""
-    from psm.validation import claims_dynamics, claims_kinematics
+    none of its own. The worst cond(J_lp), 8.6, fails a limit of 5."""
+    from psm.validation import claims_kinematics
     from psm.validation.gates import gates_path
 
     text = gates_path().read_text(encoding="utf-8")
-    assert "parameters = { attenuation_db = 50.0 }" in text
     assert "parameters = { max_condition = 1e8 }" in text
-    changed = text.replace("attenuation_db = 50.0", "attenuation_db = 30.0").replace(
-        "max_condition = 1e8", "max_condition = 5.0"
-    )
+    changed = text.replace("max_condition = 1e8", "max_condition = 5.0")
     path = tmp_path / "gates.toml"
     path.write_text(changed, encoding="utf-8")
-    for gates, (appendix, conditioning) in (
-        (load_gates(), ("not reproduced", "reproduced")),
-        (load_gates(path), ("reproduced", "not reproduced")),
-    ):
+    for gates, conditioning in ((load_gates(), "reproduced"), (load_gates(path), "not reproduced")):
         c = Context(design=reference, out_dir=tmp_path / "out", quick=True, verbose=False,
                     gates=gates)  # fmt: skip
         try:
-            assert claims_dynamics.appendix_a_error(c).status == appendix
             assert claims_kinematics.conditioning(c).status == conditioning
         finally:
             c.close()

@@ -58,7 +58,8 @@ REQUIRED = {
     "stability.delay_margin": "AP",
     "stability.growth_rate": "APB",
     "stability.map": "AB",
-    "stability.unmodeled_mode": "PB",
+    # PyBullet's part is a growth rate, not a dB: it is in the record's agreement part
+    "stability.unmodeled_mode": "P",
 }
 #: The source each comparison is measured against, where one is the reference (its value
 #: is then null): every other claim has a number from every source it names.
@@ -118,8 +119,9 @@ def test_every_claim_has_every_source(quick_run):
             "figure",
         ):
             assert key in record, f"{cid} lacks {key}"
-        assert record["kind"] in ("agreement", "paper")
-        assert record["status"] in ("pass", "fail", "reproduced", "not reproduced")
+        assert record["kind"] in ("agreement", "paper", "finding")
+        assert record["status"] in ("pass", "fail", "reproduced", "not reproduced", "finding")
+        assert (record["kind"] == "finding") == (record["status"] == "finding"), cid
         if record["figure"]:
             assert (out / record["figure"]).is_file()
 
@@ -159,16 +161,26 @@ def test_same_inputs_same_results(quick_run, tmp_path):
     assert again["claims"] == first
 
 
-def test_expected_outcomes_are_the_reference_designs(tmp_path):
-    """On another design (here the ideal variant) paper outcomes are findings: Appendix A
-    is exact there, reproduced, and that fails no gate."""
+def test_expected_outcomes_are_the_reference_designs(tmp_path, monkeypatch):
+    """On another design (here the ideal variant) paper outcomes are findings: with a gates
+    file that expects kinematics.conditioning "not reproduced", the ideal variant's
+    "reproduced" fails no gate, and the run says expected outcomes were not checked."""
     from psm.design import ideal_design
+    from psm.validation.gates import GATES_ENV, gates_path
 
+    text = gates_path().read_text(encoding="utf-8")
+    start = text.index('[claims."kinematics.conditioning"]')
+    end = text.index("[claims.", start + 1)
+    section = text[start:end].replace('expected = "reproduced"', 'expected = "not reproduced"')
+    assert section != text[start:end]
+    path = tmp_path / "gates.toml"
+    path.write_text(text[:start] + section + text[end:], encoding="utf-8")
+    monkeypatch.setenv(GATES_ENV, str(path))
     result = run(
-        ideal_design(), tmp_path, quick=True, only="dynamics.appendix_a_error", verbose=False
+        ideal_design(), tmp_path / "out", quick=True, only="kinematics.conditioning", verbose=False
     )
     (record,) = result.records
     assert record.status == "reproduced"
     assert not record.gate_failed()
-    payload = json.loads((tmp_path / "results.json").read_text(encoding="utf-8"))
+    payload = json.loads((tmp_path / "out" / "results.json").read_text(encoding="utf-8"))
     assert payload["expected_outcomes"].startswith("not checked")

@@ -320,6 +320,40 @@ def loci(fn: Callable[[Array], CArray], f: Array) -> CArray:
     return np.asarray(np.take_along_axis(lam, order, axis=1))
 
 
+def loop_matrix_fn(
+    model: LinearModel, g: ff.Gains, filters: ff.Filters | None, delay: float
+) -> LoopFn:
+    """``s -> e^(-s tau) C(s) K(s)`` (6 x 6): the loop broken at the measured base motion,
+    as the paper writes it (``S = (E6 - C K)^-1``, Eq. 56; its "open-loop transfer
+    function matrix", Sec. 4.2). Its nonzero eigenvalues are those of :func:`loop_fn`'s
+    ``K C``; its elements are what the paper plots (Fig. 10 shows the (1, 1) element)."""
+    tau = check_delay(delay)
+
+    def fn(s: CArray) -> CArray:
+        _, c = tr.plant_from_blocks(model, tr.blocks_at(model, s))
+        return np.asarray(np.exp(-s * tau) * (c @ ff.k_we_at(g, filters, s)))
+
+    return fn
+
+
+def loop_element(
+    fn: Callable[[Array], CArray], row: int = 0, column: int = 0
+) -> Callable[[Array], CArray]:
+    """One element ``h`` of a loop matrix (on the imaginary axis, ``f -> (n, m, m)``) as the
+    3 x 3 loop ``diag(h, 0, 0)``, so that :func:`nyquist` counts the encirclements of the
+    critical point by ``h`` alone (``det(E3 - diag(h, 0, 0) / c) = 1 - h / c``) and
+    :func:`margins` reads its crossovers (its loci are ``h``, 0, 0). The paper's reading of
+    Fig. 10 is this scalar test on the (1, 1) element against ``-1``."""
+
+    def element(f: Array) -> CArray:
+        h = fn(f)[:, row, column]
+        out = np.zeros((h.shape[0], 3, 3), dtype=complex)
+        out[:, 0, 0] = h
+        return out
+
+    return element
+
+
 @dataclass(frozen=True)
 class Crossover:
     freq: float  # [Hz]

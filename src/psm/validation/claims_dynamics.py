@@ -15,7 +15,7 @@ from psm.paper import TEST_ORIENTATIONS_DEG
 from psm.validation import figures
 from psm.validation.context import Context
 from psm.validation.dynamics_cases import PoseCase, pose_case
-from psm.validation.gates import Record, agreement_record, paper_record
+from psm.validation.gates import Record, agreement_record, finding_record
 
 Array = NDArray[np.float64]
 
@@ -123,7 +123,17 @@ def workspace_errors(ctx: Context) -> tuple[Array, Array]:
     return np.array(rpy), np.array(errs)
 
 
+#: What Appendix A says of the parts it leaves out (paper, Appendix A).
+APPENDIX_A_SAYS = (
+    "Appendix A: 'the tiny movable parts such as joint balls would be neglected' (no error stated)"
+)
+
+
 def appendix_a_error(ctx: Context) -> Record:
+    """A finding about the reference design's parts: how far Appendix A's leg inertia is
+    from the exact one when the parts are those of ``reference.toml`` (joint masses, off-
+    axis centres of mass, leg inertias), and which departure from Appendix A causes it.
+    The paper states no error for Appendix A; the size comes from our part masses."""
     gate = ctx.gates["dynamics.appendix_a_error"]
     ctx.progress("Appendix A on the reference design: orientations, workspace, causes")
     per = _per_orientation(ctx, ctx.design)
@@ -136,39 +146,38 @@ def appendix_a_error(ctx: Context) -> Record:
             e = leg_errors(case.analytic.legs, exact_leg_matrices(case.pin, case.q))
             errs.append(max(e.values()))
         causes[cause] = max(errs)
-    main_cause = max(causes, key=lambda k: causes[k])
+    ranking = sorted(causes, key=lambda k: -causes[k])
     worst_blocks = {b: max(per[o][b] for o in per) for b in BLOCKS}
     worst_ws = {b: float(ws_err[:, k].max()) for k, b in enumerate(BLOCKS)}
     worst_eff = {b: max(per[o][b] for o in per) for b in ("M_ef", "M_efb")}
-    cap_db = -20.0 * np.log10(max(worst_eff.values()))
-    bound = 10.0 ** (-gate.param("attenuation_db") / 20.0)
-    reproduced = max(worst_eff.values()) <= bound
     path, figure = ctx.figure_path("appendix_a_error.png")
     figures.appendix_a_error(rpy, ws_err, BLOCKS, per, causes, path)
-    return paper_record(
+    return finding_record(
         gate,
-        paper="adequate (used without error bound)",
+        paper=APPENDIX_A_SAYS,
         values={"analytic": max(worst_blocks.values()), "pinocchio": None},
         reference="pinocchio",
-        # the gate is on the effective matrices: see extra["gated"]
-        reproduced=reproduced,
-        detail="Appendix A against Pinocchio on the reference design: leg blocks at the four "
-        "orientations "
+        detail="a property of the reference design's parts (reference.toml: U crosses, S "
+        "balls and sockets with mass, leg parts with off-axis centres of mass and full "
+        "inertia), not a paper outcome. Appendix A against Pinocchio's exact leg inertia: "
+        "leg blocks at the four orientations "
         + ", ".join(f"{b} {v:.1%}" for b, v in worst_blocks.items())
         + f"; over {len(rpy)} workspace poses up to "
         + ", ".join(f"{b} {v:.1%}" for b, v in worst_ws.items())
-        + f"; effective M_ef {worst_eff['M_ef']:.2%}, M_efb {worst_eff['M_efb']:.2%}, "
-        f"which caps a feedforward built on them near {cap_db:.0f} dB (the paper "
-        f"claims > {gate.param('attenuation_db'):g} dB). Largest cause: {main_cause} "
-        f"({causes[main_cause]:.1%} alone); each alone: "
-        + ", ".join(f"{k} {v:.1e}" for k, v in causes.items()),
+        + f"; effective M_ef {worst_eff['M_ef']:.2%}, M_efb {worst_eff['M_efb']:.2%}. "
+        "Causes, each departure from Appendix A put back alone into the ideal variant "
+        "(largest block error), ranked: "
+        + ", ".join(f"{k} {causes[k]:.1e}" for k in ranking)
+        + ". What it costs the feedforward is measured, not inferred from 1/error: "
+        "feedforward.max_attenuation_db (the paper's controller on the exact plant against "
+        "its own model) and feedforward.exact_gains",
         figure=figure,
         extra={
             "per_orientation": per,
             "workspace_worst": worst_ws,
             "causes": causes,
-            "attenuation_cap_db": cap_db,
-            "gated": {"M_ef, M_efb": max(worst_eff.values()), "bound": bound},
+            "cause_ranking": ranking,
+            "effective_worst": worst_eff,
         },
     )
 

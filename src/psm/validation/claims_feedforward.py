@@ -465,6 +465,31 @@ def predictions(ctx: Context, kind: str = "paper") -> dict[str, dict[Rpy, jitter
     return out
 
 
+def _per_channel(tab: Table2, pred: dict[str, dict[Rpy, jitter.RmsPrediction]]) -> dict[str, Any]:
+    """Table 2 channel by channel, which the claim does not judge: the passive theta_p2 and
+    theta_p3 relative to theta_p1 in the paper, the Parseval prediction and each engine
+    (the paper's are about a third; the rejections per channel in the record)."""
+
+    def ratios(rms: Array) -> list[float]:
+        return [float(rms[1] / rms[0]), float(rms[2] / rms[0])]
+
+    paper = {str(o): ratios(np.asarray(TABLE2[o].passive)) for o in tab.passive["pinocchio"]}
+    ours = {str(o): ratios(p.rms) for o, p in pred["passive"].items()}
+    engines = {e: {str(o): ratios(v) for o, v in tab.passive[e].items()} for e in tab.passive}
+    flat = [x for v in paper.values() for x in v]
+    flat_ours = [x for v in ours.values() for x in v]
+    return {
+        "reproduced": False,
+        "why": "the paper's passive theta_p2, theta_p3 are about a third of theta_p1; ours "
+        "are alike; the passive levels follow the unstated support module",
+        "paper_passive_ratio": paper,
+        "predicted_passive_ratio": ours,
+        "engines_passive_ratio": engines,
+        "paper_passive_ratio_range": [min(flat), max(flat)],
+        "predicted_passive_ratio_range": [min(flat_ours), max(flat_ours)],
+    }
+
+
 def rms_rejection(ctx: Context) -> Record:
     gate = ctx.gates["feedforward.rms_rejection_pct"]
     tab = table2(ctx)
@@ -494,6 +519,7 @@ def rms_rejection(ctx: Context) -> Record:
         path,
     )
     o0 = next(iter(tab.active["pinocchio"]))
+    per_channel = _per_channel(tab, pred)
     return paper_record(
         gate,
         paper=f"every channel above {limit:g} % (96.9-99.7 %)",
@@ -514,10 +540,19 @@ def rms_rejection(ctx: Context) -> Record:
         + " / "
         + ", ".join(f"{x:.2e}" for x in TABLE2[TEST_ORIENTATIONS_DEG[0]].active)
         + "); the passive level is a calibration of the disturbance (theta_p1 at (0, 0, 0)"
-        " deg predicted at 1.63e-5 rad against the paper's 1.65e-5)",
+        f" deg predicted at {pred['passive'][o0].rms[0]:.3g} rad against the paper's "
+        f"{TABLE2[TEST_ORIENTATIONS_DEG[0]].passive[0]:.3g}). Table 2 per channel is NOT "
+        "reproduced (not judged here; the claim is the paper's > 95 % in every channel): "
+        "the paper's passive theta_p2 and theta_p3 are "
+        f"{per_channel['paper_passive_ratio_range'][0]:.2f}-"
+        f"{per_channel['paper_passive_ratio_range'][1]:.2f} of its theta_p1, ours "
+        f"{per_channel['predicted_passive_ratio_range'][0]:.2f}-"
+        f"{per_channel['predicted_passive_ratio_range'][1]:.2f} (Parseval; the passive "
+        "levels follow the support module's response, which the paper does not state)",
         agreement=agreement_part(gate, _worst(agreement), _agreement_detail(agreement, "paper's")),
         extra={
             "table": rows,
+            "per_channel": per_channel,
             "model_agreement": {
                 e: {str(o): v for o, v in per.items()} for e, per in agreement.items()
             },

@@ -37,7 +37,13 @@ from psm.timedomain import TimeHistory
 from psm.validation import figures, runs
 from psm.validation.context import Context
 from psm.validation.dynamics_cases import PoseCase, pose_case, state_space
-from psm.validation.gates import Record, agreement_part, agreement_record, paper_record
+from psm.validation.gates import (
+    Record,
+    agreement_part,
+    agreement_record,
+    finding_record,
+    paper_record,
+)
 
 Array = NDArray[np.float64]
 CArray = NDArray[np.complex128]
@@ -141,6 +147,23 @@ def loop(ctx: Context, c: Case, source: str, delay: float) -> Any:
     return st.on_axis(st.loop_fn(plant, c.gains, filters(ctx), delay))
 
 
+def loop_matrix(ctx: Context, c: Case, source: str, delay: float) -> Any:
+    """The paper's open-loop transfer function matrix ``e^(-s tau) C K`` (6 x 6, the loop
+    broken at the measured base motion, Eq. 56) of ``source`` on the imaginary axis."""
+    if source == "pinocchio":
+        filt = filters(ctx)
+        g = c.gains
+
+        def c_k(f: Array) -> CArray:
+            h_acc = c.ss.frequency_response(f, "base_acc", "fine_force")
+            k_acc = ff.k_we(g, filt, f) / tr.laplace(f) ** 2  # on the acceleration
+            return np.asarray(h_acc @ k_acc)
+
+        return st.sampled_loop_fn(c_k, delay)
+    plant = c.appendix_a if source == "analytic" else c.exact
+    return st.on_axis(st.loop_matrix_fn(plant, c.gains, filters(ctx), delay))
+
+
 def loop_poles(ctx: Context, c: Case, source: str) -> CArray:
     """The poles of the loop of ``source``: its plant's (Pinocchio's own linearization for
     ``pinocchio``) and the controller's, where the Nyquist grid must resolve them."""
@@ -180,6 +203,33 @@ def analysis(ctx: Context, c: Case, source: str, delay: float | None = None) -> 
     m = st.margins(fn, grid, stable=ny.stable, stable_paper=ny_paper.stable)
     m0 = st.margins(loop(ctx, c, source, 0.0), grid, stable=True, stable_paper=True)
     out = Analysis(ny, ny_paper, m, st.delay_margin(m0.gain_crossovers))
+    ctx.cache[key] = out
+    return out
+
+
+@dataclass(frozen=True)
+class ElementAnalysis:
+    """The (1, 1) element of the paper's open-loop matrix as a scalar loop: the quantity
+    the paper plots in Fig. 10 and reads against -1."""
+
+    nyquist: st.Nyquist  # against +1
+    nyquist_paper: st.Nyquist  # against -1
+    margins: st.Margins
+
+
+def element_analysis(ctx: Context, c: Case, source: str) -> ElementAnalysis:
+    tau = ctx.design.control.loop_delay
+    key = f"stability_analysis:element:{c.label}:{source}:{tau}"  # dropped with the loci
+    if key in ctx.cache:
+        return ctx.cache[key]
+    fn = st.loop_element(loop_matrix(ctx, c, source, tau))
+    lo, hi = NYQUIST_RANGE_HZ
+    poles = loop_poles(ctx, c, source)
+    ny = st.nyquist(fn, lo, hi, points=points(ctx), poles=poles)
+    ny_paper = st.nyquist(fn, lo, hi, critical=-1.0, points=points(ctx), poles=poles)
+    grid = np.logspace(-2, 4, points(ctx))  # as analysis(): brackets every crossover
+    m = st.margins(fn, grid, stable=ny.stable, stable_paper=ny_paper.stable)
+    out = ElementAnalysis(ny, ny_paper, m)
     ctx.cache[key] = out
     return out
 
@@ -356,74 +406,159 @@ def _compact(v: dict[str, str]) -> str:
     return "/".join("S" if x == "stable" else "U" for x in v.values()) + f" ({'/'.join(v)})"
 
 
-def lsm_margins(ctx: Context) -> Record:
-    gate = ctx.gates["stability.lsm_margins"]
-    lsm = next(c for c in cases(ctx) if c.name == "LSM")
-    out: dict[str, dict[str, Any]] = {}
-    for s in SOURCES:
-        m = analysis(ctx, lsm, s).margins
-        out[s] = {
-            "gain_crossovers_hz": [x.freq for x in m.gain_crossovers],
-            "gain_crossover_phases_deg": [x.phase_deg for x in m.gain_crossovers],
-            "phase_crossovers_180_hz": list(m.phase_crossovers_180),
-            "phase_crossovers_0_hz": list(m.phase_crossovers_0),
-            "phase_margin_paper_reading_deg": m.phase_margin_paper_deg,
-            "phase_margin_deg": m.phase_margin_deg,
-        }
-    p, e = out["pinocchio"], out["exact"]
+#: What the paper's text says of its Fig. 10 (the (1, 1) element of the open-loop matrix at
+#: (0, 0, 0) deg, the figure itself is not in the text), per case: its gain below 0 dB
+#: everywhere (True), crossing it (False), or nothing said (None).
+FIG10_BELOW_0DB: dict[str, bool | None] = {
+    "OSM": True,  # "is totally below the 0 dB line"
+    "LSM": False,  # "cross over the 0 dB line at the frequency of 5.16 Hz and 5.57 Hz"
+    "LDOSM": None,  # only "stable"
+    "LDLSM": True,  # "comes back below the 0 dB line ... at about 5 Hz"
+}
+
+
+def _margin_summary(m: st.Margins) -> dict[str, Any]:
+    return {
+        "gain_crossovers_hz": [x.freq for x in m.gain_crossovers],
+        "gain_crossover_phases_deg": [x.phase_deg for x in m.gain_crossovers],
+        "phase_crossovers_180_hz": list(m.phase_crossovers_180),
+        "phase_crossovers_0_hz": list(m.phase_crossovers_0),
+        "phase_margin_paper_reading_deg": m.phase_margin_paper_deg,
+        "phase_margin_deg": m.phase_margin_deg,
+        "peak_gain_db": 20.0 * np.log10(m.peak_gain),
+        "peak_hz": m.peak_freq,
+    }
+
+
+def _pattern(r: dict[str, Any]) -> bool:
+    """The paper's LSM picture: gain crossovers bracketing the -180 deg crossings, and a
+    negative margin to -1 (its reading)."""
+    gc, pc = r["gain_crossovers_hz"], r["phase_crossovers_180_hz"]
+    return bool(
+        gc and pc and min(gc) < min(pc) <= max(pc) < max(gc)
+        and r["phase_margin_paper_reading_deg"] < 0
+    )  # fmt: skip
+
+
+def _margin_text(r: dict[str, Any]) -> str:
+    gc = sorted(r["gain_crossovers_hz"])
+    if not gc:
+        return f"no gain crossover (peak {r['peak_gain_db']:+.1f} dB)"
+    return (
+        f"0 dB at {', '.join(f'{x:.2f}' for x in gc)} Hz, "
+        f"-180 deg at {', '.join(f'{x:.2f}' for x in r['phase_crossovers_180_hz'])} Hz, "
+        f"margin to -1 {r['phase_margin_paper_reading_deg']:.1f} deg, to +1 "
+        f"{r['phase_margin_deg']:.1f} deg"
+    )
+
+
+def _crossover_deviation(p: dict[str, Any], e: dict[str, Any]) -> tuple[float, float]:
+    """Pinocchio against the exact plant: relative crossover frequencies, margin [deg]."""
     gp, ge = p["gain_crossovers_hz"], e["gain_crossovers_hz"]
     dev_f = (
         max((abs(a - b) / b for a, b in zip(gp, ge, strict=True)), default=0.0)
         if len(gp) == len(ge)
         else np.inf
     )
-    dev_pm = abs(p["phase_margin_paper_reading_deg"] - e["phase_margin_paper_reading_deg"])
+    a, b = p["phase_margin_paper_reading_deg"], e["phase_margin_paper_reading_deg"]
+    dev_pm = 0.0 if a == b else abs(a - b)  # equal infinities (no crossover) agree
+    return dev_f, dev_pm
 
-    def pattern(r: dict[str, Any]) -> bool:
-        gc = r["gain_crossovers_hz"]
-        pc = r["phase_crossovers_180_hz"]
-        return bool(
-            gc and pc and min(gc) < min(pc) <= max(pc) < max(gc)
-            and r["phase_margin_paper_reading_deg"] < 0
-        )  # fmt: skip
 
-    def summary(r: dict[str, Any]) -> str:
-        gc = sorted(r["gain_crossovers_hz"])
-        return (
-            (
-                f"gain crossovers {gc[0]:.2f}-{gc[-1]:.2f} Hz ({len(gc)}, the loci in pairs), "
-                f"-180 deg at {', '.join(f'{x:.2f}' for x in r['phase_crossovers_180_hz'])} Hz, "
-                f"margin to -1 {r['phase_margin_paper_reading_deg']:.1f} deg, to +1 "
-                f"{r['phase_margin_deg']:.1f} deg"
-            )
-            if gc
-            else "no gain crossover"
-        )
+def _below(x: bool | None) -> str:
+    return "not stated" if x is None else ("below" if x else "crosses")
 
+
+def lsm_margins(ctx: Context) -> Record:
+    gate = ctx.gates["stability.lsm_margins"]
+    element: dict[str, dict[str, dict[str, Any]]] = {s: {} for s in SOURCES}
+    loci: dict[str, dict[str, dict[str, Any]]] = {s: {} for s in SOURCES}
+    for c in cases(ctx):
+        for s in SOURCES:
+            ea = element_analysis(ctx, c, s)
+            element[s][c.name] = {
+                **_margin_summary(ea.margins),
+                "verdict": verdict(ea.nyquist.stable),
+                "verdict_paper_reading": verdict(ea.nyquist_paper.stable),
+            }
+            a = analysis(ctx, c, s)
+            loci[s][c.name] = {
+                **_margin_summary(a.margins),
+                "verdict": verdict(a.nyquist.stable),
+                "verdict_paper_reading": verdict(a.nyquist_paper.stable),
+            }
+    el = {s: element[s]["LSM"] for s in SOURCES}
+    lo = {s: loci[s]["LSM"] for s in SOURCES}
+    dev_f_el, dev_pm_el = _crossover_deviation(el["pinocchio"], el["exact"])
+    dev_f_lo, dev_pm_lo = _crossover_deviation(lo["pinocchio"], lo["exact"])
+    dev_f, dev_pm = max(dev_f_el, dev_f_lo), max(dev_pm_el, dev_pm_lo)
+    # Fig. 10 as the text describes it: which cases stay below 0 dB
+    fig10: dict[str, dict[str, Any]] = {
+        n: {
+            "paper_below_0db": below,
+            "element_below_0db": {s: not element[s][n]["gain_crossovers_hz"] for s in SOURCES},
+            "loci_below_0db": {s: not loci[s][n]["gain_crossovers_hz"] for s in SOURCES},
+        }
+        for n, below in FIG10_BELOW_0DB.items()
+    }
+    fig10_match = all(
+        v["paper_below_0db"] is None
+        or all(x == v["paper_below_0db"] for x in (*v["element_below_0db"].values(),
+                                                    *v["loci_below_0db"].values()))
+        for v in fig10.values()
+    )  # fmt: skip
     path, fig = ctx.figure_path("stability_loci.png")
     _loci_figure(ctx, path)
+    paper_hz = (*LSM_GAIN_CROSSOVERS_HZ, LSM_PHASE_CROSSOVER_HZ)
+    ours_hz = [*el["exact"]["gain_crossovers_hz"], *el["exact"]["phase_crossovers_180_hz"]]
     return paper_record(
         gate,
         figure=fig,
-        paper=f"{LSM_PHASE_MARGIN_DEG} deg (gain crossovers {LSM_GAIN_CROSSOVERS_HZ[0]}, "
-        f"{LSM_GAIN_CROSSOVERS_HZ[1]} Hz, -180 deg at {LSM_PHASE_CROSSOVER_HZ} Hz)",
-        values={s: out[s]["phase_margin_paper_reading_deg"] for s in ("analytic", "pinocchio")},
-        reproduced=all(pattern(out[s]) for s in SOURCES),
-        detail="the LSM's loop with the design's delay, characteristic loci of the paper's "
-        "controller: "
-        + "; ".join(f"{s}: {summary(out[s])}" for s in SOURCES)
-        + f". The paper: {LSM_GAIN_CROSSOVERS_HZ[0]} and {LSM_GAIN_CROSSOVERS_HZ[1]} Hz, "
-        f"-180 deg at {LSM_PHASE_CROSSOVER_HZ} Hz, {LSM_PHASE_MARGIN_DEG} deg: the same "
-        "pattern (gain crossovers bracketing a -180 deg crossing, negative margin to -1) "
-        "at our suspension frequency; against +1, the loop's critical point, the margin is "
-        "positive",
+        paper=f"(1, 1) element of the open-loop matrix, LSM: {LSM_PHASE_MARGIN_DEG} deg "
+        f"(0 dB at {LSM_GAIN_CROSSOVERS_HZ[0]} and {LSM_GAIN_CROSSOVERS_HZ[1]} Hz, -180 deg "
+        f"at {LSM_PHASE_CROSSOVER_HZ} Hz); OSM and LDLSM below 0 dB",
+        values={s: el[s]["phase_margin_paper_reading_deg"] for s in ("analytic", "pinocchio")},
+        reproduced=all(_pattern(el[s]) for s in SOURCES),
+        detail="the LSM's loop with the design's delay and the paper's controller. The "
+        "paper's quantity, the (1, 1) element of the open-loop matrix e^(-s tau) C K "
+        "(base x per base x, Sec. 4.2 and Fig. 10): "
+        + "; ".join(f"{s}: {_margin_text(el[s])}" for s in SOURCES)
+        + ". Beside it, the largest characteristic locus (the generalized Nyquist test's): "
+        + "; ".join(f"{s}: {_margin_text(lo[s])}" for s in SOURCES)
+        + f". The paper: 0 dB at {LSM_GAIN_CROSSOVERS_HZ[0]} and {LSM_GAIN_CROSSOVERS_HZ[1]} "
+        f"Hz, -180 deg at {LSM_PHASE_CROSSOVER_HZ} Hz, {LSM_PHASE_MARGIN_DEG} deg. The "
+        "frequencies are a calibration, not evidence: k_f was chosen to put the "
+        "suspension modes near 5 Hz, where these crossovers lie (docs/reference-design.md), "
+        "and the delay's share of the phase there (360 f tau) follows from them; the pattern "
+        "(crossovers bracketing one -180 deg crossing, negative margin to -1) is the "
+        "judged part. Fig. 10 as the text describes it, the gain below 0 dB or crossing it "
+        "(exact plant): "
+        + ", ".join(
+            f"{n} {_below(v['element_below_0db']['exact'])} (element), "
+            f"{_below(v['loci_below_0db']['exact'])} (loci), paper "
+            f"{_below(v['paper_below_0db'])}"
+            for n, v in fig10.items()
+        )
+        + (" (every source alike)" if fig10_match else " (NOT as the text says)")
+        + "; against +1, the loop's critical point, the LSM's margin is positive",
         agreement=agreement_part(
             gate,
             {"pinocchio_hz": dev_f, "pinocchio_deg": dev_pm},
-            f"Pinocchio's loci against the exact plant's: gain crossovers to {dev_f:.1e} "
-            f"relative, margin to {dev_pm:.1e} deg",
+            f"Pinocchio against the exact plant, the (1, 1) element and the loci: gain "
+            f"crossovers to {dev_f:.1e} relative, margin to -1 to {dev_pm:.1e} deg",
         ),
-        extra={"per_source": out},
+        extra={
+            "element_11": element,
+            "loci": loci,
+            "fig10": fig10,
+            "fig10_as_described": fig10_match,
+            "calibrated": {
+                "what": "the crossover frequencies (k_f puts the suspension modes near 5 Hz, "
+                "docs/reference-design.md)",
+                "paper_hz": list(paper_hz),
+                "exact_element_hz": ours_hz,
+            },
+        },
     )
 
 
@@ -621,21 +756,33 @@ def growth_rate(ctx: Context) -> Record:
 
 
 def _loci_figure(ctx: Context, path: Any) -> None:
-    grid = np.logspace(0, 1.3, 1500)
+    """Fig. 10 two ways: the (1, 1) element of the open-loop matrix (the paper's quantity)
+    and the largest characteristic locus, per case and source; the paper's LSM numbers
+    marked."""
+    tau = ctx.design.control.loop_delay
     panels = []
     for c in cases(ctx):
-        curves = {}
+        # seeded at the loop's lightly damped poles, so the Nyquist plane is drawn smooth
+        seeds = [st.resonance_grid(loop_poles(ctx, c, s), 1.0, 20.0) for s in SOURCES[:2]]
+        grid = np.unique(np.r_[np.logspace(0, 1.3, 1500), *seeds])
+        curves, elements = {}, {}
         for s in SOURCES:
-            fn = loop(ctx, c, s, ctx.design.control.loop_delay)
-            curves[s] = st.loci(fn, grid)[:, 0]
+            curves[s] = st.loci(loop(ctx, c, s, tau), grid)[:, 0]
+            elements[s] = loop_matrix(ctx, c, s, tau)(grid)[:, 0, 0]
+        ea = element_analysis(ctx, c, "exact")
         a = analysis(ctx, c, "exact")
         panels.append(
             {
-                "title": f"{c.name}: {verdict(a.nyquist.stable)} (+1), "
-                f"{verdict(a.nyquist_paper.stable)} read against -1",
+                "title": f"{c.name}\n(1, 1) element: {verdict(ea.nyquist_paper.stable)} read "
+                f"against -1,\n{verdict(ea.nyquist.stable)} against +1; loci: "
+                f"{verdict(a.nyquist.stable)} against +1",
                 "freq": grid,
                 "loci": curves,
-                "crossovers": [x.freq for x in a.margins.gain_crossovers],
+                "element": elements,
+                "crossovers": [x.freq for x in ea.margins.gain_crossovers],
+                "paper_hz": (
+                    (*LSM_GAIN_CROSSOVERS_HZ, LSM_PHASE_CROSSOVER_HZ) if c.name == "LSM" else ()
+                ),
             }
         )
     figures.stability_loci(panels, path)
@@ -1114,22 +1261,20 @@ def unmodeled_mode(ctx: Context) -> Record:
     rigid_root = prediction(
         ctx, case(ctx, next(sp for sp in SUPPORT_CASES if sp.name == name)), delay
     ).roots[0]
-    within = amp["mode"]["db"] <= FEEDFORWARD_AMPLIFICATION_DB
     path, fig = ctx.figure_path("stability_unmodeled_mode.png")
     figures.unmodeled_mode(
         f, curves, float(mode.imag / (2 * np.pi)), FEEDFORWARD_AMPLIFICATION_DB, path
     )
     am, ar = amp["mode"]["at_mode"], amp["rigid"]["at_mode"]
     dm = rows["LSM"]["delay_margin_s"]
-    return paper_record(
+    return finding_record(
         gate,
-        paper=f"not studied; the paper's ADAMS payload had a flexible secondary-mirror truss "
-        f"and still gave at most {FEEDFORWARD_AMPLIFICATION_DB:g} dB in {lo:g}-{hi:g} Hz and "
-        "its four verdicts",
-        values={"pinocchio": amp["mode"]["db"], "pybullet": fit.sigma},
-        reproduced=bool(within and same_verdicts),
+        paper="no outcome stated: its ADAMS payload had a flexible secondary-mirror truss "
+        f"(and its prototype at most {FEEDFORWARD_AMPLIFICATION_DB:g} dB in {lo:g}-{hi:g} Hz)",
+        values={"pinocchio": amp["mode"]["db"]},
         figure=fig,
-        detail=f"the variant designs/mirror.toml: the reference design with a "
+        detail="a finding (the paper says nothing of what its mirror mode did): the variant "
+        "designs/mirror.toml, the reference design with a "
         f"{pm.part.mass:g} kg secondary mirror on two sprung hinges, {pm.frequency:g} Hz and "
         f"{pm.damping_ratio:g} of critical with the rest of the payload held, in the URDF and "
         "both engines only (the analytic models, Appendix A and exact, and Pinocchio's exact "
@@ -1170,6 +1315,7 @@ def unmodeled_mode(ctx: Context) -> Record:
         ),
         extra={
             "cases": rows,
+            "same_verdicts": bool(same_verdicts),
             "mode_pole": [mode.real, mode.imag / (2 * np.pi)],
             "amplification_100_700hz": amp,
             "pybullet_lsm": {

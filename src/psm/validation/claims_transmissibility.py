@@ -392,7 +392,8 @@ def mobile_base_factor(ctx: Context) -> Record:
         deviation=dev,
         detail="v = sup sigma(U22^-1 U21) (Eq. 41) on exact matrices against Pinocchio's "
         f"linearization (relative {dev:.1e}): OSM {out['OSM']['v_analytic']:.4f}, "
-        f"LSM {out['LSM']['v_analytic']:.4f}. The estimate of Eq. 42 gives "
+        f"LSM {out['LSM']['v_analytic']:.4f}. The paper gives no value of v (it argues v ~ 0 "
+        "for a large spacecraft); our evaluation of its estimate, Eq. 42, on our design gives "
         f"{out['OSM']['estimate_exact']:.4f} (OSM) and {out['LSM']['estimate_exact']:.4f}"
         f" (LSM): it is the value below the array modes; the supremum sits at the "
         f"lightly damped array mode near 0.5 Hz, "

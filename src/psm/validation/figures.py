@@ -524,28 +524,37 @@ def jitter(clouds: Mapping[str, Mapping[str, Any]], path: Path) -> Figure:
 
 
 def stability_loci(panels: Sequence[Mapping[str, Any]], path: Path) -> Figure:
-    """Paper Fig. 10: the largest characteristic locus of the loop ``e^(-s tau) K C`` with
-    the paper's controller, per case: gain [dB] and phase [deg] over frequency (analytic
-    with Appendix A, exact plant, Pinocchio's linearization; gain crossovers marked) and
-    the Nyquist plane near the two candidate critical points, +1 (the loop's) and -1
-    (the paper's reading)."""
+    """Paper Fig. 10 two ways, per case: the (1, 1) element of the open-loop matrix
+    ``e^(-s tau) C K`` (solid; what the paper plots) and the largest characteristic locus
+    of the loop (dashed; what the generalized Nyquist test reads), with the paper's
+    controller: gain [dB] and phase [deg] over frequency (analytic with Appendix A, exact
+    plant, Pinocchio's linearization; the element's gain crossovers marked grey, the
+    paper's LSM crossovers and phase crossover red) and the Nyquist plane near the two
+    candidate critical points, +1 (the loop's) and -1 (the paper's reading)."""
     fig, axes = plt.subplots(3, len(panels), figsize=(4.2 * len(panels), 10), squeeze=False)
     styles = {
         "analytic": {"color": STYLE["analytic"]["color"], "label": "analytic (Appendix A)"},
-        "exact": {"color": "#9467bd", "linestyle": "--", "label": "analytic, exact plant"},
-        "pinocchio": {"color": STYLE["pinocchio"]["color"], "linestyle": ":",
-                      "label": "Pinocchio"},
+        "exact": {"color": "#9467bd", "label": "analytic, exact plant"},
+        "pinocchio": {"color": STYLE["pinocchio"]["color"], "label": "Pinocchio"},
     }  # fmt: skip
+    widths = {"analytic": 2.2, "exact": 1.4, "pinocchio": 0.8}
     for j, p in enumerate(panels):
         gain, phase, plane = axes[0, j], axes[1, j], axes[2, j]
-        for s, lam in p["loci"].items():
-            kw = styles[s]
-            gain.semilogx(p["freq"], 20 * np.log10(np.abs(lam)), **kw)
-            phase.semilogx(p["freq"], np.degrees(np.angle(lam)), **{**kw, "label": None})
-            plane.plot(lam.real, lam.imag, **{**kw, "label": None})
+        for quantity, dash, suffix in (("element", "-", ": (1, 1)"), ("loci", "--", ": locus")):
+            for s, lam in p.get(quantity, {}).items():
+                kw = {**styles[s], "linestyle": dash, "linewidth": widths[s],
+                      "label": styles[s]["label"] + suffix}  # fmt: skip
+                gain.semilogx(p["freq"], 20 * np.log10(np.abs(lam)), **kw)
+                phase.semilogx(p["freq"], np.degrees(np.angle(lam)), **{**kw, "label": None})
+                plane.plot(lam.real, lam.imag, **{**kw, "label": None})
         for fc in p["crossovers"]:
             gain.axvline(fc, color="0.6", linewidth=0.7)
             phase.axvline(fc, color="0.6", linewidth=0.7)
+        for k, fp in enumerate(p.get("paper_hz", ())):
+            label = "paper: 0 dB, -180 deg" if k == 0 else None
+            for ax in (gain, phase):
+                ax.axvline(fp, color="tab:red", linewidth=0.8, linestyle=":", label=label)
+                label = None
         gain.axhline(0.0, color="black", linewidth=0.8)
         for level in (0.0, 180.0, -180.0):
             phase.axhline(level, color="black", linewidth=0.6, linestyle=":")
@@ -553,15 +562,17 @@ def stability_loci(panels: Sequence[Mapping[str, Any]], path: Path) -> Figure:
         plane.plot([-1.0], [0.0], "k+", markersize=11, label="-1 (the paper's reading)")
         plane.add_patch(plt.Circle((0, 0), 1.0, fill=False, color="0.6", linewidth=0.7))
         plane.set_aspect("equal", adjustable="datalim")
-        gain.set_title(p["title"], fontsize=9)
-        gain.set_ylabel("largest locus [dB]")
-        phase.set_ylabel("its phase [deg]")
+        gain.set_title(p["title"], fontsize=8)
+        gain.set_ylabel("gain [dB]")
+        phase.set_ylabel("phase [deg]")
         phase.set_xlabel("frequency [Hz]")
         plane.set_xlabel("Re")
         plane.set_ylabel("Im")
         for ax in (gain, phase, plane):
             ax.grid(alpha=0.3, which="both")
-    axes[0, 0].legend(fontsize=7)
+        if p.get("paper_hz"):
+            gain.legend(fontsize=6)
+    axes[0, 0].legend(fontsize=6)
     axes[2, 0].legend(fontsize=7, loc="lower left")
     fig.tight_layout()
     return _save(fig, path)
