@@ -14,8 +14,14 @@ from psm.units import parse_quantity
 
 def test_reference_keeps_the_paper_values(reference):
     assert reference.parts.payload.mass == 14.89
-    assert reference.support_module.body.mass == 9.13e3
-    assert reference.support_module_light.body.mass == 9.33e2
+    # the paper's support-module masses are totals: bus and solar wings together
+    for module, total in (
+        (reference.support_module, 9.13e3),
+        (reference.support_module_light, 9.33e2),
+    ):
+        wings = sum(j.part.mass for j in module.array_joints)
+        assert wings > 0.0
+        assert module.body.mass + wings == pytest.approx(total, rel=1e-15)
     assert reference.actuators.c_f == 23.2
     assert reference.actuators.c_f_large == 1160.0
     assert reference.control.loop_delay == 0.02

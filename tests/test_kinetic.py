@@ -257,7 +257,7 @@ def test_a_perturbed_urdf_is_caught(what, tmp_path, reference):
     above the tolerance in the leg blocks and the linear model (measured: cross 7e-9 in
     M_b', 1.7e-9 in M_eb less the bus; upper part 8e-7 in M_ab, 5e-8 in M_efb) and in the
     open tree (cross 1e-11: a mass at the U centre shows only in the base's translation,
-    weighed against the 9130 kg bus; upper part 4e-6)."""
+    weighed against the 9014 kg bus; upper part 4e-6)."""
     link, factor, shift = PERTURBATIONS[what]
     m = _pinocchio(_perturbed(build_urdf(reference), link, factor, shift), tmp_path / "p.urdf")
     pm, q = _closed(m, reference, None, (0.0, 0.0, 0.0))

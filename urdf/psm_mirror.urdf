@@ -4,8 +4,8 @@
   <link name="support_module">
     <inertial>
       <origin xyz="0 0 0" rpy="0 0 0"/>
-      <mass value="9130"/>
-      <inertia ixx="13700" ixy="-120" ixz="85" iyy="14300" iyz="40" izz="8800"/>
+      <mass value="9014"/>
+      <inertia ixx="13526" ixy="-118.5" ixz="83.9" iyy="14118" iyz="39.5" izz="8688"/>
     </inertial>
   </link>
   <link name="wing_left_flap_body">
@@ -461,7 +461,7 @@
   <joint name="f6_u1" type="revolute">
     <parent link="base"/>
     <child link="f6_cross"/>
-    <origin xyz="-0.176141 -0.037071 0" rpy="0.5925151802742787 0 2.6149306993734567"/>
+    <origin xyz="-0.176141 -0.037071 0" rpy="0.5925151802742786 0 2.6149306993734567"/>
     <axis xyz="1 0 0"/>
     <limit lower="-1.5707963267948966" upper="1.5707963267948966" effort="1e6" velocity="1e3"/>
   </joint>

@@ -4,8 +4,8 @@
   <link name="support_module">
     <inertial>
       <origin xyz="0 0 0" rpy="0 0 0"/>
-      <mass value="933"/>
-      <inertia ixx="1400" ixy="-12.26" ixz="8.69" iyy="1461.3" iyz="4.09" izz="899.3"/>
+      <mass value="817"/>
+      <inertia ixx="1225.9" ixy="-10.74" ixz="7.61" iyy="1279.6" iyz="3.58" izz="787.5"/>
     </inertial>
   </link>
   <link name="wing_left_flap_body">
@@ -461,7 +461,7 @@
   <joint name="f6_u1" type="revolute">
     <parent link="base"/>
     <child link="f6_cross"/>
-    <origin xyz="-0.176141 -0.037071 0" rpy="0.5925151802742787 0 2.6149306993734567"/>
+    <origin xyz="-0.176141 -0.037071 0" rpy="0.5925151802742786 0 2.6149306993734567"/>
     <axis xyz="1 0 0"/>
     <limit lower="-1.5707963267948966" upper="1.5707963267948966" effort="1e6" velocity="1e3"/>
   </joint>
