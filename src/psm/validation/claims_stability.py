@@ -1066,8 +1066,18 @@ def stability_map(ctx: Context) -> Record:
         + " N*s/m"
         + (f"; finite margins occur with v down to {v_lo:.2f}" if v_lo is not None else "")
         + (f", and v up to {v_hi_any:.2f} is stable for any delay" if v_hi_any else "")
-        + ": v < 1 (the paper's premise) is neither needed nor enough, the fine damping "
-        "decides with it. PyBullet at "
+        + ". The paper does not claim that v < 1 makes the loop stable; it argues (Eq. "
+        "64, under v < 1) that more damping of G_P or a smaller ratio of payload to "
+        "support-module mass makes the loop more robust: "
+        + (
+            "on the map the delay margin grows with the fine damping and with the bus mass "
+            "at every point, as that argument says"
+            if _margin_grows(m)
+            else "on the map the delay margin does NOT grow everywhere with the fine "
+            "damping and the bus mass"
+        )
+        + ", and v alone does not draw the boundary, the fine damping decides with it. "
+        "PyBullet at "
         f"{checks[0].delay if checks else float('nan'):g} s along the damping at the "
         "lighter module's mass, "
         f"{n_side['unstable']} points the map calls unstable and {n_side['stable']} it "
@@ -1112,6 +1122,13 @@ def stability_map(ctx: Context) -> Record:
             "refined_windings": m.refined,
         },
     )
+
+
+def _margin_grows(m: st.StabilityMap) -> bool:
+    """Whether the delay margin never falls as the bus mass or the fine damping grows
+    (infinite margins compare as the largest)."""
+    dm = np.where(np.isfinite(m.delay_margin), m.delay_margin, np.finfo(float).max)
+    return bool(np.all(np.diff(dm, axis=0) >= 0.0) and np.all(np.diff(dm, axis=1) >= 0.0))
 
 
 def _map_figure(
