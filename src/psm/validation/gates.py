@@ -62,7 +62,6 @@ _CHECKS: dict[str, tuple[Callable[[float], bool], str]] = {
 PARAMETERS: dict[str, dict[str, str]] = {
     "kinematics.jacobian_fd": {"fd_step": "positive"},
     "kinematics.conditioning": {"max_condition": "at least one"},
-    "dynamics.appendix_a_error": {"attenuation_db": "positive"},
     "dynamics.exact_kinetic_energy": {
         "closed_rtol": "positive",
         "tree_rtol": "positive",
