@@ -415,10 +415,10 @@ def test_the_papers_limits_come_from_psm_paper(ctx, monkeypatch):
 
     gates = load_gates()
     assert "reduction_pct" not in gates["feedforward.jitter_radius"].parameters
-    for claim in (cf.rms_rejection, cf.jitter_radius, cf.engine_floor):
+    for claim in (cf.rms_rejection, cf.jitter_radius):
         assert claim(ctx).status == "reproduced"
     monkeypatch.setattr(cf, "FEEDFORWARD_REJECTION_PCT", 99.999)
-    for claim in (cf.rms_rejection, cf.jitter_radius, cf.engine_floor):
+    for claim in (cf.rms_rejection, cf.jitter_radius):
         record = claim(ctx)
         assert record.status == "not reproduced", record.id
 

@@ -45,7 +45,13 @@ from psm.validation.claims_transmissibility import (
 )
 from psm.validation.context import Context
 from psm.validation.dynamics_cases import pose_case, state_space
-from psm.validation.gates import Record, agreement_part, agreement_record, paper_record
+from psm.validation.gates import (
+    Record,
+    agreement_part,
+    agreement_record,
+    finding_record,
+    paper_record,
+)
 from psm.validation.identification import H1Estimate, h1
 
 Array = NDArray[np.float64]
@@ -814,14 +820,13 @@ def exact_gains(ctx: Context) -> Record:
     }
     pred = predictions(ctx, "exact")
     agreement = model_agreement(ctx, "exact")
-    return paper_record(
+    return finding_record(
         gate,
         paper="not studied (the paper's gains are Appendix A's)",
         agreement=agreement_part(
             gate, _worst(agreement), _agreement_detail(ctx, agreement, "exact-gain")
         ),
         values=rejection,
-        reproduced=all(v > FEEDFORWARD_REJECTION_PCT for v in rejection.values()),
         detail=f"the Table 2 test with gains from the exact matrices (the first "
         f"{runs.VARIANT_FRACTION:.0%} of each record): smallest rejection "
         + ", ".join(f"{e} {v:.2f} %" for e, v in rejection.items())
@@ -854,14 +859,13 @@ def engine_floor(ctx: Context) -> Record:
     }
     o0 = TEST_ORIENTATIONS_DEG[0]
     agreement = model_agreement(ctx, "ideal")
-    return paper_record(
+    return finding_record(
         gate,
         paper="not studied",
         agreement=agreement_part(
             gate, _worst(agreement), _agreement_detail(ctx, agreement, "ideal")
         ),
         values=rejection,
-        reproduced=all(v > FEEDFORWARD_REJECTION_PCT for v in rejection.values()),
         detail="the ideal controller (exact gains, no filters, the measured base "
         "displacement, velocity and acceleration straight into K_dis, K_vel, K_acc): "
         "what each engine can show at best, limited by its one step of latency and the "
