@@ -145,10 +145,15 @@ def table(moves: list[Move]) -> str:
     return "\n".join(lines)
 
 
+#: Longest text of a value shown in the table [characters] (a detail or a paper quote).
+SHOWN = 48
+
+
 def _show(x: Any) -> str:
     if isinstance(x, float):
         return f"{x:.12g}"
-    return "(missing)" if x is _MISSING else str(x)
+    text = "(missing)" if x is _MISSING else str(x)
+    return text if len(text) <= SHOWN else text[: SHOWN - 3] + "..."
 
 
 _MISSING = object()
