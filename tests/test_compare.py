@@ -4,13 +4,20 @@ from __future__ import annotations
 
 import copy
 import json
+from pathlib import Path
 from typing import Any
 
 import pytest
 
 from psm.cli import main
 from psm.errors import PsmError
-from psm.validation.compare import Allowances, RoundOff, compare_results, load_allowances
+from psm.validation.compare import (
+    Allowances,
+    RoundOff,
+    compare_results,
+    load_allowances,
+    load_results,
+)
 
 #: Allowances of these tests, not the gates file's, so that the tests do not move with it.
 RTOL, ATOL = 1e-6, 1e-9
@@ -79,6 +86,19 @@ def test_an_agreement_deviation_uses_its_sources_tolerance():
     assert _differs(_moved(path, 4.2e-6 + 1e-12)) == ["x.paper:agreement.deviation.pybullet"]
 
 
+def test_an_agreement_value_above_its_tolerance_is_held_to_the_round_off():
+    """A value of an agreement record that is not the deviation its tolerance bounds (an
+    engine's own number, larger than the tolerance on both sides) moves by the round-off
+    only."""
+    a = _moved([0, "values", "pybullet"], 0.318)
+    within = copy.deepcopy(a)
+    within["claims"][0]["values"]["pybullet"] = 0.318 * (1 + 0.5 * RTOL)
+    beyond = copy.deepcopy(a)
+    beyond["claims"][0]["values"]["pybullet"] = 0.318 * (1 + 2 * RTOL)
+    assert compare_results(a, within, ALLOW).differs == []
+    assert [m.where for m in compare_results(a, beyond, ALLOW).differs] == ["values.pybullet"]
+
+
 def test_a_paper_value_moves_within_round_off_not_beyond():
     x = -9.33928123447
     assert _differs(_moved([1, "values", "analytic"], x * (1 + 0.5 * RTOL))) == []
@@ -102,6 +122,10 @@ def test_an_extra_number_is_listed_when_it_moves_but_never_fails():
     assert [(m.where, m.moved) for m in cmp.moves] == [("extra.worst_at[1]", True)]
     within = compare_results(_payload(), _moved([2, "extra", "count"], 3 + 1e-12), ALLOW)
     assert [(m.where, m.moved, m.beyond) for m in within.moves] == [("extra.count", False, False)]
+    label = compare_results(_payload(), _moved([2, "extra", "margins", "OSM"], "infinite"), ALLOW)
+    assert [(m.where, m.moved, m.beyond) for m in label.moves] == [
+        ("extra.margins.OSM", True, False)
+    ]
 
 
 def test_a_claims_own_round_off_is_used():
@@ -133,7 +157,6 @@ def test_a_verdict_a_gate_or_a_claim_that_changed_differs():
     assert _differs(_moved([1, "status"], "not reproduced")) == ["x.paper:status"]
     assert _differs(_moved([1, "agreement", "status"], "fail")) == ["x.paper:agreement.status"]
     assert _differs(_moved([1, "tolerance"], 0.6)) == ["x.paper:tolerance"]
-    assert _differs(_moved([2, "extra", "margins", "OSM"], 0.2)) == ["x.finding:extra.margins.OSM"]
     b = _payload()
     del b["claims"][2]
     assert _differs(b) == ["x.finding:claim"]
@@ -158,8 +181,34 @@ def test_the_command_prints_versions_and_what_moved(tmp_path, capsys):
 def test_a_file_that_is_no_results_is_refused(tmp_path):
     bad = tmp_path / "bad.json"
     bad.write_text('{"claims": 3}')
-    from psm.validation.compare import load_results
-
     with pytest.raises(PsmError, match="no 'claims' list"):
         load_results(bad)
     assert main(["compare", str(bad), str(bad)]) == 2
+
+
+EXPECTED = Path(__file__).resolve().parents[1] / "validation" / "expected" / "results-quick.json"
+
+
+def test_the_expected_file_is_the_reference_designs_and_its_gates_can_fail():
+    """The committed quick run is of today's reference design (else every machine's
+    comparison fails), and comparing a run with it fails when an agreement deviation
+    leaves its gate or a paper value moves beyond the round-off."""
+    from psm.design import reference_design
+
+    expected = load_results(EXPECTED)
+    assert expected["design"]["sha256"] == reference_design().digest
+    allow = load_allowances()
+    assert compare_results(expected, expected, allow).moves == []
+    moved = copy.deepcopy(expected)
+    record = next(c for c in moved["claims"] if c.get("agreement") and c["kind"] == "paper")
+    source, tol = next(iter(record["agreement"]["tolerance"].items()))
+    record["agreement"]["deviation"][source] = 2.0 * tol
+    paper = next(
+        c for c in moved["claims"]
+        if c["kind"] == "paper" and isinstance(c["values"].get("analytic"), float)
+        and c["id"] not in allow.claims
+    )  # fmt: skip
+    paper["values"]["analytic"] *= 1.0 + 2.0 * allow.default.rtol
+    where = {(m.claim, m.where) for m in compare_results(expected, moved, allow).differs}
+    assert (record["id"], f"agreement.deviation.{source}") in where
+    assert (paper["id"], "values.analytic") in where

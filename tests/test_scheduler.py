@@ -95,15 +95,26 @@ def test_a_bad_worker_count_is_refused(workers):
         Scheduler(workers=workers)
 
 
+def square_where(x: float, seconds: float) -> tuple[float, int]:
+    """``x * x`` after ``seconds`` [s], with the process that computed it."""
+    time.sleep(seconds)
+    return x * x, os.getpid()
+
+
 def test_a_killed_worker_costs_a_retry_not_the_run():
-    """Kill one of two worker processes while it runs a task: Dask reschedules its tasks
-    on the other (RETRIES), and every result arrives."""
+    """Kill one of two worker processes while it runs a task: Dask reschedules that task
+    (RETRIES) on the other worker, and every result arrives, none from the dead one."""
     with Scheduler(workers=2, verbose=False) as s:
-        refs = [s.submit(Task("leaf", slow_square, (float(x), 1.0), f"{x}^2")) for x in range(6)]
-        time.sleep(0.5)  # two tasks are running now, one on each worker
-        busy = [
-            addr for addr, keys in s._client.processing().items() if keys
-        ]  # workers with a task
-        pids = s._client.run(os.getpid, workers=busy[:1])
-        os.kill(next(iter(pids.values())), signal.SIGKILL)
-        assert s.values(refs) == [float(x * x) for x in range(6)]
+        refs = [s.submit(Task("leaf", square_where, (float(x), 1.0), f"{x}^2")) for x in range(6)]
+        deadline = time.monotonic() + 60.0
+        while True:  # both workers busy: each holds a task that is running now
+            busy = [addr for addr, keys in s._client.processing().items() if keys]
+            if len(busy) == 2:
+                break
+            assert time.monotonic() < deadline, "the two workers never both started a task"
+            time.sleep(0.05)
+        victim = s._client.run(os.getpid, workers=busy[:1])[busy[0]]
+        os.kill(victim, signal.SIGKILL)
+        out = s.values(refs)
+    assert [r[0] for r in out] == [float(x * x) for x in range(6)]
+    assert victim not in {r[1] for r in out}

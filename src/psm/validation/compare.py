@@ -10,13 +10,15 @@ forward, so the promise there is agreement within each claim's gate:
 - the **gates** must be the same (``tolerance``, ``paper``, ``unit``, ``kind``,
   ``expected``, ``reference``): a different gates file is a different check, not a machine;
 - every **measured number** (a record's ``values`` and its agreement ``deviation``) may
-  move by what the claim allows: the claim's own tolerance where its agreement gate bounds
-  that number, else the stated round-off of a recomputation, ``rtol`` relative or
-  ``atol`` absolute, from the ``[compare]`` table of validation/gates.toml (a claim may
-  state its own there, with the reason);
-- the numbers of ``extra`` are the diagnostics behind a record (per-case details, a fit's
+  move by the stated round-off of a recomputation, ``rtol`` relative or ``atol``
+  absolute, from the ``[compare]`` table of validation/gates.toml (a claim may state its
+  own there, with the reason). A deviation an agreement gate bounds (a value of an
+  agreement record, an agreement part's deviation of its source) is a difference of two
+  computations, whose digits below the gate are no result: two runs agree on it when it
+  is within the gate on both sides;
+- the leaves of ``extra`` are the diagnostics behind a record (per-case details, a fit's
   internals, a residual of each sample): they are listed when they move beyond the
-  stated round-off, and carry no gate of their own.
+  stated round-off or change, and carry no gate of their own.
 
 A run of another design or mode is not comparable, and says so.
 """
@@ -176,9 +178,10 @@ def _number(x: Any) -> bool:
 
 
 def _agreement_tolerance(record: dict[str, Any], where: str) -> float | None:
-    """The claim's own tolerance for the number at ``where``, if its agreement gate bounds
-    it: a value of an agreement record (tolerance per source or one for all), or a
-    deviation of the agreement part of a paper or finding record."""
+    """The claim's own tolerance for the number at ``where``, if its agreement gate may
+    bound it: a value of an agreement record (its tolerance, which bounds the deviations
+    among its values), or a deviation of the agreement part of a paper or finding record
+    (the tolerance of that source)."""
     tol: Any = None
     if where.startswith("values.") and record.get("kind") == "agreement":
         tol = record.get("tolerance")
@@ -196,9 +199,11 @@ def _compare_number(
     if a == b or (math.isnan(a) and math.isnan(b)):
         return None
     gated = not where.startswith("extra.")
-    if tol is not None:
-        within = abs(a - b) <= tol
-        return Move(claim, where, a, b, f"{tol:g} (its tolerance)", gated and not within)
+    if tol is not None and max(abs(a), abs(b)) <= tol:
+        # a deviation of the gate on both sides: a difference of two computations whose
+        # digits below the gate are no result (round-off-dominated ones move by 10-30 %
+        # between BLAS kernels); both within the gate is the agreement
+        return Move(claim, where, a, b, f"both within its tolerance {tol:g}", False)
     if round_off.allows(a, b):
         return Move(claim, where, a, b, str(round_off), False)
     # an extra's number carries no gate of its own: listed, never failed
@@ -236,7 +241,8 @@ def _compare_record(
             if move is not None:
                 out.append(move)
         elif x != y:
-            out.append(Move(cid, where, x, y, "equal", True))
+            gated = not where.startswith("extra.")
+            out.append(Move(cid, where, x, y, "equal", gated, moved=not gated))
 
 
 def load_results(path: Path) -> dict[str, Any]:
