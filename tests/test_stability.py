@@ -142,13 +142,76 @@ def test_margins_and_delay_margin_of_a_first_order_loop():
     (c,) = m0.gain_crossovers
     assert c.freq == pytest.approx(np.sqrt(3) / (2 * np.pi), rel=1e-9)
     assert m0.phase_margin_deg == pytest.approx(120.0, abs=1e-6)
-    tau_m = st.delay_margin(m0.gain_crossovers)
+    tau_m = st.delay_margin(m0.gain_crossovers, stable_at_zero=True)
     assert tau_m == pytest.approx(2 * np.pi / 3 / np.sqrt(3), rel=1e-9)
+    # every branch: the root comes back to the axis every 2 pi / w later
+    delays = st.crossing_delays(m0.gain_crossovers, 3 * tau_m + 2 * 2 * np.pi / np.sqrt(3))
+    np.testing.assert_allclose(np.diff(delays), 2 * np.pi / np.sqrt(3), rtol=1e-9)
+    assert delays[0] == pytest.approx(tau_m, rel=1e-12)
+    # unstable without delay: no delay keeps it stable
+    assert st.delay_margin(m0.gain_crossovers, stable_at_zero=False) == 0.0
     assert st.nyquist(st.on_axis(scalar(0.99 * tau_m)), 1e-4, 1e3).stable
     assert not st.nyquist(st.on_axis(scalar(1.01 * tau_m)), 1e-4, 1e3).stable
     root = st.rightmost_root(scalar(tau_m), -0.01 + 1.7j)
     assert root.real == pytest.approx(0.0, abs=1e-9)
     assert root.imag == pytest.approx(np.sqrt(3), rel=1e-9)
+
+
+def _resonance(a: float, zeta: float, w0: float):
+    """``a w0^2 / (s^2 + 2 zeta w0 s + w0^2)`` on the first channel, and its poles."""
+
+    def fn(f):
+        s = 2j * np.pi * np.asarray(f)
+        out = np.zeros((s.size, 3, 3), dtype=complex)
+        out[:, 0, 0] = a * w0**2 / (s**2 + 2 * zeta * w0 * s + w0**2)
+        return out
+
+    poles = np.roots([1.0, 2 * zeta * w0, w0**2])
+    return fn, poles
+
+
+def test_margins_find_a_peak_between_two_samples():
+    """A resonance whose peak (a / 2 zeta = 1.05) rises above one over 3e-4 of its
+    frequency, between two points of a grid of 2.3 % steps: the crossings have no sign
+    change on the grid; the resonance points of its poles find both, and so does the
+    search between two samples just below one either side of the peak. Against the
+    closed form: |L(jw)| = 1 where (w0^2 - w^2)^2 + (2 zeta
+    w0 w)^2 = a^2 w0^4, a quadratic in w^2; and the delay margin is the first branch of
+    w tau = arg L (arg L in [0, 2 pi))."""
+    a, zeta, w0 = 0.0021, 0.001, 2 * np.pi * 4.5
+    fn, poles = _resonance(a, zeta, w0)
+    f = np.logspace(-1, 3, 400)
+    assert not np.any(np.abs(fn(f)[:, 0, 0]) > 1.0)  # the grid alone sees no crossing
+    # w^4 + (4 zeta^2 - 2) w0^2 w^2 + (1 - a^2) w0^4 = 0
+    w2 = np.roots([1.0, (4 * zeta**2 - 2) * w0**2, (1 - a**2) * w0**4]).real
+    want = np.sort(np.sqrt(w2)) / (2 * np.pi)
+    # the grid's samples near the peak are below 1 / EXTREMUM_REACH: only the resonance
+    # points of the loop's poles show it
+    assert st.margins(fn, f, stable=True, stable_paper=True).gain_crossovers == ()
+    m = st.margins(fn, f, stable=True, stable_paper=True, poles=poles)
+    got = [c.freq for c in m.gain_crossovers if c.locus == 0]
+    np.testing.assert_allclose(got, want, rtol=1e-9)  # bisection to 1e-10
+    # a peak sampled just below one on either side (no sign change) is searched
+    f2 = np.r_[f, want[0] * (1 - 1e-4), want[1] * (1 + 1e-4)]
+    assert np.all(np.abs(fn(np.sort(f2))[:, 0, 0]) < 1.0)
+    m2 = st.margins(fn, np.sort(f2), stable=True, stable_paper=True)
+    np.testing.assert_allclose([c.freq for c in m2.gain_crossovers], want, rtol=1e-9)
+    phase = np.angle(fn(want)[:, 0, 0]) % (2 * np.pi)
+    tau = st.delay_margin(m.gain_crossovers, stable_at_zero=True)
+    assert tau == pytest.approx(float(np.min(phase / (2 * np.pi * want))), rel=1e-8)
+
+
+def test_nyquist_refuses_a_grid_that_ends_too_early():
+    """Above the grid the loop must have decayed below TAIL_GAIN; below it, it must be
+    small or static (no pole within STATIC_DECADE of the grid's start)."""
+    with pytest.raises(ParameterError, match="upper end"):
+        st.nyquist(_diag_loop(20.0), 1e-4, 0.5)  # |k / (s + 1)^3| = 0.63 at 0.5 Hz
+    st.nyquist(_diag_loop(20.0), 1e-4, 5.0)  # 20 / (2 pi 5)^3 = 6e-4 at 5 Hz
+    # a resonance at 1e-3 Hz of static gain 0.8: the grid from 2e-4 Hz is not below it
+    fn, poles = _resonance(0.8, 0.1, 2 * np.pi * 1e-3)
+    with pytest.raises(ParameterError, match="lower end"):
+        st.nyquist(fn, 2e-4, 1.0, poles=poles)
+    assert st.nyquist(fn, 1e-5, 1.0, poles=poles).stable  # static below 1e-4 Hz
 
 
 def test_pade_delay_is_the_delay_where_it_holds():
@@ -310,8 +373,9 @@ def test_with_bus_mass_is_the_scaled_support_module(reference, osm):
 
 def test_stability_map_against_the_per_point_loci(reference, osm):
     """Every point of a small map against the analysis of that one plant: the Nyquist
-    verdict without delay and the delay margin from the bisected crossovers
-    (margins + delay_margin). Both refine the crossings (regula falsi to 1e-12 in log
+    verdict without delay and the delay margin from the bisected crossovers on its own
+    grid with the resonance points of its poles (margins + delay_margin). Both refine
+    the crossings (regula falsi to 1e-12 in log
     frequency, bisection to 1e-10 relative), so the margins agree to ~1e-9: 1e-7 leaves
     room for the phase slope near the lightly damped suspension (~50 rad per unit log f)."""
     filt = ff.Filters.from_control(reference.control)
@@ -329,10 +393,13 @@ def test_stability_map_against_the_per_point_loci(reference, osm):
         for j, c in enumerate(dampings):
             plant = st.with_bus_mass(osm.with_damping(c), body, k)
             fn = st.on_axis(st.loop_fn(plant, gains(c), filt, 0.0))
-            assert st.nyquist(fn, 1e-2, 1e4).stable == (m.delay_margin[i, j] > 0)
-            want = st.delay_margin(
-                st.margins(fn, grid, stable=True, stable_paper=True).gain_crossovers
-            )
+            poles = st.open_loop_poles(plant, gains(c), filt)
+            stable = st.nyquist(fn, 1e-2, 1e4, poles=poles).stable
+            assert stable == (m.delay_margin[i, j] > 0)
+            crossovers = st.margins(
+                fn, grid, stable=True, stable_paper=True, poles=poles
+            ).gain_crossovers
+            want = st.delay_margin(crossovers, stable_at_zero=stable)
             if np.isfinite(want):
                 finite += 1
                 assert m.delay_margin[i, j] == pytest.approx(want, rel=1e-7)

@@ -59,6 +59,25 @@ LoopFn = Callable[[CArray], CArray]
 MAX_PHASE_STEP = np.pi / 8
 #: Grid refinements (each halves the log spacing where the step is too large).
 MAX_REFINEMENTS = 40
+#: Largest locus modulus allowed at the upper end of a Nyquist grid [-] (and at the lower
+#: end unless the loop is static there, :func:`nyquist`). Beyond the grid every factor
+#: ``1 - lambda_i`` of ``det(E3 - L)`` then stays in the right half-plane, its phase
+#: within ``arcsin |lambda_i|`` of zero: three factors turn the phase of ``det`` by less
+#: than ``3 arcsin(1/2) = pi/2`` between the grid's last point and ``f = inf`` (and
+#: between ``f = 0``, where ``det`` is real, and its first point), which is what the
+#: winding count needs (:func:`winding`: the start read against the real axis, the end
+#: rounded to whole turns).
+TAIL_GAIN = 0.5
+#: The lower end of a Nyquist grid counts as static when no pole of the loop (but those
+#: at the origin) lies below this multiple of it [-]: a decade below every pole the loop
+#: has reached its value at ``f = 0`` up to terms of order ``f / f_pole``.
+STATIC_DECADE = 10.0
+#: Poles below this fraction of the largest one count as at the origin [-]: the
+#: eigenvalues of a realization are exact to ~1e-16 of its norm (the rigid-body zeros of
+#: the engines' linearizations compute as 1e-18 to 2e-13 1/s); 1e-9 of the largest pole
+#: (1e-5 1/s or less here) keeps them apart from every pole of the loop's physics, the
+#: lowest of which is the high-pass at 1e-4 Hz.
+ORIGIN = 1e-9
 
 
 # --------------------------------------------------------------------------------------
@@ -229,7 +248,7 @@ class Nyquist:
     encirclements: int
     critical: float  # +1 (this loop) or -1 (the paper's reading)
     closest: float  # smallest |det| on the grid: how near the loop comes to the boundary
-    tail_gain: float  # largest locus modulus at the grid's upper end
+    tail_gain: float  # largest locus modulus at the grid's two ends (TAIL_GAIN)
 
     @property
     def stable(self) -> bool:
@@ -269,9 +288,11 @@ def nyquist(
 ) -> Nyquist:
     """Winding number of ``det(E3 - L / critical)`` (critical point ``+1``: the loop's;
     ``-1``: the negative-feedback reading) over ``f_lo``-``f_hi`` [Hz], on a log grid
-    refined until no phase step exceeds :data:`MAX_PHASE_STEP`. Below ``f_lo`` and above
-    ``f_hi`` the loop must be small (its modulus below one there: no encirclement), which
-    :attr:`Nyquist.tail_gain` reports; the negative frequencies mirror the positive ones
+    refined until no phase step exceeds :data:`MAX_PHASE_STEP`. Above ``f_hi`` the loop
+    must be small: its largest locus modulus at the grid's end below :data:`TAIL_GAIN`;
+    below ``f_lo`` small too, or static (:data:`STATIC_DECADE`); else this raises
+    :class:`~psm.errors.ParameterError` (:attr:`Nyquist.tail_gain` reports the ends); the
+    negative frequencies mirror the positive ones
     (a real system), so the winding is twice that of the half line. The phase of ``det``
     at ``f = 0`` is 0 or pi (a real matrix), so the half line starts from the real axis.
     ``poles`` (the loop's own, :func:`open_loop_poles`) add :func:`resonance_grid`: the
@@ -300,8 +321,23 @@ def nyquist(
         )  # fmt: skip
     # every phase step is now below MAX_PHASE_STEP: the samples count the winding
     count = winding(det)
-    assert count is not None
-    tail = float(np.max(np.abs(np.linalg.eigvals(fn(f[-1:])))))
+    if count is None:  # pragma: no cover - the loop above leaves no step that large
+        raise ParameterError("frequency grid", f.size, "a phase step above MAX_PHASE_STEP")
+    ends = np.max(np.abs(np.linalg.eigvals(fn(f[[0, -1]]))), axis=1)
+    if ends[1] >= TAIL_GAIN:
+        raise ParameterError(
+            "frequency range", (f_lo, f_hi),
+            f"the loop's largest locus modulus at the grid's upper end is {ends[1]:.3g}: it "
+            f"must be below {TAIL_GAIN:g} there (TAIL_GAIN), else a turn beyond is missed",
+        )  # fmt: skip
+    if ends[0] >= TAIL_GAIN and not _static_below(det[0], f_lo, poles):
+        raise ParameterError(
+            "frequency range", (f_lo, f_hi),
+            f"the loop's largest locus modulus at the grid's lower end is {ends[0]:.3g} and "
+            "the loop is not static there: start the grid where it is below "
+            f"{TAIL_GAIN:g} (TAIL_GAIN) or a decade below its poles (STATIC_DECADE)",
+        )  # fmt: skip
+    tail = float(ends.max())
     return Nyquist(
         freq=f,
         det=det,
@@ -310,6 +346,21 @@ def nyquist(
         closest=float(np.min(np.abs(det))),
         tail_gain=tail,
     )
+
+
+def _static_below(det0: complex, f_lo: float, poles: ArrayLike | None) -> bool:
+    """Whether a loop is at its static value below ``f_lo`` [Hz]: ``det`` there still on
+    the real axis (within :data:`MAX_PHASE_STEP`, where it lies at ``f = 0``) and, given
+    the loop's ``poles``, none but those at the origin (:data:`ORIGIN`) below
+    ``STATIC_DECADE * f_lo``."""
+    off_axis = abs(float(np.angle(det0 * np.sign(det0.real or 1.0))))
+    if off_axis > MAX_PHASE_STEP:
+        return False
+    if poles is None:
+        return True
+    p = np.abs(np.asarray(poles, dtype=complex)) / (2 * np.pi)
+    at_origin = p <= ORIGIN * float(p.max(initial=0.0))
+    return bool(np.all(at_origin | (p > STATIC_DECADE * f_lo)))
 
 
 def loci(fn: Callable[[Array], CArray], f: Array) -> CArray:
@@ -331,7 +382,7 @@ class Crossover:
 class Margins:
     """What the characteristic loci show: gain crossovers, the frequencies where the
     largest locus crosses the real axis on the side of ``+1`` (0 deg) and of ``-1``
-    (-180 deg, the paper's phase crossover) with modulus above one, the phase margin to
+    (-180 deg, the paper's phase crossover) with modulus above one (bisected), the phase margin to
     ``+1`` (the smallest angle between a locus at a gain crossover and ``+1``, negative
     if the loop is unstable) and, for the paper's reading, to ``-1`` (negative if that
     reading's Nyquist test fails); the largest locus modulus and where."""
@@ -345,50 +396,128 @@ class Margins:
     peak_freq: float
 
 
-def _bisect(g: Callable[[float], float], a: float, b: float, tol: float = 1e-10) -> float:
+#: The search for a peak or dip of a locus modulus between two samples looks at sampled
+#: extrema within this factor of one [-]: on a grid with the resonance points of the
+#: loop's poles (steps of a quarter of a resonance's half-power width there, where the
+#: modulus between two samples rises at most a few per cent above the larger) and of
+#: 0.6 % elsewhere (where the loci vary over octaves), no extremum sampled further from
+#: one can cross it.
+EXTREMUM_REACH = 2.0
+
+
+def _bisect(g: Callable[[Array], Array], a: ArrayLike, b: ArrayLike, tol: float = 1e-10) -> Array:
+    """Zeros of ``g`` (vectorized over its brackets) bracketed by the frequencies ``a <
+    b`` [Hz], by bisection in log frequency, each until ``b / a - 1 < tol``."""
+    a, b = np.array(a, dtype=float), np.array(b, dtype=float)
+    if not a.size:
+        return a
     ga = g(a)
     for _ in range(200):
+        live = b / a - 1.0 >= tol
+        if not live.any():
+            break
         m = np.sqrt(a * b)
         gm = g(m)
-        if (gm > 0) == (ga > 0):
-            a, ga = m, gm
-        else:
-            b = m
-        if b / a - 1.0 < tol:
+        left = live & ((gm > 0) == (ga > 0))
+        right = live & ~left
+        a, ga = np.where(left, m, a), np.where(left, gm, ga)
+        b = np.where(right, m, b)
+    return np.asarray(np.sqrt(a * b))
+
+
+def _extremum(g: Callable[[Array], Array], a: Array, b: Array, sign: Array) -> Array:
+    """The frequency in each ``a``-``b`` [Hz] where ``sign * g`` is largest: a golden
+    section search in log frequency (vectorized), to 1e-10 of the log width."""
+    lo, hi = np.log(a), np.log(b)
+    r = (np.sqrt(5.0) - 1.0) / 2.0
+    x1, x2 = hi - r * (hi - lo), lo + r * (hi - lo)
+    g1, g2 = sign * g(np.exp(x1)), sign * g(np.exp(x2))
+    for _ in range(60):
+        keep_left = g1 >= g2  # the maximum lies in [lo, x2]
+        hi = np.where(keep_left, x2, hi)
+        lo = np.where(keep_left, lo, x1)
+        x2n = np.where(keep_left, x1, lo + r * (hi - lo))
+        x1n = np.where(keep_left, hi - r * (hi - lo), x2)
+        gn = sign * g(np.exp(np.where(keep_left, x1n, x2n)))
+        g1, g2 = np.where(keep_left, gn, g2), np.where(keep_left, g1, gn)
+        x1, x2 = x1n, x2n
+        if np.all(hi - lo < 1e-10 * np.maximum(np.abs(np.log(b) - np.log(a)), 1e-300)):
             break
-    return float(np.sqrt(a * b))
+    return np.asarray(np.exp(0.5 * (lo + hi)))
+
+
+def unit_crossings(g: Callable[[Array], Array], f: Array, values: Array) -> Array:
+    """The frequencies [Hz] where ``g`` (vectorized: a locus modulus minus one, sampled
+    as ``values`` on ``f``) is zero: each sign change of the samples bisected; and each
+    local extremum of the samples on the far side from zero (a maximum below it, a minimum
+    above it, within :data:`EXTREMUM_REACH` of one) searched between its neighbours, and
+    where the search crosses zero, the two crossings either side bisected: a peak or dip
+    between two samples crosses one twice and shows no sign change."""
+    i = np.flatnonzero(np.diff(np.sign(values)) != 0)
+    out = [_bisect(g, f[i], f[i + 1])]
+    v = values[1:-1]
+    near = (v + 1.0 > 1.0 / EXTREMUM_REACH) & (v + 1.0 < EXTREMUM_REACH)
+    peak = (v >= values[:-2]) & (v >= values[2:]) & (v < 0) & near
+    dip = (v <= values[:-2]) & (v <= values[2:]) & (v > 0) & near
+    k = np.flatnonzero(peak | dip) + 1
+    if k.size:
+        sign = np.where(peak[k - 1], 1.0, -1.0)
+        x = _extremum(g, f[k - 1], f[k + 1], sign)
+        hit = sign * g(x) > 0
+        out += [_bisect(g, f[k - 1][hit], x[hit]), _bisect(g, x[hit], f[k + 1][hit])]
+    return np.sort(np.concatenate(out))
 
 
 def margins(
-    fn: Callable[[Array], CArray], f: Array, *, stable: bool, stable_paper: bool
+    fn: Callable[[Array], CArray],
+    f: Array,
+    *,
+    stable: bool,
+    stable_paper: bool,
+    poles: ArrayLike | None = None,
+    gain_crossovers: tuple[Crossover, ...] | None = None,
 ) -> Margins:
     """:class:`Margins` of the loop ``fn`` (on the imaginary axis) from the grid ``f``
-    (fine enough to separate the crossovers; each is then refined by bisection).
-    ``stable`` and ``stable_paper`` are the Nyquist verdicts against ``+1`` and ``-1``
-    (:func:`nyquist`): a margin is negative where its verdict is unstable."""
+    and, with ``poles`` (the loop's own, :func:`open_loop_poles`), the points of
+    :func:`resonance_grid` inside it: every crossing of modulus one of each locus (sorted
+    by modulus), found by :func:`unit_crossings` and bisected; or ``gain_crossovers``
+    given (the same loop's with another delay, :func:`delayed`: a delay turns the loci
+    without changing their modulus). ``stable`` and ``stable_paper`` are the Nyquist
+    verdicts against ``+1`` and ``-1`` (:func:`nyquist`): a margin is negative where its
+    verdict is unstable."""
+    if poles is not None:
+        f = np.unique(np.r_[f, resonance_grid(poles, float(f[0]), float(f[-1]))])
     lam = loci(fn, f)
     mod = np.abs(lam)
+    if gain_crossovers is None:
+        found: list[Crossover] = []
+        for k in range(lam.shape[1]):
 
-    def modulus(x: float, k: int) -> float:
-        return float(np.abs(loci(fn, np.array([x])))[0, k] - 1.0)
+            def modulus(x: Array, k: int = k) -> Array:
+                return np.asarray(np.abs(loci(fn, x)[:, k]) - 1.0)
 
-    gains: list[Crossover] = []
-    for k in range(lam.shape[1]):
-        for i in np.flatnonzero(np.diff(np.sign(mod[:, k] - 1.0)) != 0):
-            fx = _bisect(partial(modulus, k=k), float(f[i]), float(f[i + 1]))
-            lx = loci(fn, np.array([fx]))[0, k]
-            gains.append(Crossover(fx, float(np.degrees(np.angle(lx))), k))
-    gains.sort(key=lambda c: c.freq)
+            fx = unit_crossings(modulus, f, mod[:, k] - 1.0)
+            if fx.size:
+                lx = loci(fn, fx)[:, k]
+                found += [Crossover(float(x), float(np.degrees(np.angle(v))), k)
+                          for x, v in zip(fx, lx, strict=True)]  # fmt: skip
+        gain_crossovers = tuple(sorted(found, key=lambda c: c.freq))
+    gains = gain_crossovers
     top = lam[:, 0]
     big = mod[:, 0] > 1.0
     cross = np.flatnonzero((np.diff(np.sign(top.imag)) != 0) & big[:-1] & big[1:])
-    zero = tuple(float(np.sqrt(f[i] * f[i + 1])) for i in cross if top[i].real > 0)
-    half = tuple(float(np.sqrt(f[i] * f[i + 1])) for i in cross if top[i].real < 0)
+
+    def imag(x: Array) -> Array:
+        return np.asarray(loci(fn, x)[:, 0].imag)
+
+    at = _bisect(imag, f[cross], f[cross + 1])
+    zero = tuple(float(x) for x, i in zip(at, cross, strict=True) if top[i].real > 0)
+    half = tuple(float(x) for x, i in zip(at, cross, strict=True) if top[i].real < 0)
     pm = min((abs(c.phase_deg) for c in gains), default=np.inf)
     pm_paper = min((180.0 - abs(c.phase_deg) for c in gains), default=np.inf)
     j = int(np.argmax(mod[:, 0]))
     return Margins(
-        gain_crossovers=tuple(gains),
+        gain_crossovers=gains,
         phase_crossovers_0=zero,
         phase_crossovers_180=half,
         phase_margin_deg=pm if stable else -pm,
@@ -398,16 +527,46 @@ def margins(
     )
 
 
-def delay_margin(crossovers: tuple[Crossover, ...]) -> float:
-    """The smallest delay [s] that turns a locus of the loop *without* delay onto ``+1``
-    at one of its gain crossovers: ``e^(-j w tau) lambda = 1`` needs ``w tau = arg
-    lambda (mod 2 pi)``; infinite with no crossover (the loop gain stays below one: stable
-    for any delay)."""
-    out = np.inf
+def delayed(crossovers: tuple[Crossover, ...], delay: float) -> tuple[Crossover, ...]:
+    """The gain crossovers of a loop with ``delay`` [s] more: the same frequencies and
+    loci, each turned by ``-w tau`` (phase wrapped to (-180, 180] deg)."""
+    tau = check_delay(delay)
+    out = []
+    for c in crossovers:
+        deg = c.phase_deg - 360.0 * c.freq * tau
+        out.append(Crossover(c.freq, float(180.0 - (180.0 - deg) % 360.0), c.locus))
+    return tuple(out)
+
+
+def crossing_delays(crossovers: tuple[Crossover, ...], up_to: float) -> Array:
+    """Every delay [s] up to ``up_to`` at which a closed-loop root lies on the imaginary
+    axis, sorted: at a gain crossover ``w`` of the loop *without* delay, ``e^(-j w tau)
+    lambda = 1`` where ``w tau = arg lambda + 2 pi k``, every branch ``k`` with ``tau >=
+    0`` (the delay turns a locus without changing its modulus, so these are all)."""
+    if not np.isfinite(up_to):
+        raise ParameterError("up_to", up_to, "must be finite [s]")
+    out: list[float] = []
     for c in crossovers:
         w = 2 * np.pi * c.freq
-        out = min(out, float(np.radians(c.phase_deg) % (2 * np.pi)) / w)
-    return out
+        first = float(np.radians(c.phase_deg) % (2 * np.pi)) / w
+        out += list(np.arange(first, up_to, 2 * np.pi / w))
+    return np.sort(np.asarray(out, dtype=float))
+
+
+def delay_margin(crossovers: tuple[Crossover, ...], *, stable_at_zero: bool) -> float:
+    """The smallest delay [s] that destabilizes the loop: ``0`` if it is unstable without
+    delay (``stable_at_zero``, the Nyquist test of the loop without delay); else the
+    first of :func:`crossing_delays` over every gain crossover and branch (the first root
+    to reach the imaginary axis as the delay grows from a stable loop crosses into the
+    right half-plane; each crossover's first branch, ``arg lambda`` taken in ``[0, 2
+    pi)``, is its smallest); infinite with no crossover (the loop gain stays below one:
+    stable for any delay)."""
+    if not stable_at_zero:
+        return 0.0
+    first = [
+        float(np.radians(c.phase_deg) % (2 * np.pi)) / (2 * np.pi * c.freq) for c in crossovers
+    ]
+    return min(first, default=np.inf)
 
 
 def rightmost_root(fn: LoopFn, s0: complex, *, tol: float = 1e-12, iterations: int = 60) -> complex:
@@ -725,6 +884,61 @@ class _MapLoop:
         return self.loop(m_j, g, s, self.y(s, np.full(freq.size, i)))
 
 
+def _map_crossings(
+    grid: _MapLoop,
+    m_j: LinearModel,
+    g: ff.Gains,
+    f: Array,
+    mod: Array,
+    poles: list[CArray],
+) -> tuple[NDArray[np.intp], NDArray[np.intp], Array]:
+    """Every gain crossover of every mass of one damping (as :func:`unit_crossings` does
+    for one loop): the shared grid ``f`` with ``mod`` (nm, nf, 3) on it, and each mass's
+    :func:`resonance_grid` points of its ``poles``; sign changes, and peaks or dips
+    within :data:`EXTREMUM_REACH` of one searched between samples; every bracket refined
+    by regula falsi on the exact loop, all masses together. Returns (mass, locus, log
+    frequency) of each crossing."""  # fmt: skip
+    brackets: list[tuple[int, int, float, float]] = []
+    extrema: list[tuple[int, int, float, float, float]] = []
+    for i, p in enumerate(poles):
+        r = resonance_grid(p, float(f[0]), float(f[-1]))
+        fi, mi = f, mod[i]
+        if r.size:
+            lam_r = np.abs(grid.loci(m_j, g, np.full(r.size, i), np.log(r)))
+            fi, idx = np.unique(np.r_[f, r], return_index=True)
+            mi = np.vstack([mod[i], lam_r])[idx]
+        for k in range(mod.shape[2]):
+            v = mi[:, k] - 1.0
+            for a in np.flatnonzero(np.diff(np.sign(v)) != 0):
+                brackets.append((i, k, float(fi[a]), float(fi[a + 1])))
+            w = v[1:-1]
+            near = (w + 1.0 > 1.0 / EXTREMUM_REACH) & (w + 1.0 < EXTREMUM_REACH)
+            peak = (w >= v[:-2]) & (w >= v[2:]) & (w < 0) & near
+            dip = (w <= v[:-2]) & (w <= v[2:]) & (w > 0) & near
+            for c in np.flatnonzero(peak | dip) + 1:
+                extrema.append(
+                    (i, k, float(fi[c - 1]), float(fi[c + 1]), 1.0 if w[c - 1] < 0 else -1.0)
+                )
+    if extrema:
+        e = np.array(extrema)
+        er, ek = e[:, 0].astype(np.intp), e[:, 1].astype(np.intp)
+
+        def at_extrema(fr: Array) -> Array:
+            return grid.modulus(m_j, g, er, ek, np.log(fr))
+
+        xm = _extremum(at_extrema, e[:, 2], e[:, 3], e[:, 4])
+        hit = e[:, 4] * at_extrema(xm) > 0
+        for (i, k, a, b, _), xx in zip(e[hit], xm[hit], strict=True):
+            brackets += [(int(i), int(k), a, float(xx)), (int(i), int(k), float(xx), b)]
+    if not brackets:
+        empty = np.zeros(0, dtype=np.intp)
+        return empty, empty, np.zeros(0)
+    bk = np.array(brackets)
+    rows, locus = bk[:, 0].astype(np.intp), bk[:, 1].astype(np.intp)
+    modulus = partial(grid.modulus, m_j, g, rows, locus)
+    return rows, locus, _regula_falsi(modulus, np.log(bk[:, 2]), np.log(bk[:, 3]))
+
+
 def _refined_peak(f: Array, values: Array, fn: Callable[[float], float], peaks: int = 3) -> float:
     """The largest of ``fn`` (of log frequency) near the ``peaks`` highest local maxima of
     its samples ``values`` on ``f``, each refined by a bounded scalar search between its
@@ -792,34 +1006,31 @@ def stability_map(
         peak[:, j] = mod[..., 0].max(axis=1)
         peak_f[:, j] = f[np.argmax(mod[..., 0], axis=1)]
         tail = max(float(mod[:, 0].max()), float(mod[:, -1].max()))
-        if tail >= 1.0:
+        if tail >= TAIL_GAIN:
             raise ParameterError(
                 "map frequency grid", (float(f[0]), float(f[-1])),
                 f"the loop gain at its ends is {tail:.3g}: it must end where the loop is "
-                "below one (no encirclement outside)",
+                f"below {TAIL_GAIN:g} (TAIL_GAIN: no encirclement outside)",
             )  # fmt: skip
         det = np.linalg.det(np.eye(3) - loop)
-        # every gain crossover of every mass, bracketed on the grid, refined together
-        rows, cols, locus = np.nonzero(np.diff(np.sign(mod - 1.0), axis=1) != 0)
-        tau = np.empty(0)
-        if rows.size:
-            modulus = partial(grid.modulus, m_j, g, rows, locus)
-            x = _regula_falsi(modulus, np.log(f[cols]), np.log(f[cols + 1]))
-            lc = grid.loci(m_j, g, rows, x)[np.arange(x.size), locus]
-            tau = (np.angle(lc) % (2 * np.pi)) / (2 * np.pi * np.exp(x))
         ctrl = ff.controller_state_space(g, filters)
         ctrl_poles = np.linalg.eigvals(ctrl.a)
+        plants = [realization(with_bus_mass(m_j, grid.body, float(fc))) for fc in fac]
+        poles = [np.r_[np.linalg.eigvals(p.a), ctrl_poles] for p in plants]
+        rows, locus, x = _map_crossings(grid, m_j, g, f, mod, poles)
+        tau = np.empty(0)
+        if rows.size:
+            lc = grid.loci(m_j, g, rows, x)[np.arange(x.size), locus]
+            tau = (np.angle(lc) % (2 * np.pi)) / (2 * np.pi * np.exp(x))
         for i in range(nm):
-            plant = realization(with_bus_mass(m_j, grid.body, float(fac[i])))
-            poles = np.r_[np.linalg.eigvals(plant.a), ctrl_poles]
-            n = winding(det[i]) if _resolves(f, poles) else None
+            n = winding(det[i]) if _resolves(f, poles[i]) else None
             if n is None:
                 # the det's zeros too: the closed loop's poles without delay
-                poles = np.r_[poles, closed_loop_poles(plant, ctrl)]
+                pi = np.r_[poles[i], closed_loop_poles(plants[i], ctrl)]
                 refined += 1
                 fn = partial(grid.loop_of, m_j, g, i)
                 stable0 = nyquist(
-                    fn, float(f[0]), float(f[-1]), points=FALLBACK_POINTS, poles=poles
+                    fn, float(f[0]), float(f[-1]), points=FALLBACK_POINTS, poles=pi
                 ).stable
             else:
                 stable0 = n == 0
