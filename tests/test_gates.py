@@ -390,6 +390,29 @@ def test_margins_and_delay_margin_fail_on_a_perturbed_linearization(ctx):
         _drop(ctx, "stability_analysis:")
 
 
+def test_delay_margin_fails_when_it_is_not_the_smallest(ctx, monkeypatch):
+    """A delay margin reported 20 % long (as if a crossover had been missed): the Nyquist
+    test at 1 - e of it already says unstable, and the agreement fails."""
+    from psm import stability as st
+    from psm.validation import claims_stability as cs
+
+    assert cs.delay_margin(ctx).agreement["deviation"]["nyquist"] == 0.0
+    saved = _drop(ctx, "stability_analysis:")
+    original = st.delay_margin
+    monkeypatch.setattr(
+        st,
+        "delay_margin",
+        lambda c, *, stable_at_zero: 1.2 * original(c, stable_at_zero=stable_at_zero),
+    )
+    try:
+        record = cs.delay_margin(ctx)
+        assert record.agreement["status"] == "fail"
+        assert record.agreement["deviation"]["nyquist"] == 1.0
+    finally:
+        _drop(ctx, "stability_analysis:")
+        ctx.cache.update(saved)
+
+
 def test_cases_agreement_fails_when_an_engine_disagrees(ctx):
     """A PyBullet run of the LSM that grows (its forces scaled up along the record) gives
     an unstable time-domain verdict against every other source's stable one."""
@@ -428,6 +451,37 @@ def test_growth_rate_fails_on_a_stretched_record(ctx):
         ctx.cache[key] = saved
 
 
+def test_growth_rate_fails_when_the_fit_lags_the_rightmost_root(ctx):
+    """PyBullet's growing run replaced by a clean decaying mode of the same loop (a root
+    of the prediction well left of the rightmost, resolved by the record): the fit lands
+    on that root within its bound, but it does not grow as fast as the rightmost one,
+    and the gate fails."""
+    from dataclasses import replace as dc_replace
+
+    from psm.validation import claims_stability as cs
+
+    name = cs.unstable_case(ctx)
+    delay = cs.unstable_delay(ctx, name)
+    pred = cs.prediction(ctx, next(c for c in cs.cases(ctx) if c.name == name), delay)
+    key = f"stability_run:pybullet:{name}:{delay}"
+    saved = ctx.cache[key]
+    window = saved.t[-1] / 2
+    slow = [
+        r for r in pred.roots
+        if r.real < pred.roots[0].real - 3.0 / window and r.imag / (2 * np.pi) * window > 4
+    ]  # fmt: skip
+    assert slow, pred.roots
+    mode = np.real(np.exp(slow[0] * saved.t))[:, None] * np.array([[1.0, 0.5, -0.3]])
+    try:
+        ctx.cache[key] = dc_replace(saved, fine_force=1e-3 * mode)
+        record = cs.growth_rate(ctx)
+        run = record.extra["runs"][f"{name} at {delay * 1e3:.0f} ms"]["pybullet"]
+        assert run["judged"] and not run["keeps_pace"]
+        assert record.status == "fail" and record.gate_failed()
+    finally:
+        ctx.cache[key] = saved
+
+
 def test_map_fails_when_a_spot_lands_on_the_other_side(ctx):
     """A PyBullet spot record of a point the map calls stable, its forces made to grow
     (times e^(3 t)): the fitted dominant mode grows, the side differs from the map's."""
@@ -451,16 +505,17 @@ def test_map_fails_when_a_spot_lands_on_the_other_side(ctx):
 
 
 def test_map_fails_when_its_margins_are_off(ctx, monkeypatch):
-    """The map's own crossings left unrefined (regula falsi stopped after 2 steps, the
-    grid's linear guess barely improved) move its margins by 1e-3 to 4e-2: beyond the
-    1e-7 tolerance against the per-point loci. The spot checks stay the ones chosen."""
+    """The map's own crossings left unrefined (regula falsi given no step: each crossing
+    at its bracket's lower end, a grid or resonance point) move its margins by the
+    bracket's width times the loci's phase slope, ~1e-3: beyond the 1e-7 tolerance
+    against the per-point loci. The spot checks stay the ones chosen."""
     from psm import stability as st
     from psm.validation import claims_stability as cs
 
     assert cs.stability_map(ctx).agreement["deviation"]["exactness"] < 1e-7
     saved = ctx.cache.pop("stability_map")
     original = st._regula_falsi
-    monkeypatch.setattr(st, "_regula_falsi", lambda g, a, b: original(g, a, b, iterations=2))
+    monkeypatch.setattr(st, "_regula_falsi", lambda g, a, b: original(g, a, b, iterations=0))
     try:
         record = cs.stability_map(ctx)
         assert record.agreement["status"] == "fail"

@@ -57,7 +57,8 @@ REQUIRED = {
     "stability.lsm_margins": "AP",
     "stability.delay_margin": "AP",
     "stability.growth_rate": "APB",
-    "stability.map": "AB",
+    # the map's value is a margin [s]; PyBullet's spot checks are its agreement part
+    "stability.map": "A",
     "stability.unmodeled_mode": "PB",
 }
 #: The source each comparison is measured against, where one is the reference (its value
@@ -118,8 +119,15 @@ def test_every_claim_has_every_source(quick_run):
             "figure",
         ):
             assert key in record, f"{cid} lacks {key}"
-        assert record["kind"] in ("agreement", "paper")
-        assert record["status"] in ("pass", "fail", "reproduced", "not reproduced")
+        assert record["kind"] in ("agreement", "paper", "finding")
+        assert record["status"] in (
+            "pass",
+            "fail",
+            "reproduced",
+            "not reproduced",
+            "finding",
+            "not judged",
+        )
         if record["figure"]:
             assert (out / record["figure"]).is_file()
 

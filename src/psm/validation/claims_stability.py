@@ -14,7 +14,9 @@ the fine legs; the LSM also beyond its delay margin, where the loop must grow.
 
 from __future__ import annotations
 
+import itertools
 from dataclasses import dataclass
+from functools import partial
 from typing import Any
 
 import numpy as np
@@ -37,7 +39,13 @@ from psm.timedomain import TimeHistory
 from psm.validation import figures, runs
 from psm.validation.context import Context
 from psm.validation.dynamics_cases import PoseCase, pose_case, state_space
-from psm.validation.gates import Record, agreement_part, agreement_record, paper_record
+from psm.validation.gates import (
+    Record,
+    agreement_part,
+    agreement_record,
+    finding_record,
+    paper_record,
+)
 
 Array = NDArray[np.float64]
 CArray = NDArray[np.complex128]
@@ -50,19 +58,19 @@ NYQUIST_RANGE_HZ = (1e-6, 1e5)
 #: phase error at the loop's 4.5 Hz and the largest delay here (0.2 s, w tau = 5.7 rad)
 #: is below 1e-9 rad.
 PADE_ORDER = 10
-#: Closed-loop poles this far left [1/s] are not looked at (the delay's chain of poles).
-LEFTMOST = -50.0
-#: The Pade cross-check of the roots: where the approximant holds (|s| tau below this
-#: [rad]: order 10 is exact there to ~1e-9) and where the records look (decay rates above
-#: SEEN [1/s]: slower than e-fold in 0.2 s).
-PADE_REACH = 8.0
-SEEN = -5.0
 ENGINES = ("pinocchio", "pybullet")
-#: The kick [N] on the first fine leg, for ``KICK_STEPS`` steps: small enough that the
-#: response (1e-9 to 1e-7 rad) stays linear to ~1e-5 (the amplitude-dependent part falls
-#: with the amplitude), large enough to stand 1e6 above round-off.
-KICK_N = 1e-3
-KICK_STEPS = 10
+# The thresholds of these claims' methods live in validation/gates.toml, each with its
+# reason, as ``parameters`` of the claim that uses it (read with Gate.param): the kick and
+# the time-domain verdict (stability.cases), the Pade cross-check's reach and the fit's
+# resolution (stability.growth_rate), the Nyquist check across a margin
+# (stability.delay_margin).
+
+
+def kick(ctx: Context) -> tuple[tuple[float, float, float], int]:
+    """The kick of every kicked loop run: force [N] on the first fine leg, for how many
+    steps (stability.cases parameters ``kick_n``, ``kick_steps``)."""
+    gate = ctx.gates["stability.cases"]
+    return (gate.param("kick_n"), 0.0, 0.0), int(gate.param("kick_steps"))
 
 
 @dataclass(frozen=True)
@@ -156,6 +164,9 @@ class Analysis:
     nyquist: st.Nyquist
     nyquist_paper: st.Nyquist
     margins: st.Margins
+    #: the loop without delay: its Nyquist test and gain crossovers, whence the margin
+    nyquist_0: st.Nyquist
+    crossovers_0: tuple[st.Crossover, ...]
     delay_margin: float
 
 
@@ -173,13 +184,20 @@ def analysis(ctx: Context, c: Case, source: str, delay: float | None = None) -> 
     poles = loop_poles(ctx, c, source)
     ny = st.nyquist(fn, lo, hi, points=points(ctx), poles=poles)
     ny_paper = st.nyquist(fn, lo, hi, critical=-1.0, points=points(ctx), poles=poles)
-    # the loci on a log grid of 0.35 % steps (full; 0.7 % quick) bracket every gain
-    # crossover of one locus (the LSM's closest pair of one locus is 7 % apart), then
-    # bisection refines each
-    grid = np.logspace(-2, 4, points(ctx))
-    m = st.margins(fn, grid, stable=ny.stable, stable_paper=ny_paper.stable)
-    m0 = st.margins(loop(ctx, c, source, 0.0), grid, stable=True, stable_paper=True)
-    out = Analysis(ny, ny_paper, m, st.delay_margin(m0.gain_crossovers))
+    # the loci on the Nyquist test's range and log grid with the resonance points of the
+    # loop's poles: every gain crossover of a locus (a sign change, or a peak or dip
+    # between samples) is found and bisected (psm.stability.unit_crossings)
+    grid = np.logspace(np.log10(lo), np.log10(hi), points(ctx))
+    fn0 = loop(ctx, c, source, 0.0)
+    ny0 = st.nyquist(fn0, lo, hi, points=points(ctx), poles=poles)
+    m0 = st.margins(fn0, grid, stable=ny0.stable, stable_paper=True, poles=poles)
+    dm = st.delay_margin(m0.gain_crossovers, stable_at_zero=ny0.stable)
+    # the delay turns the loci without changing their modulus: the same crossovers
+    m = st.margins(
+        fn, grid, stable=ny.stable, stable_paper=ny_paper.stable, poles=poles,
+        gain_crossovers=st.delayed(m0.gain_crossovers, tau),
+    )  # fmt: skip
+    out = Analysis(ny, ny_paper, m, ny0, m0.gain_crossovers, dm)
     ctx.cache[key] = out
     return out
 
@@ -278,15 +296,17 @@ def _time_verdicts(ctx: Context) -> dict[str, dict[str, dict[str, Any]]]:
     for c in cases(ctx):
         for e in ENGINES:
             h = runs.stability_run(ctx, e, c.name, tau)
-            out[e][c.name] = _time_verdict(h)
+            out[e][c.name] = _time_verdict(ctx, h)
     return out
 
 
-def _time_verdict(h: TimeHistory) -> dict[str, Any]:
-    """Grows or decays: the largest applied fine force in the record's last quarter
-    against its first quarter after the kick."""
-    f = np.abs(h.fine_force[KICK_STEPS:])
-    q = len(f) // 4
+def _time_verdict(ctx: Context, h: TimeHistory) -> dict[str, Any]:
+    """Grows or decays: the largest applied fine force in the record's last
+    ``verdict_window`` (a fraction, stability.cases parameters) against its first, after
+    the kick."""
+    gate = ctx.gates["stability.cases"]
+    f = np.abs(h.fine_force[int(gate.param("kick_steps")) :])
+    q = max(1, round(len(f) * gate.param("verdict_window")))
     ratio = float(f[-q:].max() / f[:q].max())
     return {"end_over_start": ratio, "verdict": "stable" if ratio < 1.0 else "unstable"}
 
@@ -427,54 +447,91 @@ def lsm_margins(ctx: Context) -> Record:
     )
 
 
+def margin_check(ctx: Context, c: Case) -> dict[str, Any] | None:
+    """The Nyquist test of the exact plant's loop at delays around its finite delay
+    margin ``tau``: half of it and ``(1 - e) tau`` must be stable, ``(1 + e) tau``
+    unstable, ``e`` the gate's ``check_step`` or half the relative gap to the next delay
+    at which a root reaches the imaginary axis, whichever is smaller (so that no other
+    crossing lies between). None where the margin is infinite or zero."""
+    a = analysis(ctx, c, "exact")
+    tau = a.delay_margin
+    if not np.isfinite(tau) or tau <= 0.0:
+        return None
+    later = st.crossing_delays(a.crossovers_0, 3.0 * tau)
+    later = later[later > tau * (1.0 + 1e-9)]
+    step = ctx.gates["stability.delay_margin"].param("check_step")
+    e = min(step, 0.5 * (float(later[0]) / tau - 1.0)) if later.size else step
+    lo, hi = NYQUIST_RANGE_HZ
+    poles = loop_poles(ctx, c, "exact")
+    out: dict[str, Any] = {"step": e}
+    for label, factor in (("half", 0.5), ("inside", 1.0 - e), ("outside", 1.0 + e)):
+        ny = st.nyquist(loop(ctx, c, "exact", factor * tau), lo, hi, points=points(ctx),
+                        poles=poles)  # fmt: skip
+        out[label] = ny.stable
+    out["consistent"] = out["half"] and out["inside"] and not out["outside"]
+    return out
+
+
+def _margin_dev(margins: dict[str, dict[str, float]]) -> float:
+    """Pinocchio's margins against the exact plant's: relative difference of the finite
+    ones; a margin finite in one and not the other (or zero in one) counts as infinite."""
+    dev = 0.0
+    for name, v in margins["exact"].items():
+        p = margins["pinocchio"][name]
+        if np.isfinite(v) and np.isfinite(p) and v > 0.0 and p > 0.0:
+            dev = max(dev, abs(p - v) / v)
+        elif v != p:
+            dev = np.inf
+    return dev
+
+
 def delay_margin(ctx: Context) -> Record:
     gate = ctx.gates["stability.delay_margin"]
     margins: dict[str, dict[str, float]] = {s: {} for s in SOURCES}
     check: dict[str, Any] = {}
+    zero: dict[str, dict[str, bool]] = {s: {} for s in SOURCES}
     for c in cases(ctx):
         for s in SOURCES:
-            margins[s][c.name] = analysis(ctx, c, s).delay_margin
-        dm = margins["exact"][c.name]
-        if np.isfinite(dm):
-            # an independent path: the Nyquist test just inside and just outside
-            lo, hi = NYQUIST_RANGE_HZ
-            poles = loop_poles(ctx, c, "exact")
-            inside = st.nyquist(
-                loop(ctx, c, "exact", 0.99 * dm), lo, hi, points=points(ctx), poles=poles
-            )
-            outside = st.nyquist(
-                loop(ctx, c, "exact", 1.01 * dm), lo, hi, points=points(ctx), poles=poles
-            )
-            check[c.name] = {"inside": inside.stable, "outside": outside.stable}
-    finite = {n: v for n, v in margins["exact"].items() if np.isfinite(v)}
-    dev = max((abs(margins["pinocchio"][n] - v) / v for n, v in finite.items()), default=0.0)
-    consistent = all(v["inside"] and not v["outside"] for v in check.values())
+            a = analysis(ctx, c, s)
+            margins[s][c.name] = a.delay_margin
+            zero[s][c.name] = a.nyquist_0.stable
+        mc = margin_check(ctx, c)
+        if mc is not None:
+            check[c.name] = mc
+    dev = _margin_dev(margins)
+    consistent = all(v["consistent"] for v in check.values())
+    smallest = {s: min(margins[s].values()) for s in ("analytic", "pinocchio")}
     path, fig = ctx.figure_path("stability_transmissibility.png")
     _transmissibility_figure(ctx, path)
-    return paper_record(
+    unstable0 = [f"{s} {n}" for s in SOURCES for n, ok in zero[s].items() if not ok]
+    return finding_record(
         gate,
         figure=fig,
         paper="not studied (the paper tests one delay, 0.02 s)",
-        values={s: margins[s]["LSM"] for s in ("analytic", "pinocchio")},
-        reproduced=True,
-        detail="the largest loop delay that keeps each case stable, from the loci without "
-        "delay at their gain crossovers (w tau = arg lambda): "
+        values=smallest,
+        detail="the smallest loop delay that destabilizes each case: the loop without "
+        "delay checked stable (Nyquist; a margin of 0 where it is not"
+        + (f": {', '.join(unstable0)}" if unstable0 else ", and it is in every case")
+        + "), then the first delay at which a root reaches the imaginary axis, over every "
+        "gain crossover of the loci without delay (a sign change, or a peak or dip between "
+        "samples, bisected) and every branch of w tau = arg lambda + 2 pi k: "
         + "; ".join(
             f"{s}: " + ", ".join(f"{n} {_fmt_delay(v)}" for n, v in margins[s].items())
             for s in SOURCES
         )
         + " (infinite: the loop gain stays below one, stable for any delay). Checked by the "
-        "Nyquist test at 0.99 and 1.01 of each finite margin: "
-        + ", ".join(f"{n} {'stable' if v['inside'] else 'unstable'} / "
-                    f"{'stable' if v['outside'] else 'unstable'}" for n, v in check.items()),
+        "Nyquist test at half, 1 - e and 1 + e of each finite margin (exact plant): "
+        + (", ".join(f"{n} {verdict(v['half'])} / {verdict(v['inside'])} / "
+                     f"{verdict(v['outside'])} (e {v['step']:.3g})" for n, v in check.items())
+           or "no finite margin"),
         agreement=agreement_part(
             gate,
             {"pinocchio": dev, "nyquist": 0.0 if consistent else 1.0},
             f"Pinocchio's delay margins against the exact plant's: {dev:.1e} relative; the "
-            "Nyquist test changes its verdict across each margin"
+            "Nyquist test changes its verdict across each margin and not before"
             + ("" if consistent else " NOT everywhere"),
         ),
-        extra={"margins": margins, "nyquist_check": check},
+        extra={"margins": margins, "stable_without_delay": zero, "nyquist_check": check},
     )  # fmt: skip
 
 
@@ -486,22 +543,94 @@ def _fmt_delay(v: float) -> str:
 # growth rates in the engines
 
 
-def unstable_delay(ctx: Context) -> float:
-    """The delay of the LSM run that must grow: the gate's factor times its delay margin
-    (exact plant), rounded to 10 ms."""
-    lsm = next(c for c in cases(ctx) if c.name == "LSM")
-    dm = analysis(ctx, lsm, "exact").delay_margin
-    factor = ctx.gates["stability.growth_rate"].param("unstable_delay_factor")
-    if not np.isfinite(dm):
-        raise ValueError("the LSM has no finite delay margin: no unstable run to make")
-    return float(np.round(factor * dm, 2))
+def unstable_delay(ctx: Context, name: str = "LSM", design: Any = None) -> float:
+    """The delay of the run of case ``name`` (on the design under validation, or on
+    ``design``) that must grow: the growth-rate gate's ``unstable_delay_factor`` times its
+    delay margin ``tau`` (exact plant), or, where the loop is stable again before that, the
+    geometric middle of its first unstable interval (from ``tau`` to the first crossing
+    delay after which the Nyquist test says stable: a delay only turns the loci, so a
+    loop can come back); rounded to 10 ms where that stays inside, else to 1 ms."""
+    c = case(ctx, next(s for s in SUPPORT_CASES if s.name == name), design)
+    key = f"unstable_delay:{c.label}"
+    if key in ctx.cache:
+        return float(ctx.cache[key])
+    a = analysis(ctx, c, "exact")
+    dm = a.delay_margin
+    if not np.isfinite(dm) or dm <= 0.0:
+        raise ParameterError(
+            f"{c.label} delay margin", dm, "no finite positive margin: no unstable run to make"
+        )
+    far = ctx.gates["stability.growth_rate"].param("unstable_delay_factor") * dm
+    back = unstable_until(
+        ctx, partial(loop, ctx, c, "exact"), a.crossovers_0, dm, far, loop_poles(ctx, c, "exact")
+    )
+    out = inside(dm, back, min(far, float(np.sqrt(dm * back))))
+    ctx.cache[key] = out
+    return out
+
+
+def unstable_until(
+    ctx: Context, loop_at: Any, crossovers_0: tuple[st.Crossover, ...], margin: float,
+    far: float, poles: CArray,
+) -> float:  # fmt: skip
+    """Where the first unstable interval of a loop ends [s]: the first delay after its
+    ``margin`` at which a root reaches the imaginary axis and after which the Nyquist test
+    (of ``loop_at(delay)``, between that crossing and the next: a decided verdict) says
+    stable; infinite if none does before ``far``."""
+    crossings = st.crossing_delays(crossovers_0, 2.0 * far)
+    later = crossings[crossings > margin * (1.0 + 1e-9)]
+    lo, hi = NYQUIST_RANGE_HZ
+    for t, nxt in itertools.pairwise(np.r_[later, 2.0 * far]):
+        if t >= far:
+            break
+        probe = float(np.sqrt(t * nxt))
+        if st.nyquist(loop_at(probe), lo, hi, points=points(ctx), poles=poles).stable:
+            return float(t)
+    return np.inf
+
+
+def inside(lo: float, hi: float, d: float) -> float:
+    """``d`` [s] rounded to 10 ms where that stays inside ``(lo, hi)``, else to 1 ms, else
+    as it is."""
+    for digits in (2, 3):
+        if lo < round(d, digits) < hi:
+            return float(round(d, digits))
+    return d
+
+
+def unstable_case(ctx: Context) -> str | None:
+    """The case whose run beyond its delay margin must grow: the one with the smallest
+    finite positive delay margin (exact plant; the LSM on the reference design), None if
+    every case is stable for any delay (or unstable without one)."""
+    margins = {s.name: analysis(ctx, case(ctx, s), "exact").delay_margin for s in SUPPORT_CASES}
+    finite = {n: v for n, v in margins.items() if np.isfinite(v) and v > 0.0}
+    return min(finite, key=lambda n: finite[n]) if finite else None
 
 
 def growth_runs(ctx: Context) -> list[tuple[str, float]]:
     """(case, delay) of the runs whose growth rates are measured: the four cases at the
-    design's delay and the LSM beyond its delay margin."""
+    design's delay and :func:`unstable_case` beyond its delay margin."""
     tau = ctx.design.control.loop_delay
-    return [(s.name, tau) for s in SUPPORT_CASES] + [("LSM", unstable_delay(ctx))]
+    out = [(s.name, tau) for s in SUPPORT_CASES]
+    name = unstable_case(ctx)
+    return out if name is None else [*out, (name, unstable_delay(ctx, name))]
+
+
+def unstable_seconds(ctx: Context, name: str, delay: float, design: Any = None) -> float:
+    """The shortest record [s] whose fitted second half resolves the rightmost root of
+    the case ``name`` at ``delay`` (on ``design``, default the design under validation):
+    at least ``min_growth`` e-folds of its rate and ``min_periods`` periods of its
+    frequency, at most ``max_seconds`` (``max_seconds_quick``): the growth-rate gate's
+    parameters."""
+    gate = ctx.gates["stability.growth_rate"]
+    c = case(ctx, next(s for s in SUPPORT_CASES if s.name == name), design)
+    r0 = prediction(ctx, c, delay).roots[0]
+    window = max(
+        gate.param("min_growth") / max(abs(r0.real), 1e-300),
+        gate.param("min_periods") * 2 * np.pi / abs(r0.imag),
+    )
+    cap = gate.param("max_seconds_quick" if ctx.quick else "max_seconds")
+    return float(min(2.0 * window, cap))
 
 
 @dataclass(frozen=True)
@@ -519,7 +648,8 @@ def prediction(ctx: Context, c: Case, delay: float) -> Prediction:
     fn = st.loop_fn(c.exact, c.gains, filt, delay)
     ctrl = st.series(ff.controller_state_space(c.gains, filt), st.pade_delay(delay, PADE_ORDER, 3))
     poles = st.closed_loop_poles(st.realization(c.exact), ctrl)
-    poles = poles[(poles.real > LEFTMOST) & (np.abs(poles) > 0.5)]
+    poles = poles[(poles.real > ctx.gates["stability.growth_rate"].param("leftmost"))
+                  & (np.abs(poles) > 0.5)]  # fmt: skip
     roots = st.loop_roots(fn, poles)
     dt = runs.stability_dt(ctx.design)
     dctrl = ff.DiscreteFeedforward(c.gains, ctx.design.control, dt)
@@ -535,63 +665,103 @@ def prediction(ctx: Context, c: Case, delay: float) -> Prediction:
     return out
 
 
+@dataclass(frozen=True)
+class GrowthFit:
+    """One engine run's dominant mode against the loop roots it is compared with."""
+
+    fit: st.ModeFit
+    nearest: complex  # the root nearest the fitted mode [1/s]
+    bound: tuple[float, float]  # what the record resolves, in rate and angular frequency
+    ratio: float  # largest of the differences to ``nearest`` over ``bound``
+    resolved: bool  # the fit explains the record (residual) over enough periods
+    judged: bool  # resolved, and the record can tell the rightmost root's rate from zero
+    keeps_pace: bool  # the nearest root grows as fast as the rightmost, within the bound
+
+
+def growth_fit(ctx: Context, pred: Prediction, h: TimeHistory) -> GrowthFit:
+    """The dominant mode of ``h`` (the applied fine forces over the record's second half)
+    against the roots of ``pred`` (:data:`stability.growth_rate`'s parameters)."""
+    gate = ctx.gates["stability.growth_rate"]
+    fit = st.fit_mode(h.t, h.fine_force, h.t[-1] / 2)
+    r0 = complex(pred.roots[0])
+    nearest = complex(pred.roots[int(np.argmin(np.abs(pred.roots - fit.s)))])
+    disc = pred.discrete[nearest]
+    # the record resolves a mode to about 1 / (its length) in rate and in angular
+    # frequency; the engines step a discrete loop whose pole differs from the continuous
+    # root by the discretization
+    b_sigma = 1.0 / fit.window + abs(disc.real - nearest.real)
+    b_omega = 1.0 / fit.window + abs(disc.imag - nearest.imag)
+    ratio = max(
+        abs(fit.sigma - nearest.real) / b_sigma,
+        abs(2 * np.pi * fit.freq - nearest.imag) / b_omega,
+    )
+    resolved = (
+        fit.residual <= gate.param("max_fit_residual")
+        and fit.freq * fit.window >= gate.param("min_periods")
+    )  # fmt: skip
+    # the record can resolve the rightmost root (its rate and its period), and the fit
+    # resolved the record
+    enough = (
+        abs(r0.real) * fit.window >= gate.param("min_growth")
+        and abs(r0.imag) / (2 * np.pi) * fit.window >= gate.param("min_periods")
+    )  # fmt: skip
+    judged = resolved and enough
+    return GrowthFit(
+        fit=fit,
+        nearest=nearest,
+        bound=(b_sigma, b_omega),
+        ratio=ratio,
+        resolved=resolved,
+        judged=judged,
+        keeps_pace=nearest.real >= r0.real - b_sigma,
+    )
+
+
 def growth_rate(ctx: Context) -> Record:
     gate = ctx.gates["stability.growth_rate"]
     rows: dict[str, Any] = {}
     ratio = dict.fromkeys(ENGINES, 0.0)
     pade_dev = 0.0
+    lagging: list[str] = []
     for name, delay in growth_runs(ctx):
         c = next(x for x in cases(ctx) if x.name == name)
         pred = prediction(ctx, c, delay)
         # the Newton roots against the Pade poles they started from, where the Pade
-        # approximant holds (|s| tau < PADE_REACH) and the records look (Re s > SEEN)
+        # approximant holds (|s| tau < pade_reach) and the records look (Re s > seen)
         for r in pred.roots:
-            if abs(r) * delay < PADE_REACH and r.real > SEEN:
+            if abs(r) * delay < gate.param("pade_reach") and r.real > gate.param("seen"):
                 pade_dev = max(pade_dev, float(np.min(np.abs(pred.pade - r)) / abs(r)))
         label = f"{name} at {delay * 1e3:.0f} ms"
-        rows[label] = {"rightmost_root": [pred.roots[0].real, pred.roots[0].imag / (2 * np.pi)]}
+        r0 = complex(pred.roots[0])
+        rows[label] = {"rightmost_root": [r0.real, r0.imag / (2 * np.pi)]}
         for e in ENGINES:
-            h = runs.stability_run(ctx, e, name, delay)
-            fit = st.fit_mode(h.t, h.fine_force, h.t[-1] / 2)
-            nearest = complex(pred.roots[int(np.argmin(np.abs(pred.roots - fit.s)))])
-            disc = pred.discrete[nearest]
-            # the record resolves a mode to about 1 / (its length) in rate and in angular
-            # frequency; the engines step a discrete loop whose pole differs from the
-            # continuous root by the discretization
-            b_sigma = 1.0 / fit.window + abs(disc.real - nearest.real)
-            b_omega = 1.0 / fit.window + abs(disc.imag - nearest.imag)
-            r = max(
-                abs(fit.sigma - nearest.real) / b_sigma,
-                abs(2 * np.pi * fit.freq - nearest.imag) / b_omega,
-            )
-            # judged where the record can tell the rightmost root's rate from zero
-            judged = abs(pred.roots[0].real) * fit.window >= 1.0
-            if judged:
-                ratio[e] = max(ratio[e], r)
+            g = growth_fit(ctx, pred, runs.stability_run(ctx, e, name, delay))
+            if g.judged:
+                ratio[e] = max(ratio[e], g.ratio)
+                if r0.real > 0 and not g.keeps_pace:
+                    lagging.append(f"{e} {label}")
+            disc = pred.discrete[g.nearest]
             rows[label][e] = {
-                "sigma": fit.sigma,
-                "freq_hz": fit.freq,
-                "window_s": fit.window,
-                "fit_residual": fit.residual,
-                "root": [nearest.real, nearest.imag / (2 * np.pi)],
+                "sigma": g.fit.sigma,
+                "freq_hz": g.fit.freq,
+                "window_s": g.fit.window,
+                "fit_residual": g.fit.residual,
+                "root": [g.nearest.real, g.nearest.imag / (2 * np.pi)],
                 "discrete": [disc.real, disc.imag / (2 * np.pi)],
-                "is_rightmost": bool(nearest == complex(pred.roots[0])),
-                "ratio": r,
-                "judged": judged,
+                "is_rightmost": bool(g.nearest == r0),
+                "keeps_pace": g.keeps_pace,
+                "ratio": g.ratio,
+                "resolved": g.resolved,
+                "judged": g.judged,
             }
-    unstable = [k for k, v in rows.items() if v["rightmost_root"][0] > 0]
-    rightmost_ok = bool(unstable) and all(
-        rows[k][e]["is_rightmost"] for k in unstable for e in ENGINES
-    )
-    judged = [k for k, v in rows.items() if v[ENGINES[0]]["judged"]]
+    judged = [k for k, v in rows.items() if all(v[e]["judged"] for e in ENGINES)]
+    grows = [k for k in judged if rows[k]["rightmost_root"][0] > 0]
+    deviation = max(ratio.values()) if grows and not lagging else np.inf
+    grower = unstable_case(ctx)
+    growing = None if grower is None else f"{grower} at {unstable_delay(ctx, grower) * 1e3:.0f} ms"
     fig = _time_figure_path(ctx)
-    return agreement_record(
-        gate,
-        values={"analytic": None, **ratio},
-        reference="analytic",
-        deviation=max(ratio.values()) if rightmost_ok else np.inf,
-        figure=fig,
-        detail="the dominant mode of each engine's run (one damped sinusoid fitted to the "
+    detail = (
+        "the dominant mode of each engine's run (one damped sinusoid fitted to the "
         "applied fine forces over the record's second half) against the root of "
         "det(E - L(s)) it lands on (Newton from the poles of a Pade realization, order "
         f"{PADE_ORDER}, which it meets to {pade_dev:.1e}); bound: one over the fitted "
@@ -602,17 +772,53 @@ def growth_rate(ctx: Context) -> Record:
             f"{k}: root {v['rightmost_root'][0]:+.4f} 1/s at {v['rightmost_root'][1]:.3f} Hz"
             " (rightmost), measured "
             + ", ".join(f"{e} {v[e]['sigma']:+.4f} 1/s at {v[e]['freq_hz']:.3f} Hz"
+                        + ("" if v[e]["resolved"] else " (not resolved: residual "
+                           f"{v[e]['fit_residual']:.2f}, {v[e]['freq_hz'] * v[e]['window_s']:.1f}"
+                           " periods)")
                         for e in ENGINES)
             for k, v in rows.items()
         )
-        + f". Judged: {', '.join(judged) or 'none'} (where the record, 1/window, can tell "
-        "the rightmost root's rate from zero), largest ratio to the bound "
-        f"{max(ratio.values()):.2f}; where the rightmost root is unstable the fit must "
-        "find it" + ("" if rightmost_ok else ", and does NOT") + ". Not judged: the stable "
-        "cases' rightmost root is a support mode decaying in about a minute; in a few "
-        "seconds the fit lands on the loop mode the kick excites most, or on beating "
-        "support modes (reported, not gated)",
+        + f". Judged: {', '.join(judged) or 'none'} (where the fit resolves its record, "
+        "residual and periods, and the record, 1/window, can tell the rightmost root's "
+        f"rate from zero), largest ratio to the bound {max(ratio.values()):.2f}; where the "
+        "rightmost root grows the fit must land on a root growing as fast within the bound"
+        + (f", and does NOT in {', '.join(lagging)}" if lagging else "")
+        + ("" if grows else ", and no judged run grows")
+        + ". Not judged: the stable cases' rightmost root is a support mode decaying in "
+        "about a minute; in a few seconds the fit lands on the loop mode the kick excites "
+        "most, or on beating support modes (reported, not gated)"
+    )  # fmt: skip
+    if growing is None:
+        return _not_judged(
+            gate, detail + ". No case has a finite delay margin (every loop is stable for "
+            "any delay): no run grows, nothing to judge", rows, pade_dev, fig,
+        )  # fmt: skip
+    if not any(rows[growing][e]["judged"] for e in ENGINES):
+        cap = "max_seconds_quick" if ctx.quick else "max_seconds"
+        return _not_judged(
+            gate, detail + f". The growing run ({growing}) does not resolve its rightmost "
+            f"root (its record is capped at the gate's {cap}, or its fit does not resolve "
+            "it): nothing decided", rows, pade_dev, fig,
+        )  # fmt: skip
+    return agreement_record(
+        gate,
+        values={"analytic": None, **ratio},
+        reference="analytic",
+        deviation=deviation,
+        figure=fig,
+        detail=detail,
         extra={"runs": rows, "pade_newton": pade_dev},
+    )
+
+
+def _not_judged(gate: Any, detail: str, rows: dict[str, Any], pade: float, fig: str) -> Record:
+    """An agreement record with nothing to judge: status ``not judged``, the reason in
+    its detail (the CI gate does not fail on it)."""
+    return Record(
+        id=gate.id, kind="agreement", unit=gate.unit, paper=None,
+        values={"analytic": None, **dict.fromkeys(ENGINES)}, reference="analytic",
+        tolerance=gate.agreement_tol("analytic"), status="not judged", detail=detail,
+        figure=fig, extra={"runs": rows, "pade_newton": pade},
     )  # fmt: skip
 
 
@@ -772,6 +978,7 @@ class Spot:
     delay: float
     margin: float  # the map's delay margin there [s]
     root: complex  # the loop mode at that delay (Newton from the peak of the loci) [1/s]
+    seconds: float  # the record's length [s] (map_seconds)
 
     @property
     def stable(self) -> bool:
@@ -782,28 +989,116 @@ class Spot:
         return f"{self.factor:.6g}:{self.c_f:.6g}:{self.delay:g}"
 
 
+def spot_row(ctx: Context) -> int:
+    """The map's row of the spot checks: the grid mass nearest the lighter module's (the
+    line of the paper's LSM -> LDLSM fix)."""
+    res = stability_map_result(ctx)
+    return int(np.argmin(np.abs(np.log(res.grid.factors / res.light))))
+
+
+def point_interval(ctx: Context, i: int, j: int) -> tuple[float, float]:
+    """The first unstable interval [s] of the map's point (mass ``i``, damping ``j``) by
+    the path of the stability cases (:func:`point_margin`, :func:`unstable_until`):
+    (margin, where the loop is stable again); (inf, inf) where it is stable for any
+    delay."""
+    key = f"stability_map_interval:{i}:{j}"
+    if key in ctx.cache:
+        return ctx.cache[key]
+    res = stability_map_result(ctx)
+    m = res.grid
+    c_f = float(m.dampings[j])
+    plant = st.with_bus_mass(cases(ctx)[0].exact.with_damping(c_f), res.body, float(m.factors[i]))
+    g = map_gains(ctx)(c_f)
+    filt = filters(ctx)
+    fn0 = st.on_axis(st.loop_fn(plant, g, filt, 0.0))
+    poles = st.open_loop_poles(plant, g, filt)
+    lo, hi = NYQUIST_RANGE_HZ
+    ny0 = st.nyquist(fn0, lo, hi, points=points(ctx), poles=poles)
+    grid = np.logspace(np.log10(lo), np.log10(hi), points(ctx))
+    m0 = st.margins(fn0, grid, stable=ny0.stable, stable_paper=True, poles=poles)
+    margin = st.delay_margin(m0.gain_crossovers, stable_at_zero=ny0.stable)
+    back = np.inf
+    if np.isfinite(margin) and margin > 0.0:
+        far = ctx.gates["stability.growth_rate"].param("unstable_delay_factor") * margin
+
+        def loop_at(delay: float) -> Any:
+            return st.on_axis(st.loop_fn(plant, g, filt, delay))
+
+        back = unstable_until(ctx, loop_at, m0.gain_crossovers, margin, far, poles)
+    out = (float(margin), float(back))
+    ctx.cache[key] = out
+    return out
+
+
+def point_margin(ctx: Context, i: int, j: int) -> float:
+    """The delay margin [s] of the map's point (mass ``i``, damping ``j``) by the path of
+    the stability cases (an independent check of the batched map): the exact plant with
+    that bus and damping, the Nyquist test without delay, the per-point loci on the
+    Nyquist range with the resonance points of the loop's poles, every crossover
+    bisected (:func:`psm.stability.delay_margin`)."""
+    return point_interval(ctx, i, j)[0]
+
+
+def spot_delay(ctx: Context) -> float | None:
+    """The delay [s] of the spot checks, from the map itself: along :func:`spot_row`,
+    for each point of finite positive margin its own unstable delay (the growth-rate
+    gate's ``unstable_delay_factor`` times the margin, or the middle of its first
+    unstable interval if the loop is stable again before, :func:`point_interval`), the
+    one that leaves as many points on the smaller side of the boundary as can be (ties:
+    the shorter delay); points past the end of their first unstable interval count on
+    neither side. None where no point of the row has a finite positive margin."""
+    i = spot_row(ctx)
+    m = stability_map_result(ctx).grid
+    row = [m.delay_margin[i, j] for j in range(m.dampings.size)]
+    finite = [j for j, v in enumerate(row) if np.isfinite(v) and v > 0.0]
+    if not finite:
+        return None
+    factor = ctx.gates["stability.growth_rate"].param("unstable_delay_factor")
+    intervals = {j: point_interval(ctx, i, j) for j in finite}
+    candidates = [
+        inside(a, b, min(factor * a, float(np.sqrt(a * b)))) for a, b in intervals.values()
+    ]
+
+    def balance(t: float) -> tuple[int, float]:
+        unstable = sum(
+            1 for j, v in enumerate(row) if v <= t and intervals.get(j, (v, np.inf))[1] > t
+        )
+        stable = sum(1 for v in row if v > t)
+        return min(unstable, stable), -t
+
+    best: float = max(candidates, key=balance)
+    return best
+
+
 def spots(ctx: Context) -> list[Spot]:
-    """The spot checks at the gate's ``spot_delay``: along the fine damping at the grid
-    mass nearest the lighter module's (the line of the paper's LSM -> LDLSM fix, which
-    crosses the boundary), the points nearest the boundary on each side (``spot_count``
-    per side) whose loop mode (Newton from the peak of the loci) grows or decays by at
-    least ``e`` over the fitted half of the record (``|Re s| T / 2 >= 1``: what a record of
-    that length can tell from zero, as in stability.growth_rate)."""
+    """The spot checks at :func:`spot_delay` along :func:`spot_row`: the points nearest
+    the boundary on each side (``spot_count`` per side) whose loop mode (Newton from the
+    peak of the loci) grows or decays by at least ``min_growth`` e-folds over the fitted
+    half of its record (``|Re s| T / 2``, the record as long as :func:`map_seconds` lets
+    it: what a record of that length can tell from zero, stability.growth_rate's
+    parameter); points past the end of their first unstable interval are left out (the
+    map's margin does not say their side)."""
     key = "stability_map_spots"
     if key in ctx.cache:
         return ctx.cache[key]
-    gate = ctx.gates["stability.map"]
-    tau = float(gate.param("spot_delay"))
+    tau = spot_delay(ctx)
+    if tau is None:
+        ctx.cache[key] = []
+        return []
     per_side = spot_count(ctx)
     res = stability_map_result(ctx)
     m = res.grid
-    i = int(np.argmin(np.abs(np.log(m.factors / res.light))))
+    i = spot_row(ctx)
     fac = float(m.factors[i])
-    window = map_seconds(ctx) / 2
+    min_growth = ctx.gates["stability.growth_rate"].param("min_growth")
     osm = cases(ctx)[0]
     filt = filters(ctx)
     found: dict[bool, list[Spot]] = {True: [], False: []}
     for j in np.argsort(np.abs(np.log(m.delay_margin[i] / tau))):
+        margin = float(m.delay_margin[i, j])
+        past = 0.0 < margin <= tau and point_interval(ctx, i, int(j))[1] <= tau
+        if past:
+            continue
         c_f = float(m.dampings[j])
         plant = st.with_bus_mass(osm.exact.with_damping(c_f), res.body, fac)
         fn = st.loop_fn(plant, map_gains(ctx)(c_f), filt, tau)
@@ -811,10 +1106,11 @@ def spots(ctx: Context) -> list[Spot]:
             root = st.rightmost_root(fn, 2j * np.pi * float(m.peak_freq[i, j]))
         except ParameterError:
             continue
-        spot = Spot(fac, c_f, tau, float(m.delay_margin[i, j]), root)
+        seconds = map_seconds(ctx, root)
+        spot = Spot(fac, c_f, tau, margin, root, seconds)
         side = found[spot.stable]
         # decisive, and the mode Newton found on the side the map says
-        decisive = abs(root.real) * window >= 1.0 and (root.real < 0) == spot.stable
+        decisive = abs(root.real) * seconds / 2 >= min_growth and (root.real < 0) == spot.stable
         if decisive and len(side) < per_side:
             side.append(spot)
         if all(len(v) == per_side for v in found.values()):
@@ -830,9 +1126,20 @@ def spot_count(ctx: Context) -> int:
     return int(gate.param("spot_count_quick" if ctx.quick else "spot_count"))
 
 
-def map_seconds(ctx: Context) -> float:
-    """Length of a spot-check record [s], quick or not (:data:`runs.MAP_SECONDS`)."""
-    return runs.MAP_SECONDS
+def map_seconds(ctx: Context, root: complex | None = None) -> float:
+    """Length of a spot-check record [s], quick or not: :data:`runs.MAP_SECONDS`, or
+    longer where the point's loop mode ``root`` needs it for its fitted half to resolve
+    ``min_growth`` e-folds and ``min_periods`` periods, at most the growth-rate gate's
+    ``max_seconds`` (``max_seconds_quick``)."""
+    if root is None:
+        return runs.MAP_SECONDS
+    gate = ctx.gates["stability.growth_rate"]
+    window = max(
+        gate.param("min_growth") / max(abs(root.real), 1e-300),
+        gate.param("min_periods") * 2 * np.pi / max(abs(root.imag), 1e-300),
+    )
+    cap = gate.param("max_seconds_quick" if ctx.quick else "max_seconds")
+    return float(max(runs.MAP_SECONDS, min(2.0 * window, cap)))
 
 
 def stability_map(ctx: Context) -> Record:
@@ -840,23 +1147,18 @@ def stability_map(ctx: Context) -> Record:
     res = stability_map_result(ctx)
     m = res.grid
     d = ctx.design
-    # an independent path at the lightest, least damped point: the per-point loci
-    # (bisected crossovers, :func:`psm.stability.delay_margin`) of the same plant
-    osm = cases(ctx)[0]
-    plant = st.with_bus_mass(osm.exact, res.body, float(m.factors[0]))
-    fn0 = st.on_axis(st.loop_fn(plant, map_gains(ctx)(float(m.dampings[0])), filters(ctx), 0.0))
-    per_point = st.delay_margin(
-        st.margins(
-            fn0, np.logspace(-2, 4, points(ctx)), stable=True, stable_paper=True
-        ).gain_crossovers
-    )
-    exactness = abs(float(m.delay_margin[0, 0]) - per_point) / per_point
+    per_point = point_margin(ctx, 0, 0)
+    batched = float(m.delay_margin[0, 0])
+    if np.isfinite(per_point) and per_point > 0.0:
+        exactness = abs(batched - per_point) / per_point
+    else:  # infinite or zero by both paths, or a difference of kind
+        exactness = 0.0 if batched == per_point else np.inf
     checks = spots(ctx)
     rows = []
     wrong = 0
     for sp in checks:
         h = runs.map_spot_run(ctx, sp)
-        v = _time_verdict(h)
+        v = _time_verdict(ctx, h)
         # the side the record shows: the sign of its dominant mode's rate over the second
         # half (a slow growth can hide under the kick's transient in end/start)
         fit = st.fit_mode(h.t, h.fine_force, h.t[-1] / 2)
@@ -872,6 +1174,7 @@ def stability_map(ctx: Context) -> Record:
             "loop_mode": [sp.root.real, sp.root.imag / (2 * np.pi)],
             "pybullet": seen,
             "end_over_start": v["end_over_start"],
+            "record_s": sp.seconds,
             "fit_window_s": fit.window,
             "pybullet_mode": [fit.sigma, fit.freq],
         })  # fmt: skip
@@ -896,6 +1199,7 @@ def stability_map(ctx: Context) -> Record:
     path, fig = ctx.figure_path("stability_map.png")
     _map_figure(ctx, res, checks, rows, path)
     n_side = {s: sum(1 for r in rows if r["map"] == s) for s in ("stable", "unstable")}
+    lengths = ", ".join(f"{r['record_s']:g}" for r in rows) or "no"
     detail = (
         f"the paper's controller (Appendix A gains for each damping) on the exact plant at "
         f"(0, 0, 0) deg, the design's bus scaled from {m.factors[0]:.3g} to "
@@ -921,10 +1225,15 @@ def stability_map(ctx: Context) -> Record:
         + (f", and v up to {v_hi_any:.2f} is stable for any delay" if v_hi_any else "")
         + ": v < 1 (the paper's premise) is neither needed nor enough, the fine damping "
         "decides with it. PyBullet at "
-        f"{checks[0].delay if checks else float('nan'):g} s along the damping at the "
-        "lighter module's mass, "
+        + (
+            f"{checks[0].delay:g} s (the map's own: between neighbouring margins of the row, "
+            "splitting it most evenly)"
+            if checks
+            else "no delay (no boundary crosses the row)"
+        )
+        + " along the damping at the lighter module's mass, "
         f"{n_side['unstable']} points the map calls unstable and {n_side['stable']} it "
-        f"calls stable (kicked, {map_seconds(ctx):g} s records, the side read from the "
+        f"calls stable (kicked, records of {lengths} s, the side read from the "
         "sign of the dominant mode's fitted rate): "
         + "; ".join(
             f"{r['bus_mass_kg']:.0f} kg, {r['c_f']:.0f} N*s/m: map {r['map']} (margin "
@@ -934,21 +1243,32 @@ def stability_map(ctx: Context) -> Record:
             for r in rows
         )
     )
-    return paper_record(
+    # judged where both sides have a decisive spot (a row no boundary crosses, or whose
+    # points near it change too slowly for a record within the budget, has none)
+    crossed = spot_delay(ctx) is not None and all(n_side.values())
+    deviation = {"exactness": exactness}
+    if crossed:
+        deviation["pybullet"] = float(wrong)
+    return finding_record(
         gate,
         paper="not studied (the paper tests four points at 0.02 s)",
-        values={"analytic": smallest, "pybullet": float(len(rows) - wrong)},
-        reproduced=True,
+        values={"analytic": smallest},
         figure=fig,
         detail=detail,
         agreement=agreement_part(
             gate,
-            {
-                "pybullet": float(wrong) if len(rows) == 2 * spot_count(ctx) else np.inf,
-                "exactness": exactness,
-            },
-            f"{len(rows) - wrong} of {len(rows)} PyBullet spot checks on the side the map "
-            f"predicts; the map's margin at its lightest, least damped point against the "
+            deviation,
+            (
+                f"{len(rows) - wrong} of {len(rows)} PyBullet spot checks on the side the map "
+                f"predicts (of {2 * spot_count(ctx)} asked for)"
+                if crossed
+                else "PyBullet not judged: no decisive spot on "
+                + ("either side" if not rows else "one side")
+                + " of the boundary (no point of the row has a finite margin, or none near "
+                "the boundary grows or decays by min_growth e-folds in a record within "
+                "the budget)"
+            )
+            + f"; the map's margin at its lightest, least damped point against the "
             f"per-point loci: {exactness:.1e} relative",
         ),
         extra={
@@ -962,6 +1282,8 @@ def stability_map(ctx: Context) -> Record:
             "stable_fraction": slices,
             "any_delay_boundary": v_any,
             "spots": rows,
+            "spot_delay_s": spot_delay(ctx),
+            "spots_on_the_predicted_side": len(rows) - wrong,
             "refined_windings": m.refined,
         },
     )
@@ -1007,9 +1329,9 @@ def mirror(ctx: Context) -> Any:
 
 
 def mirror_runs(ctx: Context) -> list[tuple[str, float, Any]]:
-    """The variant's engine run: the LSM beyond its delay margin (as stability.growth_rate),
-    whose growth rate the mode could change."""
-    return [("LSM", unstable_delay(ctx), mirror(ctx))]
+    """The variant's engine run: the LSM beyond its own delay margin (as
+    stability.growth_rate), whose growth rate the mode could change."""
+    return [("LSM", unstable_delay(ctx, "LSM", mirror(ctx)), mirror(ctx))]
 
 
 @dataclass(frozen=True)
@@ -1021,14 +1343,16 @@ class MirrorPrediction:
 def mirror_prediction(ctx: Context, c: Case, delay: float) -> MirrorPrediction:
     """The rightmost root of the variant's loop from Pinocchio's own linearization (the
     mode in it): the poles of the linearization closed through the paper's controller and
-    a Pade realization of the delay, where the approximant holds (PADE_REACH)."""
+    a Pade realization of the delay, where the approximant holds (stability.growth_rate's
+    ``pade_reach``)."""
     key = f"mirror_prediction:{c.label}:{delay}"
     if key in ctx.cache:
         return ctx.cache[key]
     filt = filters(ctx)
     ctrl = st.series(ff.controller_state_space(c.gains, filt), st.pade_delay(delay, PADE_ORDER, 3))
     poles = st.closed_loop_poles(c.ss, ctrl)
-    near = poles[(np.abs(poles) * delay < PADE_REACH) & (poles.imag > 0) & (np.abs(poles) > 0.5)]
+    reach = ctx.gates["stability.growth_rate"].param("pade_reach")
+    near = poles[(np.abs(poles) * delay < reach) & (poles.imag > 0) & (np.abs(poles) > 0.5)]
     root = complex(near[np.argmax(near.real)])
     dt = runs.stability_dt(mirror(ctx))
     dctrl = ff.DiscreteFeedforward(c.gains, mirror(ctx).control, dt)

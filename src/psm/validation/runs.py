@@ -365,10 +365,16 @@ def stability_dt(design: Any) -> float:
     return float(STABILITY_STEP_FACTOR * design.disturbance.time_step)
 
 
-def stability_seconds(ctx: Context, name: str, delay: float) -> float:
+def stability_seconds(ctx: Context, name: str, delay: float, design: Any = None) -> float:
+    """A stability run's length [s]: :data:`STABILITY_SECONDS` at the design's delay;
+    beyond the margin :data:`UNSTABLE_SECONDS` (half in a quick run), or longer where the
+    design's rightmost root needs it (:func:`claims_stability.unstable_seconds`)."""
     if delay == ctx.design.control.loop_delay:
         return STABILITY_SECONDS
-    return UNSTABLE_SECONDS / 2 if ctx.quick else UNSTABLE_SECONDS
+    from psm.validation import claims_stability as cs
+
+    least = UNSTABLE_SECONDS / 2 if ctx.quick else UNSTABLE_SECONDS
+    return max(least, cs.unstable_seconds(ctx, name, delay, design))
 
 
 def stability_job(ctx: Context, name: str, delay: float, design: Any = None) -> PyBulletJob:
@@ -381,7 +387,7 @@ def stability_job(ctx: Context, name: str, delay: float, design: Any = None) -> 
     c = cs.case(ctx, next(s for s in SUPPORT_CASES if s.name == name), design)
     d = ctx.design if design is None else design
     dt = stability_dt(d)
-    n = round(stability_seconds(ctx, name, delay) / dt)
+    n = round(stability_seconds(ctx, name, delay, design) / dt)
     fine = [f"{leg}_slide" for leg in c.pose.pin.leg_names[3:]]
     support = d.support_module_light if c.spec.light else None
     if design is None and support is None:
@@ -409,7 +415,7 @@ def _kicked_loop_job(
 ) -> PyBulletJob:
     """A run of the loop with the paper's controller (``gains``) and ``delay`` [s] in
     it, no disturbance, from rest after the kick of
-    :data:`claims_stability.KICK_N` on the first fine leg."""
+    :func:`claims_stability.kick` on the first fine leg."""
     from psm.validation import claims_stability as cs
 
     return PyBulletJob(
@@ -422,7 +428,7 @@ def _kicked_loop_job(
         point=np.zeros(3),
         controller=ControllerSpec(
             gains, control, dt, False,
-            delay_steps=round(delay / dt), kick=(cs.KICK_N, 0.0, 0.0), kick_steps=cs.KICK_STEPS,
+            delay_steps=round(delay / dt), kick=cs.kick(ctx)[0], kick_steps=cs.kick(ctx)[1],
         ),
         damping=damping,
     )  # fmt: skip
@@ -461,7 +467,7 @@ def map_spot_job(ctx: Context, spot: Any) -> PyBulletJob:
 
     d = ctx.design
     dt = stability_dt(d)
-    n = round(cs.map_seconds(ctx) / dt)
+    n = round(spot.seconds / dt)
     osm = cs.cases(ctx)[0]
     tag = f"map_{spot.factor:.6g}"
     support = scaled_support(d.support_module, mass=spot.factor, name=tag)
