@@ -33,6 +33,17 @@ BAND = (0.1, 1000.0)
 SEGMENT = 1.0
 
 
+def segment_seconds(quick: bool) -> float:
+    """The H1's Welch segment [s] (:data:`SEGMENT`, half in a quick run)."""
+    return SEGMENT / 2 if quick else SEGMENT
+
+
+def h1_record_seconds(dof: float, *, quick: bool) -> float:
+    """The shortest record [s] whose H1 leaves ``dof`` degrees of freedom (non-overlapping
+    segments) beyond its 6 inputs (the support wrench's six components)."""
+    return (6 + dof) * segment_seconds(quick)
+
+
 def grid(ctx: Context) -> Array:
     return np.logspace(np.log10(BAND[0]), np.log10(BAND[1]), 400 if ctx.quick else 2000)
 
@@ -62,7 +73,7 @@ def _pybullet_h1(ctx: Context, rpy_deg: tuple[float, float, float]) -> tuple[H1E
 def identify(ctx: Context, resp: TimeHistory) -> H1Estimate:
     """Multi-input H1 of platform rotation per base motion from a time response, on the
     band of Fig. 8."""
-    segment = SEGMENT / 2 if ctx.quick else SEGMENT
+    segment = segment_seconds(ctx.quick)
     # The same filter on input and output leaves H unchanged: second differences
     # (accelerations) flatten the 1/f^2 spectrum of the free-floating motion, so that the
     # large low-frequency content cannot leak through the window into the high bins.
@@ -234,10 +245,13 @@ def engines_db(ctx: Context) -> Record:
     ratio = max(ratios) if ratios else np.inf
     max_bias = max(float(np.max(c.integrator_db)) for c in with_b if c.integrator_db is not None)
     tol_e = gate.agreement_tol("analytic")
-    ok = (
-        agreement_status(dev_e, tol_e) == "pass"
-        and agreement_status(ratio, gate.param("bound_ratio")) == "pass"
+    # nothing to judge PyBullet on (no point coherent enough): the record says so
+    nothing = judged_n == 0
+    ok = agreement_status(dev_e, tol_e) == "pass" and (
+        nothing or agreement_status(ratio, gate.param("bound_ratio")) == "pass"
     )
+    status = ("not judged" if nothing else "pass") if ok else "fail"
+    segments = min(c.pybullet.averages for c in with_b if c.pybullet is not None)
     path, figure = ctx.figure_path("transmissibility.png")
     figures.transmissibility([_panel(c, coherence) for c in cs], coherence, path)
     return Record(
@@ -248,8 +262,15 @@ def engines_db(ctx: Context) -> Record:
         values={"analytic": dev_e, "pinocchio": None, "pybullet": dev_b},
         reference="pinocchio",
         tolerance=tol_e,
-        status="pass" if ok else "fail",
-        detail=f"singular values of G_P, {BAND[0]:g}-{BAND[1]:g} Hz, four orientations, "
+        status=status,
+        detail=(
+            f"PyBullet NOT JUDGED: no point of its H1 has every output's coherence above "
+            f"{coherence} ({total_n} points, {segments} non-overlapping segments for 6 "
+            "inputs); "
+            if nothing
+            else ""
+        )
+        + f"singular values of G_P, {BAND[0]:g}-{BAND[1]:g} Hz, four orientations, "
         f"against Pinocchio's linearization: analytic on exact matrices {dev_e:.1e} dB "
         f"(tolerance {tol_e:g} dB); PyBullet identified from its own time response "
         f"(multi-input H1 from base motion to platform rotation) at {judged_n} of "

@@ -68,10 +68,19 @@ class Context:
 
     @property
     def record_length(self) -> float:
-        """Length of every time-domain record [s]: the design's disturbance duration
-        (a quick run: :data:`QUICK_RECORD_FRACTION` of it)."""
+        """Length of every time-domain record [s]: the design's disturbance duration;
+        a quick run: :data:`QUICK_RECORD_FRACTION` of it, but no shorter than the quick
+        H1 identification needs to count its random error (``quick_dof`` degrees of
+        freedom, transmissibility.engines_db's parameter;
+        :func:`psm.validation.claims_transmissibility.h1_record_seconds`) and no longer
+        than the duration."""
+        from psm.validation.claims_transmissibility import h1_record_seconds
+
         d = self.design.disturbance.duration
-        return d * QUICK_RECORD_FRACTION if self.quick else d
+        if not self.quick:
+            return d
+        dof = self.gates["transmissibility.engines_db"].param("quick_dof")
+        return min(d, max(d * QUICK_RECORD_FRACTION, h1_record_seconds(dof, quick=True)))
 
     @cached_property
     def geometry(self) -> Geometry:
