@@ -9,7 +9,7 @@ from hypothesis import strategies as st
 
 from psm.adjustment import adjust, adjust_path, default_step
 from psm.errors import ConvergenceError, FineStrokeError, WorkspaceError
-from psm.kinematics import FINE, displacements, forward_kinematics, jacobians
+from psm.kinematics import FINE, Geometry, displacements, forward_kinematics, jacobians
 from psm.paper import ADJUSTMENT_EPS
 from psm.rotations import rotation_base_from_platform
 
@@ -54,6 +54,33 @@ def test_default_step_is_inside_the_stability_limit(geometry):
     n_f = jacobians(geometry, geometry.home_translation, np.eye(3))[0][FINE, :3]
     lam = np.linalg.eigvalsh(n_f.T @ n_f)
     assert 0.0 < default_step(geometry) < 2.0 / lam[-1]
+
+
+def test_the_gradient_step_is_taken_at_the_target():
+    """On a generated design (psm.design.generate, seed 0) the yaw vertices of the test
+    paths turn the fine legs so far that N_f^T N_f's largest eigenvalue there exceeds
+    2 / mu of the step taken at home (steepest descent with it diverges); the step taken
+    at the target is inside the limit there, and the paper's gradient method converges."""
+    from psm.design.generate import generate
+    from psm.rotations import rotation_base_from_platform
+    from psm.trajectories import paper_trajectories
+
+    g = Geometry.from_design(generate(0).design)
+    home = default_step(g)
+    worst = None
+    for path in paper_trajectories(g, quick=True):
+        for rpy in path.rpy:
+            r = rotation_base_from_platform(rpy)
+            n_f = jacobians(g, g.home_translation, r)[0][FINE, :3]
+            top = float(np.linalg.eigvalsh(n_f.T @ n_f)[-1])
+            if worst is None or top > worst[0]:
+                worst = (top, rpy, r)
+    assert worst is not None
+    top, rpy, r = worst
+    assert home > 2.0 / top  # the home step is beyond the limit at this target
+    assert 0.0 < default_step(g, r) < 2.0 / top
+    a = adjust(g, rpy, method="gradient", eps=1e-6)
+    assert a.fine_residual < 1e-6
 
 
 def test_target_outside_the_workspace_names_the_leg(geometry):

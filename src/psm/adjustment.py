@@ -66,14 +66,21 @@ class Adjustment:
         return float(np.max(np.abs(self.displacements[FINE])))
 
 
-def default_step(g: Geometry) -> float:
-    """Gradient step ``mu = 2 / (lambda_min + lambda_max)`` of ``N_f^T N_f`` at home [-].
+def default_step(g: Geometry, r: Array | None = None, t: Array | None = None) -> float:
+    """Gradient step ``mu = 2 / (lambda_min + lambda_max)`` of ``N_f^T N_f`` where the
+    descent starts: platform rotation ``r`` (default home) at origin ``t`` (default
+    home) [-].
 
     ``N_f^T N_f`` is the Hessian of ``1/2 |d_f|^2`` in ``t``; this step minimizes the
     contraction factor ``(kappa - 1) / (kappa + 1)`` of steepest descent on it. Any fixed
-    step below ``2 / lambda_max`` converges; the paper states none.
+    step below ``2 / lambda_max`` converges; the paper states none. The Hessian turns with
+    the target orientation (the fine legs' directions do): a step taken at home can exceed
+    ``2 / lambda_max`` at a target far from it and diverge (a generated design's yaw of
+    16 deg raised lambda_max by 10 %), so :func:`adjust` takes it at the target.
     """
-    n_f = jacobians(g, g.home_translation, np.eye(3))[0][FINE, :3]
+    r = np.eye(3) if r is None else r
+    t = g.home_translation if t is None else t
+    n_f = jacobians(g, t, r)[0][FINE, :3]
     lam = np.linalg.eigvalsh(n_f.T @ n_f)
     return float(2.0 / (lam[0] + lam[-1]))
 
@@ -138,9 +145,9 @@ def adjust(
         )
     if max_iter is None:
         max_iter = DEFAULT_MAX_ITER[method]
-    step = 0.0 if method == "newton" else default_step(g) if mu is None else mu
     r = rotation_base_from_platform(rpy)
     t = np.array(g.home_translation if t0 is None else t0, dtype=float)
+    step = 0.0 if method == "newton" else default_step(g, r, t) if mu is None else mu
     start = time.perf_counter()
     err = _fine_residual(g, t, r)
     it = 0
