@@ -761,8 +761,9 @@ class StabilityMap:
     """The loop over support-module bus masses x fine dampings: the delay margin [s] of
     each point (``inf``: the loop gain stays below one, stable for any delay; ``0``:
     unstable without delay), the largest locus modulus and the mobile-base factor ``v``
-    (Eq. 41, a function of the mass only) on the grid. Stable at delay ``tau`` where
-    ``tau`` is below the margin (the first destabilizing delay)."""
+    (Eq. 41, a function of the mass only) on the grid. Stable at every delay up to
+    ``tau`` where ``tau`` is below the margin (the first destabilizing delay); beyond it
+    the loop is unstable at first, and may come back (:func:`crossing_delays`)."""
 
     factors: Array  # (nm,) bus mass over the design's
     dampings: Array  # (nc,) fine damping [N*s/m]
@@ -773,6 +774,7 @@ class StabilityMap:
     refined: int  # points whose winding the grid could not count (adaptive Nyquist test)
 
     def stable(self, delay: float) -> NDArray[np.bool_]:
+        """Where the loop is stable at every delay from 0 to ``delay`` [s]."""
         return np.asarray(self.delay_margin > check_delay(delay))
 
 

@@ -9,7 +9,9 @@ psm.kinetic) and Pinocchio's
 own linearization (its base-acceleration response to the fine forces, closed with the
 same controller; no Eq. 25-50 in that path). In the time domain, both engines run each
 case with the delay in the loop (a buffer of ``tau / dt`` steps) after a small kick of
-the fine legs; the LSM also beyond its delay margin, where the loop must grow.
+the fine legs; the case with the smallest finite delay margin (the LSM on the reference
+design) also beyond it, where the loop must grow. Every threshold of these methods is a
+parameter of its claim in validation/gates.toml.
 """
 
 from __future__ import annotations
@@ -784,9 +786,10 @@ def growth_rate(ctx: Context) -> Record:
         "rightmost root grows the fit must land on a root growing as fast within the bound"
         + (f", and does NOT in {', '.join(lagging)}" if lagging else "")
         + ("" if grows else ", and no judged run grows")
-        + ". Not judged: the stable cases' rightmost root is a support mode decaying in "
-        "about a minute; in a few seconds the fit lands on the loop mode the kick excites "
-        "most, or on beating support modes (reported, not gated)"
+        + ". Runs not judged are reported, not gated (on the reference design the stable "
+        "cases' rightmost root is a support mode decaying in about a minute; in a few "
+        "seconds the fit lands on the loop mode the kick excites most, or on beating "
+        "support modes)"
     )  # fmt: skip
     if growing is None:
         return _not_judged(
@@ -1210,8 +1213,14 @@ def stability_map(ctx: Context) -> Record:
         f"({m.refined} windings decided by the adaptive Nyquist test). The delay margin of "
         f"each point gives every delay slice at once: smallest {smallest * 1e3:.1f} ms "
         f"(at {m.factors[i0] * d.support_module.body.mass:.0f} kg, {m.dampings[j0]:.1f} "
-        "N*s/m), so the whole grid is stable at the paper's 0.02 s and up to 0.05 s: no "
-        "boundary lies in the issue's 0-0.05 s; stable fraction per delay "
+        "N*s/m), "
+        + (
+            "so the whole grid is stable at every delay up to 0.05 s (the paper's 0.02 s "
+            "among them): no boundary lies in 0-0.05 s"
+            if smallest > 0.05
+            else "so the boundary crosses 0-0.05 s"
+        )
+        + "; fraction stable at every delay up to "
         + ", ".join(f"{k} s {v:.2f}" for k, v in slices.items())
         + ". Stable for any delay (loop gain below one) from "
         + ", ".join(
