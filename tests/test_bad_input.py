@@ -297,13 +297,15 @@ def test_a_refused_filter_is_wrong_where_it_runs(reference):
 
 
 @pytest.mark.parametrize(
-    ("quick", "duration", "least"), [(False, 5.0, 7.0002), (True, 10.0, 14.0008)]
+    ("quick", "duration", "least"), [(False, 5.0, 7.0002), (True, 3.0, 3.5002)]
 )
 def test_a_duration_too_short_for_the_identification(tmp_path, reference, quick, duration, least):
     """The minimum the refusal states: 7 Welch segments (more than the 6 wrench inputs) of
-    1 s (a quick run: 0.5 s of a quarter-length record), plus the 2 samples the second
-    differences drop, at 1e-4 s. Checked against the identification itself: a record of
-    the least length gives more averages than inputs, one sample less does not."""
+    1 s (a quick run: 0.5 s, its record a quarter of the duration but at least the
+    (6 + quick_dof) segments its H1 needs, so the whole duration when it is shorter), plus
+    the 2 samples the second differences drop, at 1e-4 s. Checked against the
+    identification itself: a record of the least length gives more averages than inputs,
+    one sample less does not."""
     short = replace(reference, disturbance=replace(reference.disturbance, duration=duration))
     with pytest.raises(DesignError) as info:
         Context(design=short, out_dir=tmp_path / "o", quick=quick, verbose=False)
@@ -312,7 +314,7 @@ def test_a_duration_too_short_for_the_identification(tmp_path, reference, quick,
     assert f"at least {least:g} s" in err.rule
     assert not (tmp_path / "o").exists()  # refused before any work
     dt = reference.disturbance.time_step
-    record = least * (0.25 if quick else 1.0)
+    record = least
     nperseg = round((0.5 if quick else 1.0) / dt)
     for samples, enough in ((round(record / dt), True), (round(record / dt) - 1, False)):
         x = np.random.default_rng(1).standard_normal((samples, 6))

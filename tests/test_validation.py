@@ -57,7 +57,8 @@ REQUIRED = {
     "stability.lsm_margins": "AP",
     "stability.delay_margin": "AP",
     "stability.growth_rate": "APB",
-    "stability.map": "AB",
+    # the map's value is a margin [s]; PyBullet's spot checks are its agreement part
+    "stability.map": "A",
     # PyBullet's part is a growth rate, not a dB: it is in the record's agreement part
     "stability.unmodeled_mode": "P",
 }
@@ -121,8 +122,16 @@ def test_every_claim_has_every_source(quick_run):
         ):
             assert key in record, f"{cid} lacks {key}"
         assert record["kind"] in ("agreement", "paper", "finding")
-        assert record["status"] in ("pass", "fail", "reproduced", "not reproduced", "finding")
-        assert (record["kind"] == "finding") == (record["status"] == "finding"), cid
+        assert record["status"] in (
+            "pass",
+            "fail",
+            "reproduced",
+            "not reproduced",
+            "finding",
+            "not judged",
+        )
+        if record["status"] != "not judged":  # an agreement with nothing to judge
+            assert (record["kind"] == "finding") == (record["status"] == "finding"), cid
         if record["figure"]:
             assert (out / record["figure"]).is_file()
 

@@ -39,8 +39,8 @@ from psm.timedomain import TimeHistory
 from psm.validation import figures, runs
 from psm.validation.claims_transmissibility import (
     BAND,
-    h1_segment,
     pybullet_orientations,
+    segment_seconds,
     sigmas,
 )
 from psm.validation.context import Context
@@ -170,7 +170,7 @@ def identify_per_wrench(
     :func:`psm.engines.pinocchio_dynamics.transmissibility`)."""
     w = runs.excitation(ctx, rpy_deg).wrench[: h.samples]
     u = at_base_origin(w, body_com_in_base(ctx.design))
-    nperseg = round(h1_segment(ctx) / h.dt)
+    nperseg = round(segment_seconds(ctx.quick) / h.dt)
     est = h1(u, np.hstack([h.platform, h.base]), fs=1.0 / h.dt, nperseg=nperseg)
     return est.within(*BAND)
 

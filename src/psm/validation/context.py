@@ -76,32 +76,49 @@ class Context:
 
     @property
     def record_length(self) -> float:
-        """Length of every time-domain record [s]: the design's disturbance duration
-        (a quick run: :data:`QUICK_RECORD_FRACTION` of it)."""
+        """Length of every time-domain record [s]: the design's disturbance duration;
+        a quick run: :data:`QUICK_RECORD_FRACTION` of it, but no shorter than the quick
+        H1 identification needs to count its random error (``quick_dof`` degrees of
+        freedom, transmissibility.engines_db's parameter;
+        :func:`psm.validation.claims_transmissibility.h1_record_seconds`) and no longer
+        than the duration."""
+        from psm.validation.claims_transmissibility import h1_record_seconds
+
         d = self.design.disturbance.duration
-        return d * QUICK_RECORD_FRACTION if self.quick else d
+        if not self.quick:
+            return d
+        dof = self.gates["transmissibility.engines_db"].param("quick_dof")
+        return min(d, max(d * QUICK_RECORD_FRACTION, h1_record_seconds(dof, quick=True)))
 
     def check_design(self) -> None:
         """What this run asks of the design beyond its own checks, refused before any
         work: records long enough for the H1 identifications (more segments of
-        :func:`claims_transmissibility.h1_segment` than :data:`H1_INPUTS`, after the samples
-        its differences drop), and the controller's filters realizable at the stability
-        runs' step (:func:`psm.design.checks.check_filters`)."""
-        from psm.validation.claims_transmissibility import DIFFERENCES, h1_segment
+        :func:`claims_transmissibility.segment_seconds` than :data:`H1_INPUTS`, after the
+        samples its differences drop), and the controller's filters realizable at the
+        stability runs' step (:func:`psm.design.checks.check_filters`)."""
+        from psm.validation.claims_transmissibility import (
+            DIFFERENCES,
+            h1_record_seconds,
+            segment_seconds,
+        )
         from psm.validation.runs import stability_dt
 
         d = self.design.disturbance
-        nperseg = round(h1_segment(self) / d.time_step)
-        need_samples = (H1_INPUTS + 1) * nperseg + DIFFERENCES
+        segment = segment_seconds(self.quick)
+        need_samples = (H1_INPUTS + 1) * round(segment / d.time_step) + DIFFERENCES
         if round(self.record_length / d.time_step) < need_samples:
-            fraction = QUICK_RECORD_FRACTION if self.quick else 1.0
-            least = need_samples * d.time_step / fraction
-            run = f"a quick run's records are {fraction:.0%} of it" if self.quick else "a run"
+            need = need_samples * d.time_step
+            least = need
+            if self.quick:  # record_length = min(d, max(fraction d, the H1's own length))
+                dof = self.gates["transmissibility.engines_db"].param("quick_dof")
+                if h1_record_seconds(dof, quick=True) < need:
+                    least = need / QUICK_RECORD_FRACTION
+            run = "a quick run's" if self.quick else "a run's"
             raise DesignError(
                 "disturbance.duration",
                 d.duration,
-                f"too short for this run's H1 identifications ({run}, {self.record_length:g} "
-                f"s; each needs more than {H1_INPUTS} segments of {h1_segment(self):g} s, plus "
+                f"too short for the H1 identifications of {run} records ({self.record_length:g} "
+                f"s; each needs more than {H1_INPUTS} segments of {segment:g} s, plus "
                 f"{DIFFERENCES} samples): at least {least:.6g} s",
             )
         check_filters(self.design.control, stability_dt(self.design), d.band)

@@ -52,6 +52,7 @@ _CHECKS: dict[str, tuple[Callable[[float], bool], str]] = {
     "probability": (lambda x: 0.0 < x < 1.0, "a probability in (0, 1)"),
     "at least one": (lambda x: x >= 1.0, "a number of at least 1"),
     "count": (lambda x: x >= 0.0 and float(x).is_integer(), "a whole number >= 0"),
+    "negative": (lambda x: x < 0.0, "a negative number"),
 }
 
 #: The parameters each claim's method reads (``gate.param``), with the check each must
@@ -74,6 +75,7 @@ PARAMETERS: dict[str, dict[str, str]] = {
         "coherence": "probability",
         "family_alpha": "probability",
         "bound_ratio": "positive",
+        "quick_dof": "count",  # also read by the quick run's record length (Context)
     },
     "transmissibility.feedthrough": {"far_hz": "positive"},
     # also read by the feedforward agreement parts (psm.validation.runs)
@@ -86,8 +88,22 @@ PARAMETERS: dict[str, dict[str, str]] = {
         "power_falloff": "positive",
     },
     "feedforward.rms_prediction": {"family_alpha": "probability"},
-    "stability.growth_rate": {"unstable_delay_factor": "at least one"},
-    "stability.map": {"spot_delay": "positive", "spot_count": "count", "spot_count_quick": "count"},
+    # the kick and the verdict's window of every stability run (also the map's spots)
+    "stability.cases": {"kick_n": "positive", "kick_steps": "count", "verdict_window": "fraction"},
+    "stability.delay_margin": {"check_step": "fraction"},
+    # also read by the map's spot checks and the payload-mode variant's run
+    "stability.growth_rate": {
+        "unstable_delay_factor": "at least one",
+        "leftmost": "negative",
+        "seen": "negative",
+        "pade_reach": "positive",
+        "min_growth": "positive",
+        "min_periods": "positive",
+        "max_fit_residual": "positive",
+        "max_seconds": "positive",
+        "max_seconds_quick": "positive",
+    },
+    "stability.map": {"spot_count": "count", "spot_count_quick": "count"},
 }
 
 #: Optional fields a claim's method reads: the file must give them for that claim.
