@@ -16,7 +16,12 @@ from scipy import signal
 from psm import feedforward as ff
 from psm.cli import main
 from psm.design import content_hash, design_from_dict, reference_design, shipped_design_text
-from psm.design.checks import MAX_FILTER_ORDER, MAX_NAME_LENGTH, REALIZATION_RTOL
+from psm.design.checks import (
+    MAX_ATTENUATION_DB,
+    MAX_FILTER_ORDER,
+    MAX_NAME_LENGTH,
+    MIN_ATTENUATION_DB,
+)
 from psm.errors import DesignError, ParameterError
 from psm.urdf import write_urdf
 from psm.validation.context import Context
@@ -244,28 +249,106 @@ def test_design_fields_refused(reference_tables, table, key, value, field, words
     _refused(reference_tables, field, value, *words)
 
 
+def _designed(kind: str, order: int, edge_hz: float, dt: float | None) -> Any:
+    """scipy's design of a controller filter (``kind`` "low" or "high": Chebyshev II of 40
+    dB, or Butterworth), continuous for ``dt`` None, else at the step ``dt``."""
+    fs = None if dt is None else 1.0 / dt
+    edge = 2 * np.pi * edge_hz if dt is None else edge_hz
+    if kind == "low":
+        return signal.cheby2(order, 40.0, edge, analog=dt is None, fs=fs, output="zpk")
+    return signal.butter(order, edge, btype="high", analog=dt is None, fs=fs, output="zpk")
+
+
+EPS = float(np.finfo(float).eps)
+
+
+def _block_poles(a: np.ndarray) -> np.ndarray:
+    """The eigenvalues of the diagonal blocks of a block lower-triangular ``a`` whose 2x2
+    blocks are ``[[sigma, omega], [-omega, sigma]]`` (read off, not computed)."""
+    poles, i = [], 0
+    while i < a.shape[0]:
+        if i + 1 < a.shape[0] and a[i, i + 1] != 0.0:
+            poles += [complex(a[i, i], a[i, i + 1]), complex(a[i, i], -a[i, i + 1])]
+            i += 2
+        else:
+            poles.append(complex(a[i, i]))
+            i += 1
+    return np.asarray(poles)
+
+
+#: Realization against design, relative to the peak response [-]: the solve of an n-state
+#: ``(x I - A) v = B`` loses n eps cond(x I - A), cond up to 6e4 over this grid (the
+#: 40th-order 10 Hz high-pass, continuous); measured at most 5.3e-13 over orders 1-40,
+#: the edges below and both steps 1e-4 and 2e-4 s, on the default, Prescott, Sandybridge
+#: and Haswell OpenBLAS kernels (OPENBLAS_CORETYPE). 1e-11 leaves a factor 20 for other
+#: CPUs; the companion form it replaces was off by 1.2e-7 at order 19.
+SOS_RTOL = 1e-11
+
+
+@pytest.mark.parametrize("analog", [True, False])
 @pytest.mark.parametrize(
-    ("change", "field", "value", "best"),
-    [
-        ({"lowpass_order": 30}, "control.lowpass_order", 30, 18),
-        ({"lowpass_stop": 100.0}, "control.lowpass_order", 9, 5),
-        ({"highpass_order": 3}, "control.highpass_order", 3, 2),
-    ],
+    ("kind", "edges_hz"), [("low", (10.0, 100.0, 1000.0, 4990.0)), ("high", (1e-4, 1.0, 10.0))]
 )
-def test_filters_that_do_not_realize(reference_tables, change, field, value, best):
-    reference_tables["control"].update(change)
-    _refused(
-        reference_tables,
-        field,
-        value,
-        f"(limit {REALIZATION_RTOL:g})",
-        f"the highest order that realizes at this band edge and step is {best}",
+def test_filter_realization_is_its_design_at_every_order(kind, edges_hz, analog):
+    """psm.feedforward.filter_realization (second-order sections, as the controller and
+    the design check use it) evaluated as ``C (x I - A)^-1 B + D`` against the design's
+    own response from its zeros, poles and gain by scipy (``freqs_zpk``, ``freqz_zpk``:
+    products of root distances, no state space), every order 1 to MAX_FILTER_ORDER,
+    low-pass stop bands 10 Hz to Nyquist and high-pass corners 1e-4 to 10 Hz, over
+    0.1 Hz to 0.45 of the 1e-4 s sampling rate; and its poles are the designed ones."""
+    dt = 1e-4
+    w = 2 * np.pi * np.logspace(-1, np.log10(0.45 / dt), 100)
+    x = 1j * w if analog else np.exp(1j * w * dt)
+    worst = 0.0
+    for edge in edges_hz:
+        for order in range(1, MAX_FILTER_ORDER + 1):
+            zpk = _designed(kind, order, edge, None if analog else dt)
+            a, b, c, d = ff.filter_realization(zpk, analog=analog)
+            v = np.linalg.solve(
+                x[:, None, None] * np.eye(order) - a, np.broadcast_to(b, (x.size, order, 1))
+            )
+            realized = (c @ v + d)[:, 0, 0]
+            designed = (
+                signal.freqs_zpk(*zpk, worN=w) if analog else signal.freqz_zpk(*zpk, worN=w * dt)
+            )[1]
+            worst = max(
+                worst, float(np.max(np.abs(realized - designed)) / np.max(np.abs(designed)))
+            )
+            # block lower-triangular, its diagonal blocks the designed poles (copied, up
+            # to the last bit of a conjugate scipy computes apart: 2 eps)
+            np.testing.assert_array_equal(np.triu(a, 2), 0.0)
+            np.testing.assert_allclose(
+                np.sort_complex(_block_poles(a)), np.sort_complex(zpk[1]), rtol=2 * EPS, atol=0
+            )
+    assert worst < SOS_RTOL
+
+
+def test_the_digital_high_pass_poles_are_where_the_design_puts_them(reference):
+    """The shipped 1e-4 Hz high-pass at the 1e-4 s step has its poles 6.3e-8 from z = 1:
+    the companion form of its quadratic put them 2.4 % off in the s-plane (``log z /
+    dt``); the sections from its roots have the designed poles to a few ulps of z
+    (``eigvals`` of a 2x2 rotation-scaling block: 4 eps, which is 4 eps / 6.3e-8 = 1.4e-8
+    in the s-plane), and those are the analog prototype's (bilinear, prewarped) to the
+    rounding of z: two ulps, 2 * 1.1e-16 / 6.3e-8 = 3.5e-9 of ``s`` (measured 1.9e-10)."""
+    eps = EPS
+    dt = reference.disturbance.time_step
+    hp, _ = ff.discrete_filters(reference.control, dt)
+    a = ff.filter_realization(hp, analog=False)[0]
+    designed = np.sort_complex(hp[1])
+    np.testing.assert_allclose(
+        np.sort_complex(np.linalg.eigvals(a)), designed, rtol=0, atol=4 * eps
     )
+    s_designed = np.log(designed) / dt
+    w_c = 2 / dt * np.tan(np.pi * reference.control.highpass_corner * dt)  # prewarped
+    prototype = w_c * np.exp(1j * np.pi * np.array([-3, 3]) / 4)
+    np.testing.assert_allclose(s_designed, prototype, rtol=3.5e-9, atol=0)
+    companion = np.sort_complex(np.linalg.eigvals(signal.zpk2ss(*hp)[0]).astype(complex))
+    assert np.min(np.abs(np.log(companion) / dt - s_designed) / np.abs(prototype)) > 0.01
 
 
 def _run(zpk: tuple[np.ndarray, np.ndarray, float], u: np.ndarray) -> np.ndarray:
     """The realized digital filter (psm.feedforward's state space) stepped over ``u``."""
-    a, b, c, d = ff._siso(zpk)
+    a, b, c, d = ff.filter_realization(zpk, analog=False)
     x = np.zeros(a.shape[0])
     y = np.empty_like(u)
     for i, ui in enumerate(u):
@@ -274,23 +357,63 @@ def _run(zpk: tuple[np.ndarray, np.ndarray, float], u: np.ndarray) -> np.ndarray
     return y
 
 
-def test_a_refused_filter_is_wrong_where_it_runs(reference):
-    """The check's verdict by another path: the realized low-pass stepped in time against
-    scipy's second-order sections of the same design (sosfilt, well conditioned). The
-    shipped 9th-order filter at 1000 Hz agrees to round-off; moved to 100 Hz (refused,
-    highest order 5) the realization is off by far more than REALIZATION_RTOL, and the
-    order-5 one agrees."""
+@pytest.mark.parametrize(("stop", "order"), [(1000.0, 9), (100.0, 9), (1000.0, 30)])
+def test_the_realized_low_pass_runs_as_its_design(reference, stop, order):
+    """The realized low-pass stepped in time against scipy's own second-order sections of
+    the same design (sosfilt, coefficient form, well conditioned this far from z = 1):
+    the shipped filter, and two the companion form could not realize (refused before:
+    9th order at 100 Hz, 30th at 1000 Hz). Both run 20 000 steps of a stable filter,
+    each sample's round-off ~n eps of the peak (measured 1e-15 to 4e-14): 1e-12."""
     dt = reference.disturbance.time_step
     u = np.random.default_rng(7).standard_normal(20_000)
-    errors = {}
-    for stop, order in ((1000.0, 9), (100.0, 9), (100.0, 5)):
-        control = replace(reference.control, lowpass_stop=stop, lowpass_order=order)
-        _, lp = ff.discrete_filters(control, dt)
-        ref = signal.sosfilt(signal.zpk2sos(*lp), u)
-        errors[stop, order] = np.max(np.abs(_run(lp, u) - ref)) / np.max(np.abs(ref))
-    assert errors[1000.0, 9] < REALIZATION_RTOL
-    assert errors[100.0, 5] < REALIZATION_RTOL
-    assert errors[100.0, 9] > 100 * REALIZATION_RTOL
+    control = replace(reference.control, lowpass_stop=stop, lowpass_order=order)
+    _, lp = ff.discrete_filters(control, dt)
+    ref = signal.sosfilt(signal.zpk2sos(*lp), u)
+    np.testing.assert_allclose(_run(lp, u), ref, rtol=0, atol=1e-12 * np.max(np.abs(ref)))
+
+
+@pytest.mark.parametrize(
+    ("change", "field", "rule"),
+    [
+        (
+            {"lowpass_attenuation": 1e4},
+            "control.lowpass_attenuation",
+            f"must lie in [{MIN_ATTENUATION_DB:.2g}, {MAX_ATTENUATION_DB:.4g}] dB: a "
+            "stop-band gain that double precision tells from the pass band's and from zero",
+        ),
+        (
+            {"lowpass_attenuation": 1e-17},
+            "control.lowpass_attenuation",
+            f"must lie in [{MIN_ATTENUATION_DB:.2g}, {MAX_ATTENUATION_DB:.4g}] dB",
+        ),
+        (
+            {"highpass_corner": 1e-14},
+            "control.highpass_corner",
+            "the high-pass filter designed digitally at the 0.0001 s step has a pole at |z| = "
+            "1, not strictly inside |z| < 1: its poles (corner 1e-14 Hz, order 2) lie within "
+            "round-off of z = 1",
+        ),
+        (
+            {"lowpass_stop": 1e-6, "highpass_corner": 1e-7, "lowpass_attenuation": 1e-14},
+            "control.lowpass_stop",
+            "the low-pass filter designed digitally at the 0.0001 s step has a pole at |z| = "
+            "1, not strictly inside |z| < 1: its poles (stop edge 1e-06 Hz, order 9, "
+            "attenuation 1e-14 dB) lie within round-off of z = 1",
+        ),
+    ],
+)
+def test_filters_that_are_not_sound_designs(reference_tables, change, field, rule):
+    """A filter scipy cannot design (before: an OverflowError or ZeroDivisionError
+    traceback from scipy.signal.cheb2ap) or designs with a pole on the unit circle
+    (before: accepted). By another path, why |z| is 1 exactly: the bilinear map is
+    ``z = (2 fs + s) / (2 fs - s)``, and a pole whose ``Re s`` (1e-14 Hz high-pass: 4e-14
+    rad/s; 1e-14 dB low-pass: 6e-15 rad/s) is below half an ulp of 2 fs = 2e4 (1.8e-12)
+    and whose ``Im s`` (at most 2e-5 rad/s) squares to below half an ulp of 1 relative to
+    2 fs gives a quotient of conjugates of modulus 1.0: no rounding can put it inside."""
+    reference_tables["control"].update(change)
+    value = change["lowpass_attenuation" if "attenuation" in field else field.split(".")[1]]
+    message = _refused(reference_tables, field, value)
+    assert rule in message, message
 
 
 # -- what a run asks of the design -------------------------------------------------------------

@@ -178,19 +178,23 @@ def test_digital_filters_keep_the_design_where_it_is_set(reference):
 @pytest.mark.parametrize("with_filters", [True, False])
 def test_controller_realization_is_its_transfer_function(reference, gains, with_filters):
     """The state-space controller (acceleration in) times s^2 against K_we (Eq. 55) or
-    K_wop: the realization (balanced filters, two integrators, six channels) against the
-    scalar filter responses; round-off of the balanced 78-state model."""
+    K_wop: the realization (filters as second-order sections, two integrators, six
+    channels) against the scalar filter responses from their zeros and poles. Round-off
+    of a 78-state solve, ~78 eps = 2e-14 of the peak (measured 1e-15; 9e-14 with the
+    companion-form filters before): 1e-13."""
     filters = ff.Filters.from_control(reference.control) if with_filters else None
     ss = ff.controller_state_space(gains, filters)
     s = tr.laplace(F)
     got = ss.frequency_response(F) * s * s
     want = ff.k_we(gains, filters, F) if filters is not None else ff.k_wop(gains, F)
-    np.testing.assert_allclose(got, want, rtol=0, atol=1e-10 * np.abs(want).max())
+    np.testing.assert_allclose(got, want, rtol=0, atol=1e-13 * np.abs(want).max())
 
 
 def test_discrete_controller_frequency_response_two_ways(reference, gains):
     """The scalar form K_dis HP I^2 + K_vel HP I + K_acc M against the stepped
-    state-space realization evaluated at z (round-off, worse near the 1e-4 Hz poles)."""
+    state-space realization evaluated at z. Round-off of a 78-state solve, ~78 eps = 2e-14
+    of the peak (measured 4e-16; 1.3e-10 with the companion-form filters before, whose
+    high-pass poles near z = 1 were off): 1e-13."""
     ctrl = ff.DiscreteFeedforward(gains, reference.control, 1e-4)
     f = np.array([1.0, 10.0, 100.0, 1000.0, 3000.0])
     z = np.exp(2j * np.pi * f * 1e-4)[:, None, None]
@@ -198,7 +202,7 @@ def test_discrete_controller_frequency_response_two_ways(reference, gains):
     x = np.linalg.solve(z * np.eye(n) - ctrl.ad, np.broadcast_to(ctrl.bd, (len(f), *ctrl.bd.shape)))
     via_states = ctrl.cd @ x + ctrl.dd
     np.testing.assert_allclose(
-        ctrl.frequency_response(f), via_states, rtol=0, atol=1e-8 * np.abs(via_states).max()
+        ctrl.frequency_response(f), via_states, rtol=0, atol=1e-13 * np.abs(via_states).max()
     )
 
 

@@ -41,7 +41,6 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy import signal
-from scipy.linalg import matrix_balance
 
 from psm import transmissibility as tr
 from psm.design import Control
@@ -202,13 +201,133 @@ Quad = tuple[Array, Array, Array, Array]
 Zpk = tuple[Array, Array, float]
 
 
-def _siso(zpk: tuple[ArrayLike, ArrayLike, float]) -> Quad:
-    """A SISO filter in state space, balanced (``scipy.linalg.matrix_balance``): the
-    companion form of a 9th-order low-pass at 2 pi 1000 rad/s has coefficients up to
-    1e34 and would ruin any larger model it is put into."""
-    a, b, c, d = (np.atleast_2d(x) for x in signal.zpk2ss(*zpk))
-    _, (scale, _) = matrix_balance(a, permute=False, separate=True)
-    return a / scale[:, None] * scale[None, :], b / scale[:, None], c * scale[None, :], d
+def filter_realization(zpk: tuple[ArrayLike, ArrayLike, float], *, analog: bool) -> Quad:
+    """A SISO filter in state space as a cascade of first- and second-order sections
+    (continuous for ``analog``, else digital; the same algebra in ``x = s`` or ``z``).
+
+    The zeros and poles are paired as ``scipy.signal.zpk2sos`` pairs them ("nearest":
+    each pole pair, the one nearest the stability boundary first, takes the nearest
+    zeros), and each section is realized from its roots, not from polynomial
+    coefficients: a complex pole pair ``sigma +- j omega`` is the block
+    ``[[sigma, omega], [-omega, sigma]]``, a real pole a 1x1 block, so the realized poles
+    are the designed ones to the last bit. (A quadratic's coefficients lose the roots of a
+    pair close together: the digital 1e-4 Hz high-pass at 1e-4 s has its poles 6e-8 from
+    z = 1 and a companion form put them 2.4 % off in the s-plane; a companion form of the
+    whole polynomial, as ``scipy.signal.zpk2ss`` builds it, departs from the design by
+    round-off growing with the order, 1e-7 of the peak at order 19.) The sections are
+    connected in series (block lower-triangular ``A``), the section nearest the boundary
+    last; each has unit gain where the filter passes (``s = 0`` or ``z = 1`` for a
+    low-pass, ``s = inf`` or ``z = -1`` for a high-pass), the rest of the gain on the
+    first, and its two input and output gains balanced."""
+    z = np.atleast_1d(np.asarray(zpk[0], dtype=complex))
+    p = np.atleast_1d(np.asarray(zpk[1], dtype=complex))
+    k = float(zpk[2])
+    if not p.size:
+        return _WIRE[0], _WIRE[1], _WIRE[2], k * _WIRE[3]
+    sections = _sections(z, p, analog)
+    where = _pass_point(z, p, analog)
+    gains = [1.0 / abs(h) if np.isfinite(h) and h != 0.0 else 1.0 for h in
+             (_roots_at(zs, ps, where) for zs, ps in sections)]  # fmt: skip
+    gains[0] *= k / float(np.prod(gains))
+    quads = [_section(zs, ps) for zs, ps in sections]
+    out = _scaled(quads[0], gains[0])
+    for q, g in zip(quads[1:], gains[1:], strict=True):
+        out = _series(out, _scaled(q, g))
+    return out
+
+
+def _sections(z: CArray, p: CArray, analog: bool) -> list[tuple[CArray, CArray]]:
+    """Zeros and poles paired into sections of real coefficients: a complex pole pair
+    (the upper root kept, the conjugate implied) or one real pole, each with at most as
+    many zeros, the pole nearest the boundary choosing first; ordered far to near."""
+
+    def margin(x: complex) -> float:
+        return float(-x.real if analog else 1.0 - abs(x))
+
+    def split(r: CArray) -> tuple[list[complex], list[complex]]:
+        tol = 100 * np.finfo(float).eps * np.maximum(np.abs(r), 1.0)
+        upper = [complex(x) for x, t in zip(r, tol, strict=True) if x.imag > t]
+        real = [complex(x.real) for x, t in zip(r, tol, strict=True) if abs(x.imag) <= t]
+        if 2 * len(upper) + len(real) != r.size:
+            raise ParameterError("filter roots", r.tolist(), "must come in conjugate pairs")
+        return upper, real
+
+    zc, zr = split(z)
+    pc, pr = split(p)
+    poles = sorted([(x, 2) for x in pc] + [(x, 1) for x in pr], key=lambda e: margin(e[0]))
+    out = []
+    for pole, degree in poles:
+        if degree == 2 and zc:
+            pick = min(zc, key=lambda x: abs(x - pole))
+            zc.remove(pick)
+            zs = [pick, pick.conjugate()]
+        else:
+            zs = []
+            for _ in range(degree):
+                if zr:
+                    pick = min(zr, key=lambda x: abs(x - pole))
+                    zr.remove(pick)
+                    zs.append(pick)
+        ps = [pole, pole.conjugate()] if degree == 2 else [pole]
+        out.append((np.asarray(zs, dtype=complex), np.asarray(ps, dtype=complex)))
+    if zc or zr:
+        raise ParameterError("filter zeros", z.tolist(), "more zeros than poles (improper)")
+    return out[::-1]
+
+
+def _section(zs: CArray, ps: CArray) -> Quad:
+    """``prod(x - zs) / prod(x - ps)`` for one real pole or a complex pair ``ps = (sigma +
+    j omega, conj)``: with ``y = x - sigma`` the numerator is ``(y + d_1) (y + d_2)``,
+    ``d_i = sigma - z_i`` (differences of nearby roots formed first, so that a zero close
+    to its pole keeps its distance), hence ``H = D + (c_1 omega + c_2 y) / (y^2 +
+    omega^2)`` on ``A = [[sigma, omega], [-omega, sigma]]``, ``B = (0, 1)``."""
+    sigma = ps[0].real
+    d = sigma - zs
+    if ps.size == 1:
+        a, b = np.array([[sigma]]), np.ones((1, 1))
+        if zs.size == 1:  # (y + d) / y
+            return a, b, np.array([[d[0].real]]), np.ones((1, 1))
+        return a, b, np.ones((1, 1)), np.zeros((1, 1))
+    omega = ps[0].imag
+    if zs.size == 2:  # (y + d_1)(y + d_2) - (y^2 + omega^2) = (d_1 + d_2) y + d_1 d_2 - omega^2
+        r1, r0, dd = (d[0] + d[1]).real, (d[0] * d[1]).real - omega**2, 1.0
+    elif zs.size == 1:
+        r1, r0, dd = 1.0, d[0].real, 0.0
+    else:
+        r1, r0, dd = 0.0, 1.0, 0.0
+    a = np.array([[sigma, omega], [-omega, sigma]])
+    return a, np.array([[0.0], [1.0]]), np.array([[r0 / omega, r1]]), np.array([[dd]])
+
+
+def _pass_point(z: CArray, p: CArray, analog: bool) -> complex:
+    """Where the filter passes: whichever of ``s = 0, inf`` (``z = 1, -1``) its gain is
+    larger at, compared in logarithms (a product of 40 factors over- or underflows)."""
+    if analog:
+        at_zero = _log_gain(z, p, 0.0)
+        at_inf = 0.0 if z.size == p.size else -np.inf  # relative to |k|, like at_zero
+        return complex("inf") if at_inf > at_zero else 0.0
+    return -1.0 if _log_gain(z, p, -1.0) > _log_gain(z, p, 1.0) else 1.0
+
+
+def _log_gain(z: CArray, p: CArray, x: complex) -> float:
+    """``log |prod(x - z) / prod(x - p)|`` (``-inf`` at a zero)."""
+    with np.errstate(divide="ignore"):
+        return float(np.sum(np.log(np.abs(x - z))) - np.sum(np.log(np.abs(x - p))))
+
+
+def _roots_at(zs: CArray, ps: CArray, x: complex) -> complex:
+    """A section's ``prod(x - zs) / prod(x - ps)``; at ``x = inf`` its limit."""
+    if np.isinf(x):
+        return 1.0 if zs.size == ps.size else 0.0
+    return complex(np.prod(x - zs) / np.prod(x - ps))
+
+
+def _scaled(q: Quad, g: float) -> Quad:
+    """``g`` times a section, its state scaled so that ``|B| = |C|``."""
+    a, b, c, d = q
+    nb, nc = float(np.linalg.norm(b)), float(np.linalg.norm(c * g))
+    t = np.sqrt(nc / nb) if nb > 0.0 and nc > 0.0 else 1.0
+    return a, b * t, c * g / t, d * g
 
 
 def _series(first: Quad, second: Quad) -> Quad:
@@ -270,7 +389,11 @@ def controller_state_space(g: Gains, filters: Filters | None) -> StateSpace:
     if filters is None:
         channel = _channel(_WIRE, _INTEGRATOR, _WIRE)
     else:
-        channel = _channel(_siso(filters.highpass), _INTEGRATOR, _siso(filters.lowpass))
+        channel = _channel(
+            filter_realization(filters.highpass, analog=True),
+            _INTEGRATOR,
+            filter_realization(filters.lowpass, analog=True),
+        )
     a, b, c, d = _assemble(g, channel)
     return StateSpace(
         a=a, b=b, c=c, d=d,
@@ -324,7 +447,12 @@ class DiscreteFeedforward:
         self.filters = discrete_filters(control, dt)
         hp, lp = self.filters
         self.ad, self.bd, self.cd, self.dd = _assemble(
-            g, _channel(_siso(hp), trapezoidal_integrator(dt), _siso(lp))
+            g,
+            _channel(
+                filter_realization(hp, analog=False),
+                trapezoidal_integrator(dt),
+                filter_realization(lp, analog=False),
+            ),
         )
         self.x = np.zeros(self.ad.shape[0])
         self.k = np.hstack([g.dis, g.vel, g.acc])

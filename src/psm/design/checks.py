@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import re
 import warnings
-from dataclasses import replace
+from typing import Any
 
 import numpy as np
 
@@ -37,23 +37,23 @@ NAME_PATTERN = re.compile(r"[A-Za-z][A-Za-z0-9_]*")
 #: Longest name [characters]: ``psm_<name>_<tag>_<12 hex>.urdf`` stays far below the
 #: 255-byte file-name limit of common file systems.
 MAX_NAME_LENGTH = 64
-#: Highest filter order [-] the checks design at all (each lower order is then checked by
-#: its realization, below): at order 40 every Chebyshev II stop band measured (10, 1000
-#: and 3500 Hz; continuous and digital at 1e-4 s) realizes unstable or non-finite, and
-#: from about 80 the companion matrix overflows (scipy designs any order, with a NaN gain
-#: from ~1e3 on: a silent NaN filter).
+#: Highest filter order [-]: the orders over which psm.feedforward.filter_realization was
+#: measured to reproduce its design (second-order sections: within 6e-13 of the peak
+#: response for orders 1-40, Chebyshev II stop bands 10 Hz to Nyquist and Butterworth
+#: corners 1e-4 to 10 Hz, continuous and digital at 1e-4 and 2e-4 s, on four OpenBLAS
+#: kernels; tests/test_bad_input.py). Beyond about 80 the designs themselves leave double
+#: precision: an analog design's response is a product of 80 root distances of up to
+#: 3e4 rad/s (1e356, a NaN), and from about 1e3 scipy's gain is NaN. The paper uses 9
+#: (low-pass) and 2 (high-pass).
 MAX_FILTER_ORDER = 40
-#: A filter as realized in state space (psm.feedforward: a balanced companion form of its
-#: polynomial, continuous and at the time step) must reproduce its designed zeros and
-#: poles over the disturbance band to this fraction of its peak response [-]: a tenth of
-#: the 1e-6 relative the stability gates allow between loop roots, so that the
-#: realization cannot use up an agreement tolerance. The companion form loses accuracy
-#: as the order grows and as the band edge falls relative to the sampling rate (its
-#: poles crowd towards z = 1); the shipped filters realize to 1e-8 (high-pass) and 5e-12
-#: (low-pass) at 1e-4 s.
-REALIZATION_RTOL = 1e-7
-#: Points per filter in the realization check, log-spaced over the disturbance band.
-REALIZATION_POINTS = 200
+#: Deepest low-pass stop-band attenuation [dB]: the stop-band gain ``10^(-A/20)`` must stay
+#: above double-precision round-off of the pass band's unit gain, ``20 log10(1/eps)`` =
+#: 313 dB (deeper, scipy's design overflows from about 3e3 dB, a traceback).
+MAX_ATTENUATION_DB = float(-20.0 * np.log10(np.finfo(float).eps))
+#: Shallowest low-pass stop-band attenuation [dB]: the stop-band gain must differ from the
+#: pass band's by more than round-off, ``20 log10(1/(1 - eps))`` = 1.9e-15 dB (below
+#: about 1e-16 dB scipy's design divides by zero).
+MIN_ATTENUATION_DB = float(-20.0 * np.log10(1.0 - np.finfo(float).eps))
 
 
 def check_name(value: str, path: str) -> None:
@@ -190,62 +190,37 @@ def check_payload_mode(payload: RigidPart, mode: PayloadMode, path: str = "paylo
         ) from None
 
 
-def realization_error(
-    control: Control, which: str, dt: float | None, band: tuple[float, float]
-) -> float:
-    """How far the state-space realization of one of the controller's filters (``which``
-    is ``"lowpass"`` or ``"highpass"``; continuous for ``dt`` None, else digital at the
-    step ``dt`` [s]) departs from its designed zeros and poles over ``band`` [Hz] (up to
-    0.45 of the sampling rate), relative to the peak of the designed response [-];
-    infinite for an unstable realization. The filters and their realization are
-    psm.feedforward's own (``Filters``, ``discrete_filters``, ``_siso``)."""
-    from psm import feedforward as ff
-
-    if dt is None:
-        filters = ff.Filters.from_control(control)
-        zpk = filters.lowpass if which == "lowpass" else filters.highpass
-        hi = band[1]
-    else:
-        hp, lp = ff.discrete_filters(control, dt)
-        zpk = lp if which == "lowpass" else hp
-        hi = min(band[1], 0.45 / dt)
-    z, p, k = zpk
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore", RuntimeWarning)  # overflow of a high order's poly
-        try:
-            a, b, c, d = ff._siso(zpk)
-        except ValueError:  # the companion matrix overflowed
-            return float("inf")
-    if not (np.all(np.isfinite(a)) and np.all(np.isfinite(c))):
-        return float("inf")
-    eig = np.linalg.eigvals(a)
-    if np.any(eig.real >= 0.0) if dt is None else np.any(np.abs(eig) >= 1.0):
-        return float("inf")
-    w = 2.0 * np.pi * np.logspace(np.log10(band[0]), np.log10(hi), REALIZATION_POINTS)
-    x = 1j * w if dt is None else np.exp(1j * w * dt)
-    eye = np.eye(a.shape[0])
-    realized = np.array([(c @ np.linalg.solve(xi * eye - a, b) + d)[0, 0] for xi in x])
-    designed = k * np.prod(x[:, None] - z, axis=1) / np.prod(x[:, None] - p, axis=1)
-    return float(np.max(np.abs(realized - designed)) / np.max(np.abs(designed)))
-
-
 def check_filters(
     control: Control, dt: float, band: tuple[float, float], path: str = "control"
 ) -> None:
-    """Each filter order at most :data:`MAX_FILTER_ORDER`, the high-pass corner below the
-    low-pass stop band, the stop band below Nyquist at ``dt``, and every filter realized,
-    continuous and at ``dt``, within :data:`REALIZATION_RTOL` over ``band``
-    (:func:`realization_error`). A refusal of an order states the highest order that
-    realizes at this band edge and step."""
+    """The controller's filters are sound designs: each order at most
+    :data:`MAX_FILTER_ORDER`, the low-pass attenuation between :data:`MIN_ATTENUATION_DB`
+    and :data:`MAX_ATTENUATION_DB`, the high-pass corner below the low-pass stop band, the
+    stop band below Nyquist at ``dt``, and each filter, designed continuous and digitally
+    at ``dt`` (psm.feedforward's ``Filters`` and ``discrete_filters``), finite with its
+    poles strictly stable (``Re s < 0``, ``|z| < 1``). Their state-space realization
+    (second-order sections from the designed roots) reproduces any such design to
+    round-off (measured: :data:`MAX_FILTER_ORDER`), so it is no condition on the design.
+    ``band`` (the disturbance band [Hz]) served a realization check that is gone; it stays
+    so that callers need no change."""
+    del band
     for key in ("lowpass_order", "highpass_order"):
         order = getattr(control, key)
         if order > MAX_FILTER_ORDER:
             raise DesignError(
                 f"{path}.{key}",
                 order,
-                f"at most {MAX_FILTER_ORDER}: from there on the filter's state-space "
-                f"realization is unstable or overflows in double precision",
+                f"at most {MAX_FILTER_ORDER}: the orders whose state-space realization is "
+                f"verified against the design (beyond ~80 the designs leave double precision)",
             )
+    att = control.lowpass_attenuation
+    if not MIN_ATTENUATION_DB <= att <= MAX_ATTENUATION_DB:
+        raise DesignError(
+            f"{path}.lowpass_attenuation",
+            att,
+            f"must lie in [{MIN_ATTENUATION_DB:.2g}, {MAX_ATTENUATION_DB:.4g}] dB: a stop-band "
+            f"gain that double precision tells from the pass band's and from zero",
+        )
     if control.highpass_corner >= control.lowpass_stop:
         raise DesignError(
             f"{path}.highpass_corner",
@@ -260,39 +235,46 @@ def check_filters(
             control.lowpass_stop,
             f"must lie below the Nyquist frequency of the {dt:g} s time step, {nyquist:g} Hz",
         )
-    for which, key in (("lowpass", "lowpass_order"), ("highpass", "highpass_order")):
-        err, step = _worst_realization(control, which, dt, band)
-        if err <= REALIZATION_RTOL:
+    for which, step, (z, p, k) in _designs(control, dt):
+        field = "highpass_corner" if which == "high-pass" else "lowpass_stop"
+        where = "continuous" if step is None else f"digitally at the {step:g} s step"
+        finite = bool(np.all(np.isfinite(z)) and np.all(np.isfinite(p)) and np.isfinite(k))
+        margin = -p.real if step is None else 1.0 - np.abs(p)
+        if finite and k != 0.0 and np.all(margin > 0.0):
             continue
-        order = getattr(control, key)
-        best = next(
-            (
-                n
-                for n in range(order - 1, 0, -1)
-                if _worst_realization(replace(control, **{key: n}), which, dt, band)[0]
-                <= REALIZATION_RTOL
-            ),
-            None,
-        )
-        where = "continuous" if step is None else f"digital at the {step:g} s step"
-        how = (
-            "is unstable"
-            if np.isinf(err)
-            else f"departs from the designed filter by {err:.1e} of its peak"
-        )
+        if not (finite and k != 0.0):
+            how = "is not finite (gain or roots)"
+        elif step is None:
+            how = f"has a pole at Re s = {float(np.max(p.real)):.3g} rad/s, not stable"
+        else:
+            spec = (
+                f"corner {control.highpass_corner:g} Hz, order {control.highpass_order}"
+                if which == "high-pass"
+                else f"stop edge {control.lowpass_stop:g} Hz, order {control.lowpass_order}, "
+                f"attenuation {control.lowpass_attenuation:g} dB"
+            )
+            how = (
+                f"has a pole at |z| = {float(np.max(np.abs(p))):.17g}, not strictly inside "
+                f"|z| < 1: its poles ({spec}) lie within round-off of z = 1"
+            )
         raise DesignError(
-            f"{path}.{key}",
-            order,
-            f"its realization ({where}, psm.feedforward) {how} over "
-            f"{band[0]:g}-{band[1]:g} Hz (limit {REALIZATION_RTOL:g}); the highest order "
-            f"that realizes at this band edge and step is {best or 'none'}",
+            f"{path}.{field}",
+            getattr(control, field),
+            f"the {which} filter designed {where} {how}",
         )
 
 
-def _worst_realization(
-    control: Control, which: str, dt: float, band: tuple[float, float]
-) -> tuple[float, float | None]:
-    """The larger :func:`realization_error` of the continuous filter and the digital one
-    at ``dt``, and which (``None``: continuous, else ``dt``)."""
-    errors = [(realization_error(control, which, step, band), step) for step in (None, dt)]
-    return max(errors, key=lambda e: e[0])
+def _designs(control: Control, dt: float) -> list[tuple[str, float | None, tuple[Any, Any, float]]]:
+    """The four designed filters: (high-pass or low-pass, ``None`` or the step, zpk)."""
+    from psm import feedforward as ff
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)  # a NaN gain is refused, not warned
+        analog = ff.Filters.from_control(control)
+        hp, lp = ff.discrete_filters(control, dt)
+    return [
+        ("high-pass", None, analog.highpass),
+        ("low-pass", None, analog.lowpass),
+        ("high-pass", dt, hp),
+        ("low-pass", dt, lp),
+    ]
