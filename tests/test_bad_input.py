@@ -5,6 +5,9 @@ fields that gave a traceback, a NaN or a silently different result (issue 13, se
 
 from __future__ import annotations
 
+import errno
+import os
+import re
 from dataclasses import replace
 from pathlib import Path
 from typing import Any
@@ -194,9 +197,13 @@ def test_out_on_a_file_or_an_unwritable_place(tmp_path, capsys, command):
 
 
 def test_write_urdf_to_an_unwritable_place(tmp_path, reference):
+    """The refusal names the path given and the reason: its folder cannot be made, a file
+    of that name exists (the operating system's words for EEXIST)."""
     (tmp_path / "afile").write_text("", encoding="utf-8")
-    with pytest.raises(ParameterError, match=r"URDF path = .*cannot be written"):
-        write_urdf(reference, tmp_path / "afile" / "x.urdf")
+    path = tmp_path / "afile" / "x.urdf"
+    said = f"URDF path = '{path}': cannot be written ({os.strerror(errno.EEXIST)})"
+    with pytest.raises(ParameterError, match=f"^{re.escape(said)}$"):
+        write_urdf(reference, path)
 
 
 def test_a_psm_error_is_one_line_and_with_debug_its_traceback(capsys):
