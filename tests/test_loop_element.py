@@ -1,7 +1,7 @@
 """The paper's open-loop transfer function matrix (``e^(-s tau) C K``, 6 x 6) and one of
 its elements as a scalar loop (psm.stability.loop_matrix_fn, loop_element): against the
-3 x 3 loop ``K C`` by Sylvester's determinant identity, its (1, 1) element against the
-frequency-grid path of the plant and controller, and the scalar tests on a loop whose
+3 x 3 loop ``K C`` by Sylvester's determinant identity, its (1, 1) element against a
+direct solve of Eq. 25 and the controller's state space, and the scalar tests on a loop whose
 answers are known in closed form."""
 
 from __future__ import annotations
@@ -38,23 +38,54 @@ def test_det_of_the_6x6_loop_is_that_of_the_3x3(lsm_loop):
     d6 = np.linalg.det(np.eye(6) - big)
     d3 = np.linalg.det(np.eye(3) - small)
     np.testing.assert_allclose(d6, d3, rtol=1e-10, atol=1e-12)
-    # rank 3: the other three eigenvalues vanish (to round-off of the largest)
+    # rank 3 (C K is 6x3 times 3x6): the other three eigenvalues vanish to round-off.
+    # eig is backward stable, an error of ~eps |big| in the matrix, which moves a zero
+    # eigenvalue by at most cond(V) eps |big| (Bauer-Fike), cond(V) of the eigenvectors
+    # up to 470 on this grid: 470 * 2.2e-16 = 1e-13 of |big| (measured 2e-16)
     lam = np.sort(np.abs(np.linalg.eigvals(big)), axis=1)
-    assert np.all(lam[:, :3] <= 1e-9 * np.maximum(lam[:, -1:], 1.0))
+    norm = np.linalg.norm(big, ord=2, axis=(1, 2))
+    assert np.all(lam[:, :3] <= 1e-13 * norm[:, None])
 
 
-def test_element_11_against_the_grid_path(lsm_loop):
-    """The (1, 1) element from blocks at s and the zpk filters against C from
-    psm.transmissibility.plant (blocks on the frequency grid) and K from
-    psm.feedforward.k_we (the filters' own frequency responses): the same formulas by
-    two evaluations, round-off only (measured 7e-16 relative); 1e-10 leaves orders."""
+def _fine_force_to_base(model, s):
+    """``C(s)``, base motion per fine force, by a direct solve of Eq. 25: the dynamic
+    stiffness ``s^2 M + s C + K`` in ``(d_f, q_b, x_m)`` assembled here from the model's
+    blocks (fine legs, base, support modes; no elimination of the modes, no mobility
+    ``Y``, no Eq. 43), the fine force on the ``d_f`` rows, the base twist read off."""
+    sm = model.support
+    n = 9 + sm.modes
+    m, c, k = np.zeros((n, n)), np.zeros((n, n)), np.zeros((n, n))
+    m[:3, :3], m[:3, 3:9], m[3:9, :3], m[3:9, 3:9] = (
+        model.m_ef, model.m_efb, model.m_efb.T, model.m_eb
+    )  # fmt: skip
+    m[3:9, 9:], m[9:, 3:9], m[9:, 9:] = sm.m_b12, sm.m_b12.T, sm.m_b22
+    c[:3, :3], c[9:, 9:] = model.c_f, sm.c_bm
+    k[:3, :3], k[9:, 9:] = model.k_f, sm.k_bm
+    force = np.zeros((n, 3))
+    force[:3] = np.eye(3)
+    x = np.linalg.solve(s * s * m + s * c + k, np.broadcast_to(force, (s.shape[0], n, 3)))
+    return x[:, 3:9], np.linalg.cond(s * s * m + s * c + k)
+
+
+def test_element_11_against_a_direct_solve(lsm_loop):
+    """The (1, 1) element of ``e^(-s tau) C K`` (psm.stability.loop_matrix_fn: C from the
+    blocks of Eq. 30 by Eq. 43, K from the filters' zeros and poles) against C by a direct
+    solve of Eq. 25 for the fine-force input (:func:`_fine_force_to_base`) and K from the
+    controller's state-space realization (psm.feedforward.controller_state_space:
+    second-order sections and integrators, per unit acceleration, times s^2). Round-off:
+    the direct solve loses eps cond(s^2 M + s C + K), cond at most 4.5e4 (checked below;
+    measured 3.7e4 near the 0.6 %-damped suspension), so 2.2e-16 * 4.5e4 = 1e-11; the
+    eliminated path likewise, the 78-state controller ~1e-15: rtol 1e-11 per frequency
+    (measured 4e-15)."""
     model, g, filt, tau = lsm_loop
     h = st.loop_element(st.on_axis(st.loop_matrix_fn(model, g, filt, tau)))(F)
     assert np.all(h[:, 1:, :] == 0) and np.all(h[:, :, 1:] == 0)
-    _, c = tr.plant(model, F)
-    k = ff.k_we(g, filt, F)
+    s = tr.laplace(F)
+    c, cond = _fine_force_to_base(model, s)
+    assert np.max(cond) < 4.5e4
+    k = ff.controller_state_space(g, filt).frequency_response(F) * s * s
     ref = np.exp(-2j * np.pi * F * tau) * np.einsum("nj,nj->n", c[:, 0, :], k[:, :, 0])
-    np.testing.assert_allclose(h[:, 0, 0], ref, rtol=1e-10, atol=1e-10 * np.abs(ref).max())
+    np.testing.assert_allclose(h[:, 0, 0], ref, rtol=1e-11, atol=0)
 
 
 def _first_order(tau: float):
