@@ -340,10 +340,10 @@ def test_the_settle_fraction_is_read_from_gates_toml(ctx, tmp_path):
         assert "over the last 50% of the record" in record.detail
         h = runs.controlled_run(ctx, "pinocchio", rpy, "paper")
         table = record.extra["table"][str(rpy)]["pinocchio"]
-        # two evaluations of one RMS: round-off
-        np.testing.assert_allclose(
-            table["active"], jitter.rms(h.platform[h.samples // 2 :]), rtol=1e-12, atol=0
-        )
+        # the same jitter.rms on the same slice of the same record, in one process: the
+        # same operations in the same order, bit-identical (no CPU dependence can enter
+        # between two evaluations on one machine); another window would differ entirely
+        np.testing.assert_array_equal(table["active"], jitter.rms(h.platform[h.samples // 2 :]))
     finally:
         ctx.gates = shipped
         _drop(ctx, "ff_table2:")
@@ -373,8 +373,10 @@ def test_the_closure_margin_and_power_falloff_are_read_from_gates_toml(ctx, tmp_
     for rpy, row in base["pinocchio"].items():
         linear = a * row["nonlinear"]
         new = moved["pinocchio"][rpy]
-        # a sum of two products, round-off
-        assert new["bound"] - linear == pytest.approx(100.0 * (row["bound"] - linear), rel=1e-9)
+        # bound = a N + margin x: a sum of two products, each side a few roundings of
+        # numbers of one size (bound 5.8e-5, a N 1.6e-5, closure 4.2e-5: the differences
+        # cancel nothing), ~4 eps = 1e-15 relative; 1e-13 leaves a factor 100
+        assert new["bound"] - linear == pytest.approx(100.0 * (row["bound"] - linear), rel=1e-13)
         pf = moved["power_falloff"][rpy]
         assert pf["bound"] == 1e-3
         assert pf["ratio"] == pytest.approx(abs(row["quadratic_scaling"] - 1.0) / 1e-3, rel=1e-12)

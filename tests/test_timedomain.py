@@ -277,8 +277,11 @@ def test_time_history_timing_and_latency_against_a_simulated_run(reference, tmp_
     np.testing.assert_allclose(h.duration, h.t[-1], rtol=1e-12)
     steps = round(h.latency / h.dt)
     # the controller's acceleration and the record's are two evaluations of one velocity
-    # difference (round-off, ~1e-15 of the signal; test_pinocchio_sim)
-    atol = 1e-12 * np.abs(h.fine_force).max()
+    # difference (v_k - v_(k-1)) / dt (test_pinocchio_sim): if they differ, by roundings of
+    # v, a few eps |v| / dt, which relative to the signal is eps max|v| / (dt max|a|) =
+    # 2.4e-15 on this record (measured 2.9e-15); 1e-13 leaves a factor 40, and the lag
+    # test separates signals that change by far more than that from one step to the next
+    atol = 1e-13 * np.abs(h.fine_force).max()
     lag = [
         k
         for k in range(4)
