@@ -83,125 +83,179 @@ def _drop(path: str):
 
 
 C = "claims|"
+JFD, COND, ENG = "kinematics.jacobian_fd", "kinematics.conditioning", "transmissibility.engines_db"
+RMS, TIME = "feedforward.rms_rejection_pct", "dynamics.time_response_engines"
+KNOWN = (
+    "['agreement_tolerance', 'calibration_target', 'expected', 'kind', 'paper_tolerance', "
+    "'parameters', 'tolerance', 'unit', 'why']"
+)
+READ = "(the claim's method reads it)"
+PAPER_OUTCOMES = "('reproduced', 'not reproduced')"
+#: (edit, claim named, what the message says after ``claim '<claim>': ``: the field, the
+#: value found and the rule or limit it breaks; claim None: the whole message after the
+#: file's name)
 REFUSALS = [
-    # (edit, claim named, what the message says)
-    (_set(C + "kinematics.jacobian_fd|kind", "agreemnt"), "kinematics.jacobian_fd", "kind"),
-    (_set(C + "kinematics.jacobian_fd|tolerence", 1e-8), "kinematics.jacobian_fd", "tolerence"),
-    (_set(C + "kinematics.jacobian_fd|why", "  "), "kinematics.jacobian_fd", "why"),
-    (_drop(C + "kinematics.jacobian_fd|why"), "kinematics.jacobian_fd", "why"),
-    (_drop(C + "kinematics.jacobian_fd|tolerance"), "kinematics.jacobian_fd", "tolerance"),
-    (_set(C + "kinematics.jacobian_fd|tolerance", -1e-8), "kinematics.jacobian_fd", "negative"),
-    (_set(C + "kinematics.jacobian_fd|tolerance", math.nan), "kinematics.jacobian_fd", "finite"),
-    (_set(C + "kinematics.jacobian_fd|tolerance", math.inf), "kinematics.jacobian_fd", "finite"),
-    (_set(C + "kinematics.jacobian_fd|tolerance", "1e-8"), "kinematics.jacobian_fd", "number"),
-    (_set(C + "kinematics.jacobian_fd|tolerance", True), "kinematics.jacobian_fd", "number"),
     (
-        _set(C + "kinematics.jacobian_fd|agreement_tolerance", {"a": 1.0}),
-        "kinematics.jacobian_fd",
-        "exactly one",
+        _set(C + JFD + "|kind", "agreemnt"),
+        JFD,
+        "kind = 'agreemnt', expected one of "
+        "('agreement', 'paper', 'paper+agreement', 'finding', 'finding+agreement')",
+    ),
+    (
+        _set(C + JFD + "|tolerence", 1e-8),
+        JFD,
+        f"unknown field(s) tolerence (known: {KNOWN})",
+    ),
+    (_set(C + JFD + "|why", "  "), JFD, "why is missing or empty (every gate states its reason)"),
+    (_drop(C + JFD + "|why"), JFD, "why is missing or empty (every gate states its reason)"),
+    (
+        _drop(C + JFD + "|tolerance"),
+        JFD,
+        "an agreement gate needs exactly one of tolerance (scalar) or agreement_tolerance "
+        "(per source), has neither",
+    ),
+    (
+        _set(C + JFD + "|tolerance", -1e-8),
+        JFD,
+        "tolerance = -1e-08 is a bound and must not be negative",
+    ),
+    (_set(C + JFD + "|tolerance", math.nan), JFD, "tolerance = nan is not finite"),
+    (_set(C + JFD + "|tolerance", math.inf), JFD, "tolerance = inf is not finite"),
+    (_set(C + JFD + "|tolerance", "1e-8"), JFD, "tolerance = '1e-8' is not a number"),
+    (_set(C + JFD + "|tolerance", True), JFD, "tolerance = True is not a number"),
+    (
+        _set(C + JFD + "|agreement_tolerance", {"a": 1.0}),
+        JFD,
+        "an agreement gate needs exactly one of tolerance (scalar) or agreement_tolerance "
+        "(per source), has ['agreement_tolerance', 'tolerance']",
     ),
     (
         _set(C + "workspace.roll_min_deg|agreement_tolerance|pybullet", -4e-6),
         "workspace.roll_min_deg",
-        "agreement_tolerance.pybullet",
+        "agreement_tolerance.pybullet = -4e-06 is a bound and must not be negative",
     ),
     (
         _set(C + "workspace.roll_min_deg|agreement_tolerance", {}),
         "workspace.roll_min_deg",
-        "agreement_tolerance",
+        "agreement_tolerance = {} is not a table of sources",
     ),
     (
-        _set(C + "kinematics.jacobian_fd|expected", "reproduced"),
-        "kinematics.jacobian_fd",
-        "expected",
-    ),
-    (_drop(C + "kinematics.conditioning|expected"), "kinematics.conditioning", "expected"),
-    (_set(C + "kinematics.conditioning|expected", "maybe"), "kinematics.conditioning", "expected"),
-    (_set(C + "kinematics.conditioning|tolerance", 1.0), "kinematics.conditioning", "tolerance"),
-    (_set(C + "kinematics.conditioning|kind", "finding"), "kinematics.conditioning", "expected"),
-    (
-        _set(C + "kinematics.conditioning|calibration_target", "yes"),
-        "kinematics.conditioning",
-        "calibration_target",
+        _set(C + JFD + "|expected", "reproduced"),
+        JFD,
+        "an agreement gate has no expected outcome (expected = 'reproduced')",
     ),
     (
-        _set(C + "kinematics.jacobian_fd|paper_tolerance", 0.1),
-        "kinematics.jacobian_fd",
-        "paper_tolerance",
+        _drop(C + COND + "|expected"),
+        COND,
+        f"expected = None, a paper gate needs one of {PAPER_OUTCOMES}",
+    ),
+    (
+        _set(C + COND + "|expected", "maybe"),
+        COND,
+        f"expected = 'maybe', a paper gate needs one of {PAPER_OUTCOMES}",
+    ),
+    (
+        _set(C + COND + "|tolerance", 1.0),
+        COND,
+        "tolerance on a paper gate, which has no agreement part",
+    ),
+    (
+        _set(C + COND + "|kind", "finding"),
+        COND,
+        "a finding gate has no expected outcome (expected = 'reproduced')",
+    ),
+    (
+        _set(C + COND + "|calibration_target", "yes"),
+        COND,
+        "calibration_target = 'yes', not true/false",
+    ),
+    (
+        _set(C + JFD + "|paper_tolerance", 0.1),
+        JFD,
+        "paper_tolerance on an agreement gate, which judges no paper value",
     ),
     (
         _drop(C + "transmissibility.dc_gain_db|paper_tolerance"),
         "transmissibility.dc_gain_db",
-        "paper_tolerance",
+        f"paper_tolerance is missing {READ}",
     ),
     (
         _set(C + "transmissibility.dc_gain_db|paper_tolerance", -0.01),
         "transmissibility.dc_gain_db",
-        "paper_tolerance",
+        "paper_tolerance = -0.01 is a bound and must not be negative",
+    ),
+    (_drop(C + ENG + "|parameters|coherence"), ENG, f"parameters.coherence is missing {READ}"),
+    (
+        _set(C + ENG + "|parameters|coherance", 0.99),
+        ENG,
+        "parameters.coherance read by no method "
+        "(this claim reads ['bound_ratio', 'coherence', 'family_alpha'])",
     ),
     (
-        _drop(C + "transmissibility.engines_db|parameters|coherence"),
-        "transmissibility.engines_db",
-        "parameters.coherence",
+        _set(C + ENG + "|parameters|coherence", 1.5),
+        ENG,
+        "parameters.coherence = 1.5 must be a probability in (0, 1)",
     ),
     (
-        _set(C + "transmissibility.engines_db|parameters|coherance", 0.99),
-        "transmissibility.engines_db",
-        "parameters.coherance",
+        _set(C + ENG + "|parameters|coherence", math.nan),
+        ENG,
+        "parameters.coherence = nan is not finite",
     ),
     (
-        _set(C + "transmissibility.engines_db|parameters|coherence", 1.5),
-        "transmissibility.engines_db",
-        "parameters.coherence",
+        _drop(C + RMS + "|parameters|settle_fraction"),
+        RMS,
+        f"parameters.settle_fraction is missing {READ}",
     ),
     (
-        _set(C + "transmissibility.engines_db|parameters|coherence", math.nan),
-        "transmissibility.engines_db",
-        "parameters.coherence",
+        _set(C + RMS + "|parameters|settle_fraction", 1.0),
+        RMS,
+        "parameters.settle_fraction = 1.0 must be a fraction in [0, 1)",
     ),
     (
-        _drop(C + "feedforward.rms_rejection_pct|parameters|settle_fraction"),
-        "feedforward.rms_rejection_pct",
-        "parameters.settle_fraction",
+        _set(C + RMS + "|parameters|closure_margin", 0.5),
+        RMS,
+        "parameters.closure_margin = 0.5 must be a number of at least 1",
     ),
     (
-        _set(C + "feedforward.rms_rejection_pct|parameters|settle_fraction", 1.0),
-        "feedforward.rms_rejection_pct",
-        "parameters.settle_fraction",
+        _set(C + TIME + "|parameters|small_amplitude", 0.0),
+        TIME,
+        "parameters.small_amplitude = 0.0 must be an amplitude fraction in (0, 1) of the full one",
     ),
     (
-        _set(C + "feedforward.rms_rejection_pct|parameters|closure_margin", 0.5),
-        "feedforward.rms_rejection_pct",
-        "parameters.closure_margin",
-    ),
-    (
-        _set(C + "dynamics.time_response_engines|parameters|small_amplitude", 0.0),
-        "dynamics.time_response_engines",
-        "parameters.small_amplitude",
+        _set(C + TIME + "|parameters|small_amplitude", 1.0),
+        TIME,
+        "parameters.small_amplitude = 1.0 must be an amplitude fraction in (0, 1) of the full one",
     ),
     (
         _set(C + "dynamics.exact_kinetic_energy|parameters|samples", 2.5),
         "dynamics.exact_kinetic_energy",
-        "parameters.samples",
+        "parameters.samples = 2.5 must be a whole number >= 0",
     ),
+    (_set(C + JFD + "|parameters", 3.0), JFD, "parameters = 3.0 is not a table"),
     (
-        _set(C + "kinematics.jacobian_fd|parameters", 3.0),
-        "kinematics.jacobian_fd",
-        "parameters",
+        _drop(C + TIME),
+        None,
+        f"claim '{TIME}' is missing (its method reads it)",
     ),
-    (_drop(C + "dynamics.time_response_engines"), "dynamics.time_response_engines", "missing"),
-    (_set(C + "x.y", 1.0), "x.y", "not a table"),
-    (_set("thresholds", {"a": 1.0}), "thresholds", "unknown table"),
+    (_set(C + "x.y", 1.0), "x.y", "claims.'x.y' is not a table"),
+    (
+        _set("thresholds", {"a": 1.0}),
+        None,
+        "unknown table(s) thresholds (only [claims], [compare])",
+    ),
 ]
 
 
 @pytest.mark.parametrize(("edit", "claim", "says"), REFUSALS)
 def test_a_bad_gates_file_is_refused_naming_claim_and_field(data, tmp_path, edit, claim, says):
+    """Each refusal names the file, the claim, the field, the value found and the rule."""
     edit(data)
+    path = _write(data, tmp_path / "g.toml")
     with pytest.raises(PsmError) as info:
-        load_gates(_write(data, tmp_path / "g.toml"))
+        load_gates(path)
     message = str(info.value)
-    assert claim in message and says in message, message
+    where = f"gates file {path}: " + ("" if claim is None else f"claim {claim!r}: ")
+    assert message == where + says, message
 
 
 def test_psm_gates_points_at_another_file(data, tmp_path, monkeypatch):

@@ -50,6 +50,7 @@ _CHECKS: dict[str, tuple[Callable[[float], bool], str]] = {
     "positive": (lambda x: x > 0.0, "a positive number"),
     "fraction": (lambda x: 0.0 <= x < 1.0, "a fraction in [0, 1)"),
     "probability": (lambda x: 0.0 < x < 1.0, "a probability in (0, 1)"),
+    "amplitude": (lambda x: 0.0 < x < 1.0, "an amplitude fraction in (0, 1) of the full one"),
     "at least one": (lambda x: x >= 1.0, "a number of at least 1"),
     "count": (lambda x: x >= 0.0 and float(x).is_integer(), "a whole number >= 0"),
 }
@@ -77,7 +78,7 @@ PARAMETERS: dict[str, dict[str, str]] = {
     },
     "transmissibility.feedthrough": {"far_hz": "positive"},
     # also read by the feedforward agreement parts (psm.validation.runs)
-    "dynamics.time_response_engines": {"small_amplitude": "probability"},
+    "dynamics.time_response_engines": {"small_amplitude": "amplitude"},
     # also read by feedforward.rms_prediction, jitter_radius, exact_gains, engine_floor
     # and the PyBullet part of max_attenuation_db
     "feedforward.rms_rejection_pct": {
@@ -138,6 +139,11 @@ class Gate:
 _FIELDS = {f.name for f in fields(Gate)} - {"id"}
 
 
+def _a(word: str) -> str:
+    """``word`` with its indefinite article."""
+    return f"{'an' if word[0] in 'aeiou' else 'a'} {word}"
+
+
 def _number(where: str, name: str, x: Any, *, bound: bool) -> float:
     """``x`` as a finite float (a bound also non-negative), else a PsmError naming
     ``where`` and ``name``."""
@@ -174,10 +180,10 @@ def _gate(where: str, cid: str, g: Any) -> Gate:
         )
     if not paper and "expected" in g:
         raise PsmError(
-            f"{where}: a {kind} gate has no expected outcome (expected = {g['expected']!r})"
+            f"{where}: {_a(kind)} gate has no expected outcome (expected = {g['expected']!r})"
         )
     if not paper and "paper_tolerance" in g:
-        raise PsmError(f"{where}: paper_tolerance on a {kind} gate, which judges no paper value")
+        raise PsmError(f"{where}: paper_tolerance on {_a(kind)} gate, which judges no paper value")
     tol = {k: g[k] for k in ("tolerance", "agreement_tolerance") if k in g}
     if agreement and len(tol) != 1:
         raise PsmError(
@@ -186,7 +192,7 @@ def _gate(where: str, cid: str, g: Any) -> Gate:
         )
     if not agreement and tol:
         raise PsmError(
-            f"{where}: {', '.join(sorted(tol))} on a {kind} gate, which has no agreement part"
+            f"{where}: {', '.join(sorted(tol))} on {_a(kind)} gate, which has no agreement part"
         )
     out = dict(g)
     if "tolerance" in g:
