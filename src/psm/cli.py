@@ -208,6 +208,9 @@ def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     try:
         return int(args.func(args))
+    except BrokenPipeError:  # the reader of our output went away (`psm compare ... | head`)
+        sys.stderr.close()
+        return 0
     except PsmError as exc:
         if args.debug:
             traceback.print_exc(file=sys.stderr)
