@@ -58,7 +58,9 @@ def cmd_validate(args: argparse.Namespace) -> int:
 
     design = _design(args.design)
     out = output_folder(args.out)
-    return main_validate(design, out, quick=args.quick, only=args.only)
+    return main_validate(
+        design, out, quick=args.quick, only=args.only, workers=args.workers, address=args.scheduler
+    )
 
 
 def cmd_urdf(args: argparse.Namespace) -> int:
@@ -167,6 +169,19 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", default="out", metavar="DIR", help="output folder (default: out)")
     p.add_argument("--quick", action="store_true", help="fewer samples (CI)")
     p.add_argument("--only", metavar="PREFIX", help="claims whose id starts with PREFIX")
+    p.add_argument(
+        "--workers",
+        type=int,
+        metavar="N",
+        help="size of the local Dask cluster (default: one worker per core; 0: everything "
+        "in this process, one task after the other, plain tracebacks)",
+    )
+    p.add_argument(
+        "--scheduler",
+        metavar="ADDRESS",
+        help="an existing Dask scheduler, e.g. tcp://HOST:8786 (started with `dask "
+        "scheduler` and `dask worker`); its workers need psm installed",
+    )
     p.set_defaults(func=cmd_validate)
 
     p = with_design(add("urdf", "regenerate the URDF files"))

@@ -15,6 +15,7 @@ from psm.trajectories import Trajectory
 from psm.validation import figures
 from psm.validation.context import Context
 from psm.validation.gates import Record, agreement_part, agreement_record, paper_record
+from psm.validation.work import Need, memoized
 
 Array = NDArray[np.float64]
 
@@ -34,30 +35,54 @@ def _angle_errors(target_rpy: Array, rotations: Array) -> Array:
     return np.asarray(np.degrees(np.abs((diff + np.pi) % (2 * np.pi) - np.pi)))
 
 
+#: The engines that reach each path's targets.
+ENGINES = ("pinocchio", "pybullet")
+
+
+@memoized
+def _lengths(ctx: Context, index: int) -> tuple[list[Adjustment], Array]:
+    """Newton's adjustments along test path ``index`` and the six lengths they command
+    (fine legs at zero)."""
+    adj = adjust_path(ctx.geometry, ctx.trajectories[index].rpy)
+    return adj, np.array([np.r_[a.coarse, 0.0, 0.0, 0.0] for a in adj])
+
+
+def _reached(ctx: Context, index: int, engine: str) -> Array:
+    """The platform rotations (N, 3, 3) ``engine`` reaches along path ``index`` with the
+    adjusted coarse lengths: Pinocchio's closed loop solved target after target, PyBullet
+    settled target after target from a model loaded for this path alone (so that a path's
+    record does not depend on what ran before it)."""
+    d = _lengths(ctx, index)[1]
+    if engine == "pinocchio":
+        return np.array([ctx.pinocchio.platform_pose(q)[1] for q in ctx.pinocchio.solve_path(d)])
+    with ctx.fixed_pybullet() as model:
+        return np.array([model.settle(di[:3], damping=ctx.settle_damping).r for di in d])
+
+
+def reached(ctx: Context, index: int, engine: str) -> Need:
+    """The Need of :func:`_reached`."""
+    traj = ctx.trajectories[index]
+    return Need(
+        engine, _reached, (index, engine),
+        f"{engine}: adjustment path '{traj.name}' ({len(traj.rpy)} targets)",
+    )  # fmt: skip
+
+
+def needs(ctx: Context) -> list[Need]:
+    """Every test path in both engines."""
+    return [reached(ctx, i, e) for i in range(len(ctx.trajectories)) for e in ENGINES]
+
+
+@memoized
 def _runs(ctx: Context) -> list[PathRun]:
-    if "adjustment_runs" in ctx.cache:
-        return list(ctx.cache["adjustment_runs"])
     g = ctx.geometry
     runs = []
-    paths = ctx.trajectories
-    for traj in paths:
-        ctx.progress(
-            f"adjustment path '{traj.name}' ({len(traj.rpy)} targets): analytic, "
-            f"Pinocchio, PyBullet"
-        )
-        adj = adjust_path(g, traj.rpy)
-        d = np.array([np.r_[a.coarse, 0.0, 0.0, 0.0] for a in adj])
-        reached = {"analytic": forward_kinematics(g, d).pose.r}
-        reached["pinocchio"] = np.array(
-            [ctx.pinocchio.platform_pose(q)[1] for q in ctx.pinocchio.solve_path(d)]
-        )
-
-        reached["pybullet"] = np.array(
-            [ctx.pybullet.settle(di[:3], damping=ctx.settle_damping).r for di in d]
-        )
-        errors = {s: _angle_errors(traj.rpy, r) for s, r in reached.items()}
-        runs.append(PathRun(traj, adj, reached, errors))
-    ctx.cache["adjustment_runs"] = runs
+    for i, traj in enumerate(ctx.trajectories):
+        adj, d = _lengths(ctx, i)
+        rotations = {"analytic": forward_kinematics(g, d).pose.r}
+        rotations.update({e: ctx.result(reached(ctx, i, e)) for e in ENGINES})
+        errors = {s: _angle_errors(traj.rpy, r) for s, r in rotations.items()}
+        runs.append(PathRun(traj, adj, rotations, errors))
     return runs
 
 
@@ -134,32 +159,25 @@ def _all_targets(ctx: Context) -> Array:
     return np.vstack([r.rpy for r in ctx.trajectories])
 
 
+@memoized
 def _gradient(ctx: Context) -> list[Adjustment]:
-    """The paper's gradient method at its eps on every test target (made once)."""
-    key = "adjustment_gradient"
-    if key not in ctx.cache:
-        g = ctx.geometry
-        ctx.cache[key] = [
-            adjust(g, rpy, method="gradient", eps=ADJUSTMENT_EPS) for rpy in _all_targets(ctx)
-        ]
-    return list(ctx.cache[key])
+    """The paper's gradient method at its eps on every test target."""
+    g = ctx.geometry
+    return [adjust(g, rpy, method="gradient", eps=ADJUSTMENT_EPS) for rpy in _all_targets(ctx)]
 
 
+@memoized
 def engine_fine_displacements(ctx: Context) -> Array:
     """Per test target (N, 3) [m]: the fine displacements Pinocchio needs to hold the
     platform at the target with the coarse legs at the gradient method's lengths
     (:meth:`~psm.engines.pinocchio.PinocchioModel.solve_at_rotation`, each solve started
     from the previous target's configuration)."""
-    key = "adjustment_engine_fine"
-    if key not in ctx.cache:
-        model = ctx.pinocchio
-        ctx.progress("Pinocchio: fine displacements at the targets, coarse legs as adjusted")
-        out, q = [], None
-        for rpy, a in zip(_all_targets(ctx), _gradient(ctx), strict=True):
-            q = model.solve_at_rotation(a.coarse, rotation_base_from_platform(rpy), q).q
-            out.append(model.fine_positions(q))
-        ctx.cache[key] = np.array(out)
-    return np.asarray(ctx.cache[key])
+    model = ctx.pinocchio
+    out, q = [], None
+    for rpy, a in zip(_all_targets(ctx), _gradient(ctx), strict=True):
+        q = model.solve_at_rotation(a.coarse, rotation_base_from_platform(rpy), q).q
+        out.append(model.fine_positions(q))
+    return np.array(out)
 
 
 def fine_residual(ctx: Context) -> Record:

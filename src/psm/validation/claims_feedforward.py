@@ -13,6 +13,7 @@ continuous for Pinocchio, as the engine runs it for PyBullet (:func:`sampled_con
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
@@ -53,6 +54,7 @@ from psm.validation.gates import (
     paper_record,
 )
 from psm.validation.identification import H1Estimate, h1
+from psm.validation.work import Need, memoized
 
 Array = NDArray[np.float64]
 CArray = NDArray[np.complex128]
@@ -126,10 +128,13 @@ def _k(g: ff.Gains, filters: ff.Filters | None, f: Array) -> CArray:
 
 
 def loop(ctx: Context, rpy_deg: tuple[float, float, float], design: Any = None) -> Loop:
-    design = ctx.design if design is None else design
-    key = f"ff_loop:{design.content_hash}:{rpy_deg}"
-    if key in ctx.cache:
-        return ctx.cache[key]
+    """The passive and active transmissibilities at the orientation from every source
+    (on ``design``, default the run's)."""
+    return _loop(ctx, rpy_deg, ctx.design if design is None else design)
+
+
+@memoized
+def _loop(ctx: Context, rpy_deg: tuple[float, float, float], design: Any) -> Loop:
     f = grid(ctx)
     case = pose_case(ctx, design, rpy_deg)
     ss = state_space(ctx, case)
@@ -149,15 +154,13 @@ def loop(ctx: Context, rpy_deg: tuple[float, float, float], design: Any = None) 
     for name, (g, filt) in ctrl.items():
         k_acc = _k(g, filt, f) / s2  # the controller acts on the measured acceleration
         active[f"pinocchio {name}"] = pinocchio_closed_loop(ss, h, k_acc)
-    out = Loop(
+    return Loop(
         rpy_deg=rpy_deg,
         freq=f,
         passive={"paper model": tr.g_p(case.analytic.linear, f), "exact": tr.g_p(case.exact, f)},
         active=active,
         pinocchio_passive=pd.transmissibility(ss, f),
     )
-    ctx.cache[key] = out
-    return out
 
 
 def identify_per_wrench(
@@ -191,10 +194,10 @@ class Attenuation:
     pybullet: Array | None = None
 
 
+@memoized
 def attenuation(ctx: Context, rpy_deg: tuple[float, float, float]) -> Attenuation:
-    key = f"ff_attenuation:{rpy_deg}"
-    if key in ctx.cache:
-        return ctx.cache[key]
+    """Attenuation [dB] of every source at the orientation (PyBullet's identified where it
+    runs)."""
     with_b = rpy_deg in pybullet_orientations(ctx)
     lp = loop(ctx, rpy_deg)
     a = {
@@ -205,11 +208,8 @@ def attenuation(ctx: Context, rpy_deg: tuple[float, float, float]) -> Attenuatio
     }
     out = Attenuation(lp.freq, a)
     if with_b:
-        # the Pinocchio run first: it is made here while the worker finishes PyBullet's
-        _engine_identification(ctx, "pinocchio", rpy_deg)
         fb, sv_b = _judged_ratio(ctx, rpy_deg)
         out = Attenuation(lp.freq, a, fb, sv_b)
-    ctx.cache[key] = out
     return out
 
 
@@ -253,20 +253,18 @@ def _ideal_variant(ctx: Context) -> dict[str, dict[str, float]]:
     return out
 
 
+@memoized
 def _engine_identification(ctx: Context, engine: str, rpy: Rpy) -> tuple[Array, Array, Array]:
     """Frequencies judged (every output's coherence above the gate's limit in the passive
     and the active run) and the identified ``sigma_max`` of the active transmissibility
     ``H_theta H_base^-1`` and of the passive one, from one engine's runs."""
-    key = f"ff_ident:{engine}:{rpy}"
-    if key not in ctx.cache:
-        coherence = ctx.gates["transmissibility.engines_db"].param("coherence")
-        p = identify_per_wrench(ctx, runs.passive_run(ctx, engine, rpy), rpy)
-        a = identify_per_wrench(ctx, runs.controlled_run(ctx, engine, rpy, "paper"), rpy)
-        ok = np.all(p.coherence > coherence, axis=1) & np.all(a.coherence > coherence, axis=1)
-        sv_a = tr.singular_values(a.h[:, :3] @ np.linalg.inv(a.h[:, 3:]))[:, 0]
-        sv_p = tr.singular_values(p.h[:, :3] @ np.linalg.inv(p.h[:, 3:]))[:, 0]
-        ctx.cache[key] = (p.freq[ok], sv_a[ok], sv_p[ok])
-    return ctx.cache[key]
+    coherence = ctx.gates["transmissibility.engines_db"].param("coherence")
+    p = identify_per_wrench(ctx, runs.passive_run(ctx, engine, rpy), rpy)
+    a = identify_per_wrench(ctx, runs.controlled_run(ctx, engine, rpy, "paper"), rpy)
+    ok = np.all(p.coherence > coherence, axis=1) & np.all(a.coherence > coherence, axis=1)
+    sv_a = tr.singular_values(a.h[:, :3] @ np.linalg.inv(a.h[:, 3:]))[:, 0]
+    sv_p = tr.singular_values(p.h[:, :3] @ np.linalg.inv(p.h[:, 3:]))[:, 0]
+    return p.freq[ok], sv_a[ok], sv_p[ok]
 
 
 def _agreement(ctx: Context) -> tuple[dict[str, float], dict[str, Any]]:
@@ -436,10 +434,39 @@ class Table2:
         return np.asarray(100.0 * (1.0 - self.active[engine][rpy] / self.passive[engine][rpy]))
 
 
+def table2_needs(kind: str) -> Callable[[Context], list[Need]]:
+    """The Needs of the time-domain claims of controller ``kind``: per orientation both
+    engines' passive and controlled runs, Pinocchio's small-amplitude controlled run and
+    the linear loop they are checked against."""
+
+    def needs(ctx: Context) -> list[Need]:
+        out: list[Need] = []
+        for rpy in pybullet_orientations(ctx):
+            for e in ENGINES:
+                out += [runs.passive(ctx, e, rpy), runs.controlled(ctx, e, rpy, kind)]
+            out += [runs.controlled_small(ctx, rpy, kind), linear_loop_need(ctx, rpy, kind)]
+        return out
+
+    needs.__qualname__ = f"table2_needs({kind!r})"
+    return needs
+
+
+def exact_gains_needs(ctx: Context) -> list[Need]:
+    """The exact-gain runs and the paper controller's, compared over the same window."""
+    return table2_needs("exact")(ctx) + table2_needs("paper")(ctx)
+
+
+def max_attenuation_needs(ctx: Context) -> list[Need]:
+    """The paper controller's runs (identified per wrench, and checked as in Table 2)."""
+    return table2_needs("paper")(ctx)
+
+
+amplification_needs = max_attenuation_needs
+
+
+@memoized
 def table2(ctx: Context, kind: str = "paper") -> Table2:
-    key = f"ff_table2:{kind}"
-    if key in ctx.cache:
-        return ctx.cache[key]
+    """Table 2 from both engines' runs with the controller ``kind``."""
     passive: dict[str, dict[Rpy, Array]] = {e: {} for e in ENGINES}
     active: dict[str, dict[Rpy, Array]] = {e: {} for e in ENGINES}
     for rpy in pybullet_orientations(ctx):
@@ -447,9 +474,7 @@ def table2(ctx: Context, kind: str = "paper") -> Table2:
             h = runs.controlled_run(ctx, e, rpy, kind)
             passive[e][rpy] = _rms(ctx, runs.passive_run(ctx, e, rpy), h.samples)
             active[e][rpy] = _rms(ctx, h)
-    out = Table2(passive, active)
-    ctx.cache[key] = out
-    return out
+    return Table2(passive, active)
 
 
 def _wrench_at_com(design: Any) -> Array:
@@ -459,12 +484,10 @@ def _wrench_at_com(design: Any) -> Array:
     return t
 
 
+@memoized
 def predictions(ctx: Context, kind: str = "paper") -> dict[str, dict[Rpy, jitter.RmsPrediction]]:
     """Parseval predictions of the passive and active RMS per orientation, for the
     window the engines' RMS is taken over."""
-    key = f"ff_predictions:{kind}"
-    if key in ctx.cache:
-        return ctx.cache[key]
     f = parseval_grid()
     t = _wrench_at_com(ctx.design)
     out: dict[str, dict[Rpy, jitter.RmsPrediction]] = {"passive": {}, "active": {}}
@@ -478,7 +501,6 @@ def predictions(ctx: Context, kind: str = "paper") -> dict[str, dict[Rpy, jitter
         k = ff.sampled_controller(runs.controller(ctx, rpy, kind), f)
         theta, _ = ff.closed_loop_wrench_response(case.exact, k, f)
         out["active"][rpy] = jitter.predict_rms(f, jitter.output_psd(theta @ t, psd), length)
-    ctx.cache[key] = out
     return out
 
 
@@ -588,20 +610,27 @@ def _closure_term(ctx: Context, runs_: list[TimeHistory], rms: float) -> float:
     return margin * max(h.closure_error for h in runs_) / radius / rms
 
 
-def linear_loop(ctx: Context, rpy: Rpy, kind: str) -> tuple[Array, Array]:
+def _linear_loop(ctx: Context, rpy: Rpy, kind: str) -> tuple[Array, Array]:
+    h = runs.controlled_run(ctx, "pinocchio", rpy, kind)
+    ss = state_space(ctx, pose_case(ctx, ctx.design, rpy))
+    loop_ = ff.discrete_loop(ss, runs.controller(ctx, rpy, kind), h.dt)
+    w = runs.excitation(ctx, rpy).wrench[: h.samples]
+    return ff.simulate_discrete_loop(loop_, at_base_origin(w, body_com_in_base(ctx.design)))
+
+
+def linear_loop_need(ctx: Context, rpy: Rpy, kind: str) -> Need:
     """Pinocchio's linearization closed with the discrete controller ``kind`` as the
-    engines step it (:func:`psm.feedforward.discrete_loop`), driven by the same wrench:
-    platform rotation and base motion after each step."""
-    key = f"ff_linear_loop:{rpy}:{kind}"
-    if key not in ctx.cache:
-        h = runs.controlled_run(ctx, "pinocchio", rpy, kind)
-        ss = state_space(ctx, pose_case(ctx, ctx.design, rpy))
-        loop_ = ff.discrete_loop(ss, runs.controller(ctx, rpy, kind), h.dt)
-        w = runs.excitation(ctx, rpy).wrench[: h.samples]
-        ctx.cache[key] = ff.simulate_discrete_loop(
-            loop_, at_base_origin(w, body_com_in_base(ctx.design))
-        )
-    return ctx.cache[key]
+    engines step it (:func:`psm.feedforward.discrete_loop`), driven by the same wrench,
+    over the Pinocchio run's length: platform rotation and base motion after each step."""
+    return Need(
+        "analytic", _linear_loop, (rpy, kind), f"linear loop at {rpy} deg, {kind} feedforward",
+        deps=(runs.controlled(ctx, "pinocchio", rpy, kind),),
+    )  # fmt: skip
+
+
+def linear_loop(ctx: Context, rpy: Rpy, kind: str) -> tuple[Array, Array]:
+    """The result of :func:`linear_loop_need`."""
+    return ctx.result(linear_loop_need(ctx, rpy, kind))
 
 
 def _norm(x: Array) -> float:

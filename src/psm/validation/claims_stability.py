@@ -48,6 +48,7 @@ from psm.validation.gates import (
     finding_record,
     paper_record,
 )
+from psm.validation.work import Need, memoized
 
 Array = NDArray[np.float64]
 CArray = NDArray[np.complex128]
@@ -95,17 +96,23 @@ class Case:
 
     @property
     def label(self) -> str:
-        """The case's cache key: its design's content and the case's name."""
+        """The case's key: its design's content and the case's name."""
         return f"{self.pose.design.content_hash}:{self.name}"
+
+    @property
+    def memo_key(self) -> str:
+        return self.label
 
 
 def case(ctx: Context, spec: SupportCase, design: Any = None) -> Case:
     """The case ``spec`` on the design under validation, or on ``design`` (a variant)."""
+    return _case(ctx, spec, design)
+
+
+@memoized
+def _case(ctx: Context, spec: SupportCase, design: Any) -> Case:
     d = ctx.design if design is None else design
     tag = "" if design is None else d.name
-    key = f"stability_case:{d.content_hash}:{spec.name}"
-    if key in ctx.cache:
-        return ctx.cache[key]
     support = d.support_module_light if spec.light else None
     c_f = d.actuators.c_f_large if spec.large_damping else None
     pc = pose_case(ctx, d, RPY, support=support, tag="" if support is None else support.name)
@@ -121,7 +128,6 @@ def case(ctx: Context, spec: SupportCase, design: Any = None) -> Case:
         exact=exact,
         ss=state_space(ctx, pc, c_f=c_f),
     )
-    ctx.cache[key] = out
     return out
 
 
@@ -195,10 +201,13 @@ def points(ctx: Context) -> int:
 
 
 def analysis(ctx: Context, c: Case, source: str, delay: float | None = None) -> Analysis:
-    tau = ctx.design.control.loop_delay if delay is None else delay
-    key = f"stability_analysis:{c.label}:{source}:{tau}"
-    if key in ctx.cache:
-        return ctx.cache[key]
+    """The loop of ``source`` at ``delay`` (default the design's): its Nyquist tests,
+    margins and delay margin."""
+    return _analysis(ctx, c, source, ctx.design.control.loop_delay if delay is None else delay)
+
+
+@memoized
+def _analysis(ctx: Context, c: Case, source: str, tau: float) -> Analysis:
     fn = loop(ctx, c, source, tau)
     lo, hi = NYQUIST_RANGE_HZ
     poles = loop_poles(ctx, c, source)
@@ -217,9 +226,7 @@ def analysis(ctx: Context, c: Case, source: str, delay: float | None = None) -> 
         fn, grid, stable=ny.stable, stable_paper=ny_paper.stable, poles=poles,
         gain_crossovers=st.delayed(m0.gain_crossovers, tau),
     )  # fmt: skip
-    out = Analysis(ny, ny_paper, m, ny0, m0.gain_crossovers, dm)
-    ctx.cache[key] = out
-    return out
+    return Analysis(ny, ny_paper, m, ny0, m0.gain_crossovers, dm)
 
 
 @dataclass(frozen=True)
@@ -232,11 +239,9 @@ class ElementAnalysis:
     margins: st.Margins
 
 
+@memoized
 def element_analysis(ctx: Context, c: Case, source: str) -> ElementAnalysis:
     tau = ctx.design.control.loop_delay
-    key = f"stability_analysis:element:{c.label}:{source}:{tau}"  # dropped with the loci
-    if key in ctx.cache:
-        return ctx.cache[key]
     fn = st.loop_element(loop_matrix(ctx, c, source, tau))
     lo, hi = NYQUIST_RANGE_HZ
     poles = loop_poles(ctx, c, source)
@@ -244,9 +249,7 @@ def element_analysis(ctx: Context, c: Case, source: str) -> ElementAnalysis:
     ny_paper = st.nyquist(fn, lo, hi, critical=-1.0, points=points(ctx), poles=poles)
     grid = np.logspace(-2, 4, points(ctx))  # as analysis(): brackets every crossover
     m = st.margins(fn, grid, stable=ny.stable, stable_paper=ny_paper.stable)
-    out = ElementAnalysis(ny, ny_paper, m)
-    ctx.cache[key] = out
-    return out
+    return ElementAnalysis(ny, ny_paper, m)
 
 
 def verdict(stable: bool) -> str:
@@ -682,10 +685,11 @@ def unstable_delay(ctx: Context, name: str = "LSM", design: Any = None) -> float
     geometric middle of its first unstable interval (from ``tau`` to the first crossing
     delay after which the Nyquist test says stable: a delay only turns the loci, so a
     loop can come back); rounded to 10 ms where that stays inside, else to 1 ms."""
-    c = case(ctx, next(s for s in SUPPORT_CASES if s.name == name), design)
-    key = f"unstable_delay:{c.label}"
-    if key in ctx.cache:
-        return float(ctx.cache[key])
+    return _unstable_delay(ctx, case(ctx, next(s for s in SUPPORT_CASES if s.name == name), design))
+
+
+@memoized
+def _unstable_delay(ctx: Context, c: Case) -> float:
     a = analysis(ctx, c, "exact")
     dm = a.delay_margin
     if not np.isfinite(dm) or dm <= 0.0:
@@ -696,9 +700,7 @@ def unstable_delay(ctx: Context, name: str = "LSM", design: Any = None) -> float
     back = unstable_until(
         ctx, partial(loop, ctx, c, "exact"), a.crossovers_0, dm, far, loop_poles(ctx, c, "exact")
     )
-    out = inside(dm, back, min(far, float(np.sqrt(dm * back))))
-    ctx.cache[key] = out
-    return out
+    return float(inside(dm, back, min(far, float(np.sqrt(dm * back)))))
 
 
 def unstable_until(
@@ -739,6 +741,31 @@ def unstable_case(ctx: Context) -> str | None:
     return min(finite, key=lambda n: finite[n]) if finite else None
 
 
+def growth_needs(ctx: Context) -> list[Need]:
+    """Every run of :func:`growth_runs` in both engines (the unstable one's delay from the
+    loop's delay margin: planned from the analytic model)."""
+    return [runs.stability(ctx, e, n, d) for n, d in growth_runs(ctx) for e in ENGINES]
+
+
+#: stability.cases reads the four cases at the design's delay and shows the time figure
+#: of every growth run
+cases_needs = growth_needs
+
+
+def map_needs(ctx: Context) -> list[Need]:
+    """The map and its spot checks in PyBullet (chosen from the map, so planned once the
+    map is made)."""
+    return [map_need(ctx)] + [runs.map_spot(ctx, sp) for sp in spots(ctx)]
+
+
+def unmodeled_needs(ctx: Context) -> list[Need]:
+    """The payload-mode variant's run in PyBullet, and the design's own stability runs
+    the variant is compared with."""
+    return [runs.stability(ctx, "pybullet", n, t, d) for n, t, d in mirror_runs(ctx)] + (
+        growth_needs(ctx)
+    )
+
+
 def growth_runs(ctx: Context) -> list[tuple[str, float]]:
     """(case, delay) of the runs whose growth rates are measured: the four cases at the
     design's delay and :func:`unstable_case` beyond its delay margin."""
@@ -772,10 +799,8 @@ class Prediction:
     discrete: dict[complex, complex]  # root -> the stepped loop's pole near it
 
 
+@memoized
 def prediction(ctx: Context, c: Case, delay: float) -> Prediction:
-    key = f"stability_prediction:{c.label}:{delay}"
-    if key in ctx.cache:
-        return ctx.cache[key]
     filt = filters(ctx)
     fn = st.loop_fn(c.exact, c.gains, filt, delay)
     ctrl = st.series(ff.controller_state_space(c.gains, filt), st.pade_delay(delay, PADE_ORDER, 3))
@@ -792,9 +817,7 @@ def prediction(ctx: Context, c: Case, delay: float) -> Prediction:
         complex(r): st.discrete_root(phi[:ns, :ns], phi[:ns, ns:], phi[ns:, :ns], steps, r, dt)
         for r in roots
     }
-    out = Prediction(roots=roots, pade=poles, discrete=discrete)
-    ctx.cache[key] = out
-    return out
+    return Prediction(roots=roots, pade=poles, discrete=discrete)
 
 
 @dataclass(frozen=True)
@@ -996,9 +1019,8 @@ def _time_figure_path(ctx: Context) -> str:
     """The engines' time responses (drawn once, shown with stability.cases and
     stability.growth_rate)."""
     path, fig = ctx.figure_path("stability_time.png")
-    if "stability_time_figure" not in ctx.cache:
+    if not path.exists():  # each claim's figures are its own (a task's folder)
         _time_figure(ctx, path)
-        ctx.cache["stability_time_figure"] = fig
     return fig
 
 
@@ -1095,9 +1117,19 @@ def map_gains(ctx: Context) -> Any:
 
 
 def stability_map_result(ctx: Context) -> MapResult:
-    key = "stability_map"
-    if key in ctx.cache:
-        return ctx.cache[key]
+    """The stability map of the design (:func:`map_need`)."""
+    return ctx.result(map_need(ctx))
+
+
+def map_need(ctx: Context) -> Need:
+    """The stability map: a Need of its own, made once, read by the map's claim and by
+    the plan of its spot checks."""
+    nm, nc = (8, 6) if ctx.quick else (24, 16)
+    label = f"stability map: {nm} bus masses x {nc} fine dampings"
+    return Need("analytic", _stability_map, (), label)
+
+
+def _stability_map(ctx: Context) -> MapResult:
     d = ctx.design
     light = d.support_module_light.body.mass / d.support_module.body.mass
     nm, nc = (8, 6) if ctx.quick else (24, 16)
@@ -1109,9 +1141,7 @@ def stability_map_result(ctx: Context) -> MapResult:
     grid = st.stability_map(
         osm.exact, body, fac, dampings, map_gains(ctx), filters(ctx), np.geomspace(*MAP_FREQ_HZ)
     )
-    out = MapResult(grid=grid, body=body, light=light)
-    ctx.cache[key] = out
-    return out
+    return MapResult(grid=grid, body=body, light=light)
 
 
 @dataclass(frozen=True)
@@ -1141,14 +1171,12 @@ def spot_row(ctx: Context) -> int:
     return int(np.argmin(np.abs(np.log(res.grid.factors / res.light))))
 
 
+@memoized
 def point_interval(ctx: Context, i: int, j: int) -> tuple[float, float]:
     """The first unstable interval [s] of the map's point (mass ``i``, damping ``j``) by
     the path of the stability cases (:func:`point_margin`, :func:`unstable_until`):
     (margin, where the loop is stable again); (inf, inf) where it is stable for any
     delay."""
-    key = f"stability_map_interval:{i}:{j}"
-    if key in ctx.cache:
-        return ctx.cache[key]
     res = stability_map_result(ctx)
     m = res.grid
     c_f = float(m.dampings[j])
@@ -1170,9 +1198,7 @@ def point_interval(ctx: Context, i: int, j: int) -> tuple[float, float]:
             return st.on_axis(st.loop_fn(plant, g, filt, delay))
 
         back = unstable_until(ctx, loop_at, m0.gain_crossovers, margin, far, poles)
-    out = (float(margin), float(back))
-    ctx.cache[key] = out
-    return out
+    return float(margin), float(back)
 
 
 def point_margin(ctx: Context, i: int, j: int) -> float:
@@ -1184,6 +1210,7 @@ def point_margin(ctx: Context, i: int, j: int) -> float:
     return point_interval(ctx, i, j)[0]
 
 
+@memoized
 def spot_delay(ctx: Context) -> float | None:
     """The delay [s] of the spot checks, from the map itself: along :func:`spot_row`,
     for each point of finite positive margin its own unstable delay (the growth-rate
@@ -1215,6 +1242,7 @@ def spot_delay(ctx: Context) -> float | None:
     return best
 
 
+@memoized
 def spots(ctx: Context) -> list[Spot]:
     """The spot checks at :func:`spot_delay` along :func:`spot_row`: the points nearest
     the boundary on each side (``spot_count`` per side) whose loop mode (Newton from the
@@ -1223,12 +1251,8 @@ def spots(ctx: Context) -> list[Spot]:
     it: what a record of that length can tell from zero, stability.growth_rate's
     parameter); points past the end of their first unstable interval are left out (the
     map's margin does not say their side)."""
-    key = "stability_map_spots"
-    if key in ctx.cache:
-        return ctx.cache[key]
     tau = spot_delay(ctx)
     if tau is None:
-        ctx.cache[key] = []
         return []
     per_side = spot_count(ctx)
     res = stability_map_result(ctx)
@@ -1260,9 +1284,7 @@ def spots(ctx: Context) -> list[Spot]:
             side.append(spot)
         if all(len(v) == per_side for v in found.values()):
             break
-    out = sorted(found[False] + found[True], key=lambda x: x.c_f)
-    ctx.cache[key] = out
-    return out
+    return sorted(found[False] + found[True], key=lambda x: x.c_f)
 
 
 def spot_count(ctx: Context) -> int:
@@ -1487,13 +1509,12 @@ def _map_figure(
 # the payload mode the analytic model leaves out
 
 
+@memoized
 def mirror(ctx: Context) -> Any:
     """The shipped variant with a secondary-mirror mode (designs/mirror.toml)."""
-    if "mirror_design" not in ctx.cache:
-        from psm.design import mirror_design
+    from psm.design import mirror_design
 
-        ctx.cache["mirror_design"] = mirror_design()
-    return ctx.cache["mirror_design"]
+    return mirror_design()
 
 
 def mirror_runs(ctx: Context) -> list[tuple[str, float, Any]]:
@@ -1508,14 +1529,12 @@ class MirrorPrediction:
     discrete: complex  # the stepped loop's pole near it
 
 
+@memoized
 def mirror_prediction(ctx: Context, c: Case, delay: float) -> MirrorPrediction:
     """The rightmost root of the variant's loop from Pinocchio's own linearization (the
     mode in it): the poles of the linearization closed through the paper's controller and
     a Pade realization of the delay, where the approximant holds (stability.growth_rate's
     ``pade_reach``)."""
-    key = f"mirror_prediction:{c.label}:{delay}"
-    if key in ctx.cache:
-        return ctx.cache[key]
     filt = filters(ctx)
     ctrl = st.series(ff.controller_state_space(c.gains, filt), st.pade_delay(delay, PADE_ORDER, 3))
     poles = st.closed_loop_poles(c.ss, ctrl)
@@ -1529,9 +1548,7 @@ def mirror_prediction(ctx: Context, c: Case, delay: float) -> MirrorPrediction:
     disc = st.discrete_root(
         phi[:ns, :ns], phi[:ns, ns:], phi[ns:, :ns], round(delay / dt), root, dt
     )
-    out = MirrorPrediction(root=root, discrete=disc)
-    ctx.cache[key] = out
-    return out
+    return MirrorPrediction(root=root, discrete=disc)
 
 
 def unmodeled_mode(ctx: Context) -> Record:

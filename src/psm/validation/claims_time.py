@@ -44,6 +44,7 @@ from psm.timedomain import TimeHistory
 from psm.validation import figures, runs
 from psm.validation.context import Context
 from psm.validation.gates import Record, agreement_record
+from psm.validation.work import Need
 
 Array = NDArray[np.float64]
 
@@ -72,6 +73,17 @@ def closure_bounds() -> dict[str, float]:
 
 def orientations(ctx: Context) -> tuple[tuple[float, float, float], ...]:
     return TEST_ORIENTATIONS_DEG[:1] if ctx.quick else TEST_ORIENTATIONS_DEG
+
+
+def needs(ctx: Context) -> list[Need]:
+    """Per orientation both engines' passive runs, Pinocchio's at the small amplitude, the
+    linearization by both methods; each engine's noise floor."""
+    out: list[Need] = []
+    for rpy in orientations(ctx):
+        out += [runs.passive(ctx, e, rpy) for e in runs.ENGINES]
+        out += [runs.pinocchio_small(ctx, rpy)]
+        out += [runs.linear(ctx, rpy, m) for m in ("zoh", "semi-implicit euler")]
+    return out + [runs.noise_floor(ctx, e) for e in runs.ENGINES]
 
 
 def compare(ctx: Context, rpy_deg: tuple[float, float, float]) -> dict[str, dict[str, float]]:

@@ -21,6 +21,7 @@ from psm.validation.context import Context
 from psm.validation.dynamics_cases import pose_case, state_space
 from psm.validation.gates import Record, agreement_record, agreement_status, paper_record
 from psm.validation.identification import H1Estimate, h1
+from psm.validation.work import Need, memoized
 
 Array = NDArray[np.float64]
 CArray = NDArray[np.complex128]
@@ -91,9 +92,13 @@ def identify(ctx: Context, resp: TimeHistory) -> H1Estimate:
 
 
 def curves(ctx: Context, rpy_deg: tuple[float, float, float], *, with_pybullet: bool) -> Curves:
-    key = f"curves:{rpy_deg}:{with_pybullet}"
-    if key in ctx.cache:
-        return ctx.cache[key]
+    """``G_P``'s singular values at the orientation from every source (PyBullet's
+    identified from its passive run where ``with_pybullet``)."""
+    return _curves(ctx, rpy_deg, with_pybullet)
+
+
+@memoized
+def _curves(ctx: Context, rpy_deg: tuple[float, float, float], with_pybullet: bool) -> Curves:
     f = grid(ctx)
     case = pose_case(ctx, ctx.design, rpy_deg)
     ss = state_space(ctx, case)
@@ -108,9 +113,7 @@ def curves(ctx: Context, rpy_deg: tuple[float, float, float], *, with_pybullet: 
             stepped_transmissibility(ss, est.freq, ctx.design.disturbance.time_step)
         )
         bias = np.abs(tr.db(sv_se) - tr.db(sv_pb))
-    out = Curves(rpy_deg, f, sv_a, sv_e, sv_p, est, sv_b, sv_pb, bias)
-    ctx.cache[key] = out
-    return out
+    return Curves(rpy_deg, f, sv_a, sv_e, sv_p, est, sv_b, sv_pb, bias)
 
 
 def stepped_transmissibility(ss: StateSpace, freq: Array, dt: float) -> CArray:
@@ -221,6 +224,11 @@ def dc_gain(ctx: Context) -> Record:
         f"of the four orientations: " + ", ".join(f"{k} {v:+.4f} dB" for k, v in values.items()),
         extra={"analytic": vals_a, "pinocchio": vals_p, "pybullet": vals_b},
     )
+
+
+def engines_db_needs(ctx: Context) -> list[Need]:
+    """PyBullet's passive runs, identified here."""
+    return [runs.passive(ctx, "pybullet", rpy) for rpy in pybullet_orientations(ctx)]
 
 
 def engines_db(ctx: Context) -> Record:

@@ -31,16 +31,15 @@ def pybullet_extremes(ctx: Context) -> dict[str, Array]:
     """PyBullet's roll, pitch, yaw [rad] at the analytic traversal's two extreme points of
     each angle: ``{axis: array (2, 3)}`` (min point, max point)."""
     ws = ctx.workspace
-    model = ctx.pybullet
     out = {}
-    ctx.progress("PyBullet at the six workspace extremes")
-    for ax, (imin, imax) in ws.extreme_indices().items():
-        out[ax] = np.array(
-            [
-                rpy_from_rotation(model.settle(ws.coarse[i], damping=ctx.settle_damping).r)
-                for i in (imin, imax)
-            ]
-        )
+    with ctx.fixed_pybullet() as model:
+        for ax, (imin, imax) in ws.extreme_indices().items():
+            out[ax] = np.array(
+                [
+                    rpy_from_rotation(model.settle(ws.coarse[i], damping=ctx.settle_damping).r)
+                    for i in (imin, imax)
+                ]
+            )
     return out
 
 

@@ -1,17 +1,21 @@
-"""What every claim of a validation run shares: the design, the engines, cached results.
+"""What every claim of a validation run shares: the design, the gates, the engines, and the
+results the claims ask for.
 
-Engines and expensive analytic results are built on first use and kept for the run, so a
-run restricted with ``--only`` builds only what its claims need.
+A claim reads an engine record, a linearization or the stability map through
+:meth:`Context.result` of a :class:`~psm.validation.work.Need`, which the Context finds by
+the Need's content (:mod:`psm.validation.work`): delivered by the task graph
+(``mode="task"``, on a worker: a Need that was not delivered is refused), asked of the
+scheduler (``mode="plan"``, on the client, where claims plan what they need), or made
+here on first use (``mode="local"``: a Context used directly, e.g. by a test or a
+notebook). Models and analytic results built on the way are :func:`~psm.validation.work.
+memoized` in :attr:`Context.memo`, by content.
 """
 
 from __future__ import annotations
 
-import multiprocessing
-import os
 import sys
 import time
 from collections.abc import Callable
-from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass, field
 from functools import cached_property
 from pathlib import Path
@@ -21,11 +25,12 @@ import numpy as np
 
 from psm.design import Design, SupportModule, content_hash
 from psm.design.checks import check_filters
-from psm.errors import DesignError
+from psm.errors import DesignError, PsmError
 from psm.kinematics import Geometry
 from psm.trajectories import Trajectory, paper_trajectories
 from psm.urdf import check_urdf, write_urdf
 from psm.validation.gates import Gate, load_gates
+from psm.validation.work import Need, RunConfig, UndeclaredNeed
 from psm.workspace import WorkspaceResult, traverse_workspace
 
 #: Seed of every random sample of the suite (the paper's article number).
@@ -37,6 +42,8 @@ QUICK_RECORD_FRACTION = 0.25
 H1_INPUTS = 6
 #: Hex digits of the content hash in a generated file's name.
 HASH_DIGITS = 12
+#: How a Context finds a Need's result (module docstring).
+MODES = ("local", "plan", "task")
 
 
 @dataclass
@@ -46,19 +53,56 @@ class Context:
     quick: bool = False
     verbose: bool = True
     gates: dict[str, Gate] = field(default_factory=load_gates)
+    mode: str = "local"
+    #: results of Needs, by key: delivered by the graph (task mode) or made here (local)
+    inputs: dict[str, Any] = field(default_factory=dict)
+    #: memoized analytic results and models, by :func:`~psm.validation.work.memo_key`
+    memo: dict[Any, Any] = field(default_factory=dict)
+    #: plan mode: the scheduler's answer to a Need (submitted, then waited for)
+    planner: Callable[[Need], Any] | None = None
+    #: what a claim measured about its own speed (timings.json)
     timings: dict[str, Any] = field(default_factory=dict)
-    cache: dict[str, Any] = field(default_factory=dict)
+    figures_dir: Path = field(init=False)
     _cleanup: list[Callable[[], None]] = field(default_factory=list)
 
     def __post_init__(self) -> None:
+        if self.mode not in MODES:
+            raise PsmError(f"context mode {self.mode!r}: expected one of {MODES}")
         self.check_design()
         self.out_dir.mkdir(parents=True, exist_ok=True)
+        self.figures_dir = self.out_dir / "figures"
         self.figures_dir.mkdir(parents=True, exist_ok=True)
         self._t0 = time.perf_counter()
 
-    @property
-    def figures_dir(self) -> Path:
-        return self.out_dir / "figures"
+    @cached_property
+    def config(self) -> RunConfig:
+        """What a worker needs to rebuild this Context (its content names every Need)."""
+        return RunConfig(self.design, self.quick, self.gates)
+
+    def result(self, need: Need) -> Any:
+        """The result of ``need``: delivered, asked of the scheduler, or made here (module
+        docstring)."""
+        key = need.key(self.config)
+        if key in self.inputs:
+            return self.inputs[key]
+        if self.mode == "task":
+            raise UndeclaredNeed(need)
+        if self.mode == "plan":
+            if self.planner is None:
+                raise PsmError("a planning context needs a planner")
+            value = self.planner(need)
+        else:
+            value = need.fn(self, *need.args)
+        self.inputs[key] = value
+        return value
+
+    def override(self, need: Need, value: Any) -> Any:
+        """Put ``value`` in place of ``need``'s result (a test that perturbs one side of a
+        gate); returns what was there (or None)."""
+        key = need.key(self.config)
+        old = self.inputs.get(key)
+        self.inputs[key] = value
+        return old
 
     def figure_path(self, name: str) -> tuple[Path, str]:
         """Absolute path and the path relative to the output directory of a figure."""
@@ -155,13 +199,14 @@ class Context:
         (:func:`psm.design.content_hash` of both: never shared by two designs that differ,
         whatever their names) and checked; the file is named after the design, the tag and
         that hash."""
-        key = content_hash(design, support)
-        if f"urdf:{key}" not in self.cache:
-            name = f"psm_{design.name}{'_' + tag if tag else ''}_{key[:HASH_DIGITS]}.urdf"
+        key = ("urdf", content_hash(design, support))
+        if key not in self.memo:
+            digest = key[1][:HASH_DIGITS]
+            name = f"psm_{design.name}{'_' + tag if tag else ''}_{digest}.urdf"
             path = write_urdf(design, self.out_dir / "urdf" / name, support)
             check_urdf(path)
-            self.cache[f"urdf:{key}"] = path
-        return Path(self.cache[f"urdf:{key}"])
+            self.memo[key] = path
+        return Path(self.memo[key])
 
     def pinocchio_for(
         self, design: Design, support: SupportModule | None = None, tag: str = ""
@@ -170,30 +215,18 @@ class Context:
         :meth:`urdf_for`)."""
         from psm.engines.pinocchio import PinocchioModel
 
-        key = f"pinocchio:{content_hash(design, support)}"
-        if key not in self.cache:
-            self.cache[key] = PinocchioModel(self.urdf_for(design, support, tag))
-        return self.cache[key]
+        key = ("pinocchio", content_hash(design, support))
+        if key not in self.memo:
+            self.memo[key] = PinocchioModel(self.urdf_for(design, support, tag))
+        return self.memo[key]
 
-    @cached_property
-    def pybullet(self) -> Any:
+    def fixed_pybullet(self) -> Any:
+        """A fresh PyBullet model of the design, support module fixed, as a context
+        manager: each use starts from the model's rest, whatever ran before it in this
+        process (a settled state carries over from one settle to the next)."""
         from psm.engines.pybullet import PyBulletModel
 
-        self.progress("loading the model in PyBullet (support module fixed)")
-        model = PyBulletModel(self.urdf_path, fixed_support=True)
-        self._cleanup.append(model.close)
-        return model
-
-    @cached_property
-    def executor(self) -> ProcessPoolExecutor:
-        """One worker process for the engine runs that can go on beside this one (the
-        machine has two cores); spawned, so that it shares no engine state with this."""
-        # one thread of linear algebra in the worker: two processes on two cores
-        os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
-        os.environ.setdefault("OMP_NUM_THREADS", "1")
-        pool = ProcessPoolExecutor(max_workers=1, mp_context=multiprocessing.get_context("spawn"))
-        self._cleanup.append(lambda: pool.shutdown(wait=True, cancel_futures=True))
-        return pool
+        return PyBulletModel(self.urdf_path, fixed_support=True)
 
     @cached_property
     def settle_damping(self) -> float:

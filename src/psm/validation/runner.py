@@ -11,7 +11,6 @@ import json
 import platform
 import sys
 import time
-from collections.abc import Callable
 from dataclasses import dataclass
 from importlib import metadata
 from pathlib import Path
@@ -29,55 +28,54 @@ from psm.validation import claims_stability as stb
 from psm.validation import claims_time as tim
 from psm.validation import claims_transmissibility as trn
 from psm.validation import claims_workspace as ws
-from psm.validation import runs
 from psm.validation.context import Context
 from psm.validation.gates import Record, error_record
 from psm.validation.report import write_reports
+from psm.validation.scheduler import Ref, Scheduler, Task
+from psm.validation.work import Claim, Need, claim_task, forget_contexts, need_task
 from psm.workspace import AXES
-
-ClaimFunction = Callable[[Context], Record | list[Record]]
 
 WORKSPACE_IDS = tuple(f"workspace.{ax}_{side}_deg" for ax in AXES for side in ("min", "max"))
 
-#: (claim ids a function produces, the function), in report order.
-CLAIMS: tuple[tuple[tuple[str, ...], ClaimFunction], ...] = (
-    (("kinematics.jacobian_fd",), kin.jacobian_fd),
-    (("kinematics.schur_identity",), kin.schur_identity),
-    (("kinematics.conditioning",), kin.conditioning),
-    (("kinematics.fk_pinocchio",), kin.fk_pinocchio),
-    (WORKSPACE_IDS, ws.workspace_limits),
-    (("workspace.test_orientations_reachable",), ws.orientations_reachable),
-    (("adjustment.error_max_deg",), adj.error_max),
-    (("adjustment.fine_residual_m",), adj.fine_residual),
-    (("adjustment.gradient_vs_newton",), adj.gradient_vs_newton),
-    (("harness.mass_matrix_engines",), har.mass_matrix_engines),
-    (("dynamics.appendix_a_ideal",), dyn.appendix_a_ideal),
-    (("dynamics.appendix_a_error",), dyn.appendix_a_error),
-    (("dynamics.effective_mass",), dyn.effective_mass),
-    (("dynamics.exact_kinetic_energy",), kin_e.exact_kinetic_energy),
-    (("transmissibility.dc_gain_db",), trn.dc_gain),
-    (("transmissibility.engines_db",), trn.engines_db),
-    (("transmissibility.support_mode_invariance",), trn.support_mode_invariance),
-    (("transmissibility.feedthrough",), trn.feedthrough),
-    (("transmissibility.mobile_base_factor",), trn.mobile_base_factor),
-    (("transmissibility.plant_engines",), trn.plant_engines),
-    (("dynamics.time_response_engines",), tim.time_response_engines),
-    (("feedforward.ideal_exact",), ffw.ideal_exact),
-    (("feedforward.max_attenuation_db",), ffw.max_attenuation),
-    (("feedforward.amplification_100_700hz_db",), ffw.amplification),
-    (("feedforward.rms_rejection_pct",), ffw.rms_rejection),
-    (("feedforward.rms_prediction",), ffw.rms_prediction),
-    (("feedforward.jitter_radius",), ffw.jitter_radius),
-    (("feedforward.exact_gains",), ffw.exact_gains),
-    (("feedforward.engine_floor",), ffw.engine_floor),
-    (("stability.nominal_poles",), stb.nominal_poles),
-    (("stability.small_gain_bound",), stb.small_gain_bound),
-    (("stability.cases",), stb.stability_cases),
-    (("stability.lsm_margins",), stb.lsm_margins),
-    (("stability.delay_margin",), stb.delay_margin),
-    (("stability.growth_rate",), stb.growth_rate),
-    (("stability.map",), stb.stability_map),
-    (("stability.unmodeled_mode",), stb.unmodeled_mode),
+#: Every claim, in report order, with the Needs it declares.
+CLAIMS: tuple[Claim, ...] = (
+    Claim(("kinematics.jacobian_fd",), kin.jacobian_fd),
+    Claim(("kinematics.schur_identity",), kin.schur_identity),
+    Claim(("kinematics.conditioning",), kin.conditioning),
+    Claim(("kinematics.fk_pinocchio",), kin.fk_pinocchio),
+    Claim(WORKSPACE_IDS, ws.workspace_limits),
+    Claim(("workspace.test_orientations_reachable",), ws.orientations_reachable),
+    Claim(("adjustment.error_max_deg",), adj.error_max, adj.needs),
+    Claim(("adjustment.fine_residual_m",), adj.fine_residual),
+    Claim(("adjustment.gradient_vs_newton",), adj.gradient_vs_newton),
+    Claim(("harness.mass_matrix_engines",), har.mass_matrix_engines),
+    Claim(("dynamics.appendix_a_ideal",), dyn.appendix_a_ideal),
+    Claim(("dynamics.appendix_a_error",), dyn.appendix_a_error),
+    Claim(("dynamics.effective_mass",), dyn.effective_mass),
+    Claim(("dynamics.exact_kinetic_energy",), kin_e.exact_kinetic_energy),
+    Claim(("transmissibility.dc_gain_db",), trn.dc_gain),
+    Claim(("transmissibility.engines_db",), trn.engines_db, trn.engines_db_needs),
+    Claim(("transmissibility.support_mode_invariance",), trn.support_mode_invariance),
+    Claim(("transmissibility.feedthrough",), trn.feedthrough),
+    Claim(("transmissibility.mobile_base_factor",), trn.mobile_base_factor),
+    Claim(("transmissibility.plant_engines",), trn.plant_engines),
+    Claim(("dynamics.time_response_engines",), tim.time_response_engines, tim.needs),
+    Claim(("feedforward.ideal_exact",), ffw.ideal_exact),
+    Claim(("feedforward.max_attenuation_db",), ffw.max_attenuation, ffw.max_attenuation_needs),
+    Claim(("feedforward.amplification_100_700hz_db",), ffw.amplification, ffw.amplification_needs),
+    Claim(("feedforward.rms_rejection_pct",), ffw.rms_rejection, ffw.table2_needs("paper")),
+    Claim(("feedforward.rms_prediction",), ffw.rms_prediction, ffw.table2_needs("paper")),
+    Claim(("feedforward.jitter_radius",), ffw.jitter_radius, ffw.table2_needs("paper")),
+    Claim(("feedforward.exact_gains",), ffw.exact_gains, ffw.exact_gains_needs),
+    Claim(("feedforward.engine_floor",), ffw.engine_floor, ffw.table2_needs("ideal")),
+    Claim(("stability.nominal_poles",), stb.nominal_poles),
+    Claim(("stability.small_gain_bound",), stb.small_gain_bound),
+    Claim(("stability.cases",), stb.stability_cases, stb.cases_needs),
+    Claim(("stability.lsm_margins",), stb.lsm_margins),
+    Claim(("stability.delay_margin",), stb.delay_margin),
+    Claim(("stability.growth_rate",), stb.growth_rate, stb.growth_needs),
+    Claim(("stability.map",), stb.stability_map, stb.map_needs),
+    Claim(("stability.unmodeled_mode",), stb.unmodeled_mode, stb.unmodeled_needs),
 )
 
 ENV_PACKAGES = (
@@ -140,14 +138,40 @@ class RunResult:
         return [r for r in self.records if r.gate_failed()]
 
 
-def selected(only: str | None) -> list[tuple[tuple[str, ...], ClaimFunction]]:
+def selected(only: str | None) -> list[Claim]:
     if not only:
         return list(CLAIMS)
-    chosen = [(ids, fn) for ids, fn in CLAIMS if any(i.startswith(only) for i in ids)]
+    chosen = [c for c in CLAIMS if any(i.startswith(only) for i in c.ids)]
     if not chosen:
-        known = ", ".join(i for ids, _ in CLAIMS for i in ids)
+        known = ", ".join(i for c in CLAIMS for i in c.ids)
         raise ParameterError("--only", only, f"matches no claim id (known: {known})")
     return chosen
+
+
+def _run_graph(
+    plan: Context, s: Scheduler, chosen: list[Claim], start: float
+) -> tuple[list[Any], dict[str, Any]]:
+    """Submit every claim with its Needs (each Need once, by its key) and wait for them:
+    a claim's output, or the error that stopped it (its own, a Need's, or its plan's)."""
+
+    def submit(need: Need) -> Ref:
+        deps = tuple(submit(d) for d in need.deps)
+        return s.submit(Task(need.kind, need_task, (plan.config, need, *deps), need.label))
+
+    plan.planner = lambda need: s.value(submit(need))
+    pending: list[Ref | Exception] = []
+    for claim in chosen:
+        try:
+            needs = tuple(claim.needs(plan)) if claim.needs is not None else ()
+        except Exception as exc:  # noqa: BLE001 - the claim's failure, recorded
+            pending.append(exc)
+            continue
+        refs = [submit(n) for n in needs]
+        args = (plan.config, claim.ids, claim.compute, needs, *refs)
+        pending.append(s.submit(Task("claim", claim_task, args, claim.ids[0])))
+    done = iter(s.values([p for p in pending if isinstance(p, Ref)]))
+    outputs = [p if isinstance(p, Exception) else next(done) for p in pending]
+    return outputs, s.report(time.perf_counter() - start)
 
 
 def run(
@@ -157,27 +181,36 @@ def run(
     quick: bool = False,
     only: str | None = None,
     verbose: bool = True,
+    workers: int | None = None,
+    address: str | None = None,
 ) -> RunResult:
+    """Every selected claim as a task of one graph with the Needs it declares, run by
+    :class:`~psm.validation.scheduler.Scheduler` (``workers=0``: in this process;
+    ``workers=N``: a local cluster of N processes, default one per core; ``address``: an
+    existing Dask cluster). Writes results.json, timings.json, the reports and figures."""
+    from threadpoolctl import threadpool_limits
+
     start = time.perf_counter()
-    ctx = Context(design=design, out_dir=out_dir, quick=quick, verbose=verbose)
-    records: list[Record] = []
+    plan = Context(design=design, out_dir=out_dir, quick=quick, verbose=verbose, mode="plan")
     chosen = selected(only)
-    try:
-        runs.prefetch(ctx, [i for ids, _ in chosen for i in ids if not only or i.startswith(only)])
-        for ids, fn in chosen:
-            ctx.progress(f"claim {ids[0]}" + (f" (+{len(ids) - 1} more)" if len(ids) > 1 else ""))
-            t0 = time.perf_counter()
-            try:
-                out = fn(ctx)
-                produced = out if isinstance(out, list) else [out]
-            except Exception as exc:  # noqa: BLE001 - recorded as a failed gate, not hidden
-                produced = [error_record(ctx.gates[i], exc) for i in ids]
-            ctx.timings.setdefault("claim_seconds", {})[ids[0]] = time.perf_counter() - t0
-            if only:
-                produced = [r for r in produced if r.id.startswith(only)]
-            records.extend(produced)
-    finally:
-        ctx.close()
+    with threadpool_limits(limits=1), Scheduler(workers, address, verbose) as s:
+        try:
+            outputs, timings = _run_graph(plan, s, chosen, start)
+        finally:
+            forget_contexts()
+    records: list[Record] = []
+    for claim, out in zip(chosen, outputs, strict=True):
+        if isinstance(out, Exception):
+            produced = [error_record(plan.gates[i], out) for i in claim.ids]
+        else:
+            for name, data in out.figures.items():
+                (plan.figures_dir / name).write_bytes(data)
+            produced = out.records
+            timings.setdefault("claim_seconds", {})[claim.ids[0]] = out.seconds
+            timings.update(out.timings)
+        if only:
+            produced = [r for r in produced if r.id.startswith(only)]
+        records.extend(produced)
     seconds = time.perf_counter() - start
     reference = is_reference(design)
     if not reference:  # expected outcomes and calibration targets are the reference's
@@ -196,11 +229,9 @@ def run(
         "claims": [r.to_json() for r in records],
     }
     (out_dir / "results.json").write_text(json.dumps(payload, indent=2) + "\n", encoding="utf-8")
-    ctx.timings["total_seconds"] = seconds
-    (out_dir / "timings.json").write_text(
-        json.dumps(ctx.timings, indent=2) + "\n", encoding="utf-8"
-    )
-    write_reports(payload, ctx.gates, out_dir)
+    timings["total_seconds"] = seconds
+    (out_dir / "timings.json").write_text(json.dumps(timings, indent=2) + "\n", encoding="utf-8")
+    write_reports(payload, plan.gates, out_dir)
     return result
 
 
@@ -237,8 +268,16 @@ def summary_table(result: RunResult) -> str:
     return "\n".join(lines)
 
 
-def main_validate(design: Design, out_dir: Path, *, quick: bool, only: str | None) -> int:
-    result = run(design, out_dir, quick=quick, only=only)
+def main_validate(
+    design: Design,
+    out_dir: Path,
+    *,
+    quick: bool,
+    only: str | None,
+    workers: int | None = None,
+    address: str | None = None,
+) -> int:
+    result = run(design, out_dir, quick=quick, only=only, workers=workers, address=address)
     print(summary_table(result))
     failed = result.failed
     print(

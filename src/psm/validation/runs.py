@@ -1,4 +1,6 @@
-"""Time-domain runs shared by the claims, each made once per validation run.
+"""Time-domain runs shared by the claims, each a :class:`~psm.validation.work.Need`: made
+once per validation run, by whichever worker the scheduler gives it to, and read by every
+claim that declares it.
 
 Per test orientation one seeded support-wrench history (:mod:`psm.excitation`, stream
 ``10 + index`` of the orientation) of the design's duration at its time step, the same in
@@ -11,7 +13,6 @@ runs also serve the identification of ``transmissibility.engines_db``.
 
 from __future__ import annotations
 
-from concurrent.futures import Future
 from dataclasses import dataclass, replace
 from typing import TYPE_CHECKING, Any
 
@@ -24,12 +25,16 @@ from psm.support import body_com_in_base
 from psm.timedomain import TimeHistory
 from psm.validation.context import Context
 from psm.validation.dynamics_cases import pose_case, state_space
+from psm.validation.work import Need, memoized
 
 if TYPE_CHECKING:
     from psm.engines.pinocchio_sim import Simulator
 
 Array = NDArray[np.float64]
+Rpy = tuple[float, float, float]
 
+#: The time-domain engines.
+ENGINES = ("pinocchio", "pybullet")
 #: Length of the runs with no input at all (each engine's noise floor) [s]: 10^4 steps.
 NOISE_FLOOR_SECONDS = 1.0
 #: The gate whose ``small_amplitude`` is the amplitude of the second Pinocchio runs.
@@ -57,14 +62,12 @@ class LinearRun:
         return np.asarray(self.platform - self.base[:, 3:])
 
 
-def excitation(ctx: Context, rpy_deg: tuple[float, float, float]) -> SupportWrench:
-    key = f"excitation:{rpy_deg}:{ctx.record_length}"
-    if key not in ctx.cache:
-        stream = 10 + TEST_ORIENTATIONS_DEG.index(rpy_deg)
-        ctx.cache[key] = support_wrench(
-            ctx.design.disturbance, stream=stream, duration=ctx.record_length
-        )
-    return ctx.cache[key]
+@memoized
+def excitation(ctx: Context, rpy_deg: Rpy) -> SupportWrench:
+    """The orientation's seeded support-wrench history (stream ``10 +`` its index), of the
+    run's record length."""
+    stream = 10 + TEST_ORIENTATIONS_DEG.index(rpy_deg)
+    return support_wrench(ctx.design.disturbance, stream=stream, duration=ctx.record_length)
 
 
 @dataclass(frozen=True)
@@ -130,57 +133,6 @@ def run_pybullet_job(job: PyBulletJob) -> TimeHistory:
         )
 
 
-def _pybullet(ctx: Context, key: str, job: Any) -> TimeHistory:
-    """The run of ``key``: from the cache, from a worker that was given it
-    (:func:`prefetch`), or made here. ``job`` builds the :class:`PyBulletJob`."""
-    value = ctx.cache.get(key)
-    if value is None:
-        j = job()
-        ctx.progress(f"PyBullet: {j.label}")
-        value = run_pybullet_job(j)
-    elif isinstance(value, Future):
-        if not value.done():
-            _work_while(ctx, value)
-        if not value.done() and value.cancel():
-            # not started yet: make it here rather than wait for the worker
-            j = ctx.cache[SUBMITTED][key]
-            ctx.progress(f"PyBullet (here, the worker being busy): {j.label}")
-            value = run_pybullet_job(j)
-        else:
-            if not value.done():
-                ctx.progress(f"waiting for the PyBullet worker: {key}")
-            value = value.result()
-    ctx.cache[key] = value
-    return value
-
-
-#: Cache key of the Pinocchio runs this process makes while it would wait for the worker.
-IDLE_WORK = "_idle_work"
-#: Cache key of the jobs handed to the worker, by their cache key.
-SUBMITTED = "_submitted"
-
-
-def _work_while(ctx: Context, future: Future[Any]) -> None:
-    """Make the Pinocchio runs the claims will need later (:func:`prefetch`) while
-    ``future`` is not done; then the PyBullet jobs the worker has not started, the last
-    handed first (cancelled there, made here), so that both processes stay busy. Every
-    run is seeded and starts from rest, and the same job gives the same record in either
-    process, so the order in which they are made does not change them."""
-    todo: list[Any] = ctx.cache.get(IDLE_WORK, [])
-    while todo and not future.done():
-        todo.pop(0)()
-    submitted: dict[str, Any] = ctx.cache.get(SUBMITTED, {})
-    for key in reversed(list(submitted)):
-        if future.done():
-            return
-        pending = ctx.cache.get(key)
-        if pending is future or not isinstance(pending, Future) or not pending.cancel():
-            continue
-        j = submitted[key]
-        ctx.progress(f"PyBullet (here, the worker being busy): {j.label}")
-        ctx.cache[key] = run_pybullet_job(j)
-
-
 def _passive_job(ctx: Context, rpy_deg: tuple[float, float, float]) -> PyBulletJob:
     w = excitation(ctx, rpy_deg)
     return PyBulletJob(
@@ -194,69 +146,99 @@ def _passive_job(ctx: Context, rpy_deg: tuple[float, float, float]) -> PyBulletJ
     )
 
 
-def pybullet_run(ctx: Context, rpy_deg: tuple[float, float, float]) -> TimeHistory:
-    return _pybullet(ctx, f"pybullet_run:{rpy_deg}", lambda: _passive_job(ctx, rpy_deg))
+@memoized
+def simulator(ctx: Context, rpy_deg: Rpy) -> Simulator:
+    """The Pinocchio simulator at the orientation's closed configuration (kept warm in
+    this process)."""
+    from psm.engines.pinocchio_sim import Simulator
+
+    case = pose_case(ctx, ctx.design, rpy_deg)
+    return Simulator(case.pin, case.q)
 
 
-def simulator(ctx: Context, rpy_deg: tuple[float, float, float]) -> Simulator:
-    key = f"simulator:{rpy_deg}"
-    if key not in ctx.cache:
-        from psm.engines.pinocchio_sim import Simulator
-
-        case = pose_case(ctx, ctx.design, rpy_deg)
-        ctx.cache[key] = Simulator(case.pin, case.q)
-    return ctx.cache[key]
+def _passive(ctx: Context, engine: str, rpy_deg: Rpy, amplitude: float) -> TimeHistory:
+    if engine == "pybullet":
+        return run_pybullet_job(_passive_job(ctx, rpy_deg))
+    w = excitation(ctx, rpy_deg)
+    wrench = w.wrench if amplitude == 1.0 else amplitude * w.wrench
+    return simulator(ctx, rpy_deg).run(wrench, dt=w.dt, point=body_com_in_base(ctx.design))
 
 
-def pinocchio_run(ctx: Context, rpy_deg: tuple[float, float, float]) -> TimeHistory:
-    key = f"pinocchio_run:{rpy_deg}"
-    if key not in ctx.cache:
-        w = excitation(ctx, rpy_deg)
-        ctx.progress(f"Pinocchio simulator: {w.duration:g} s at {rpy_deg} deg")
-        ctx.cache[key] = simulator(ctx, rpy_deg).run(
-            w.wrench, dt=w.dt, point=body_com_in_base(ctx.design)
-        )
-    return ctx.cache[key]
+def passive(ctx: Context, engine: str, rpy_deg: Rpy, amplitude: float = 1.0) -> Need:
+    """The orientation's support-wrench history in ``engine`` (``pybullet`` or
+    ``pinocchio``), times ``amplitude`` (Pinocchio only)."""
+    if engine not in ENGINES or (engine == "pybullet" and amplitude != 1.0):
+        raise ValueError(f"no passive run of {engine!r} at amplitude {amplitude:g}")
+    scale = "" if amplitude == 1.0 else f", {amplitude:g} of the amplitude"
+    return Need(
+        engine, _passive, (engine, rpy_deg, amplitude),
+        f"{engine}: {ctx.record_length:g} s of free-floating response at {rpy_deg} deg{scale}",
+    )  # fmt: skip
 
 
-def pinocchio_small_run(ctx: Context, rpy_deg: tuple[float, float, float]) -> TimeHistory:
+def passive_run(ctx: Context, engine: str, rpy_deg: Rpy) -> TimeHistory:
+    return ctx.result(passive(ctx, engine, rpy_deg))
+
+
+def pybullet_run(ctx: Context, rpy_deg: Rpy) -> TimeHistory:
+    return passive_run(ctx, "pybullet", rpy_deg)
+
+
+def pinocchio_run(ctx: Context, rpy_deg: Rpy) -> TimeHistory:
+    return passive_run(ctx, "pinocchio", rpy_deg)
+
+
+def pinocchio_small(ctx: Context, rpy_deg: Rpy) -> Need:
     """The Pinocchio run of the same wrench times :func:`small_amplitude`."""
-    key = f"pinocchio_small_run:{rpy_deg}"
-    if key not in ctx.cache:
-        w = excitation(ctx, rpy_deg)
-        a = small_amplitude(ctx)
-        ctx.progress(f"Pinocchio simulator: the same at {a:g} of the amplitude")
-        ctx.cache[key] = simulator(ctx, rpy_deg).run(
-            a * w.wrench, dt=w.dt, point=body_com_in_base(ctx.design)
-        )
-    return ctx.cache[key]
+    return passive(ctx, "pinocchio", rpy_deg, small_amplitude(ctx))
 
 
-def linear_run(ctx: Context, rpy_deg: tuple[float, float, float], method: str) -> LinearRun:
-    key = f"linear_run:{rpy_deg}:{method}"
-    if key not in ctx.cache:
-        w = excitation(ctx, rpy_deg)
-        ss = state_space(ctx, pose_case(ctx, ctx.design, rpy_deg)).select(
-            ("platform", "base"), ("wrench",)
-        )
-        u = at_base_origin(w.wrench, body_com_in_base(ctx.design))
-        y = ss.simulate(u, w.dt, method=method)
-        ctx.cache[key] = LinearRun(method, y[:, ss.output("platform")], y[:, ss.output("base")])
-    return ctx.cache[key]
+def pinocchio_small_run(ctx: Context, rpy_deg: Rpy) -> TimeHistory:
+    return ctx.result(pinocchio_small(ctx, rpy_deg))
+
+
+def _linear(ctx: Context, rpy_deg: Rpy, method: str) -> LinearRun:
+    w = excitation(ctx, rpy_deg)
+    ss = state_space(ctx, pose_case(ctx, ctx.design, rpy_deg)).select(
+        ("platform", "base"), ("wrench",)
+    )
+    u = at_base_origin(w.wrench, body_com_in_base(ctx.design))
+    y = ss.simulate(u, w.dt, method=method)
+    return LinearRun(method, y[:, ss.output("platform")], y[:, ss.output("base")])
+
+
+def linear(ctx: Context, rpy_deg: Rpy, method: str) -> Need:
+    """Pinocchio's linearization driven by the same wrench, simulated by ``method``."""
+    return Need(
+        "analytic", _linear, (rpy_deg, method),
+        f"linearization: {ctx.record_length:g} s at {rpy_deg} deg ({method})",
+    )  # fmt: skip
+
+
+def linear_run(ctx: Context, rpy_deg: Rpy, method: str) -> LinearRun:
+    return ctx.result(linear(ctx, rpy_deg, method))
+
+
+def _noise_floor(ctx: Context, engine: str) -> TimeHistory:
+    rpy = TEST_ORIENTATIONS_DEG[0]
+    dt = ctx.design.disturbance.time_step
+    zero = np.zeros((round(NOISE_FLOOR_SECONDS / dt), 6))
+    if engine == "pybullet":
+        job = replace(_passive_job(ctx, rpy), label="the noise floor, no input", wrench=zero)
+        return run_pybullet_job(job)
+    return simulator(ctx, rpy).run(zero, dt=dt)
+
+
+def noise_floor(ctx: Context, engine: str) -> Need:
+    """``engine`` at (0, 0, 0) deg for :data:`NOISE_FLOOR_SECONDS` with no input."""
+    return Need(
+        engine, _noise_floor, (engine,), f"{engine}: {NOISE_FLOOR_SECONDS:g} s with no input"
+    )
 
 
 def noise_floors(ctx: Context) -> dict[str, TimeHistory]:
-    """Each engine at (0, 0, 0) deg for :data:`NOISE_FLOOR_SECONDS` with no input."""
-    key = "noise_floors"
-    if key not in ctx.cache:
-        rpy = TEST_ORIENTATIONS_DEG[0]
-        dt = ctx.design.disturbance.time_step
-        zero = np.zeros((round(NOISE_FLOOR_SECONDS / dt), 6))
-        ctx.progress(f"engine noise floors: {NOISE_FLOOR_SECONDS:g} s with no input")
-        b = _pybullet(ctx, "noise_floor:pybullet", lambda: _floor_job(ctx))
-        p = simulator(ctx, rpy).run(zero, dt=dt)
-        ctx.cache[key] = {"pinocchio": p, "pybullet": b}
-    return ctx.cache[key]
+    """Each engine's :func:`noise_floor`."""
+    return {e: ctx.result(noise_floor(ctx, e)) for e in ENGINES}
 
 
 #: Controllers of the feedforward runs: the paper's (Appendix A gains, Eq. 55 filters),
@@ -309,46 +291,48 @@ def _controlled_job(ctx: Context, rpy_deg: tuple[float, float, float], kind: str
     )
 
 
-def controlled_run(
-    ctx: Context, engine: str, rpy_deg: tuple[float, float, float], kind: str
-) -> TimeHistory:
-    """The orientation's support-wrench history (the start of it, for the variants) in
-    ``engine`` with the feedforward controller ``kind`` in the loop."""
-    key = f"controlled_run:{engine}:{rpy_deg}:{kind}"
+def _controlled(ctx: Context, engine: str, rpy_deg: Rpy, kind: str, amplitude: float) -> Any:
+    job = _controlled_job(ctx, rpy_deg, kind)
     if engine == "pybullet":
-        return _pybullet(ctx, key, lambda: _controlled_job(ctx, rpy_deg, kind))
-    if key not in ctx.cache:
-        job = _controlled_job(ctx, rpy_deg, kind)
-        ctx.progress(f"Pinocchio simulator: {job.label}")
-        ctx.cache[key] = simulator(ctx, rpy_deg).run(
-            job.wrench, dt=job.dt, controller=job.spec().build(), point=job.point
-        )
-    return ctx.cache[key]
+        return run_pybullet_job(job)
+    n = len(job.wrench)
+    if amplitude != 1.0:  # the start of the record: a causal run from rest
+        n = round(ctx.record_length * VARIANT_FRACTION / job.dt)
+    wrench = job.wrench[:n] if amplitude == 1.0 else amplitude * job.wrench[:n]
+    return simulator(ctx, rpy_deg).run(
+        wrench, dt=job.dt, controller=job.spec().build(), point=job.point
+    )
 
 
-def controlled_small_run(
-    ctx: Context, rpy_deg: tuple[float, float, float], kind: str
-) -> TimeHistory:
+def controlled(ctx: Context, engine: str, rpy_deg: Rpy, kind: str, amplitude: float = 1.0) -> Need:
+    """The orientation's support-wrench history (the start of it, for the variants and a
+    small-amplitude run) in ``engine`` with the feedforward controller ``kind`` in the
+    loop; ``amplitude`` (Pinocchio only): the wrench scaled, over the first
+    :data:`VARIANT_FRACTION` of the record."""
+    if engine not in ENGINES or (engine == "pybullet" and amplitude != 1.0):
+        raise ValueError(f"no controlled run of {engine!r} at amplitude {amplitude:g}")
+    length = record_length(ctx, kind) if amplitude == 1.0 else ctx.record_length * VARIANT_FRACTION
+    scale = "" if amplitude == 1.0 else f", {amplitude:g} of the amplitude"
+    return Need(
+        engine, _controlled, (engine, rpy_deg, kind, amplitude),
+        f"{engine}: {length:g} s at {rpy_deg} deg, {kind} feedforward{scale}",
+    )  # fmt: skip
+
+
+def controlled_run(ctx: Context, engine: str, rpy_deg: Rpy, kind: str) -> TimeHistory:
+    return ctx.result(controlled(ctx, engine, rpy_deg, kind))
+
+
+def controlled_small(ctx: Context, rpy_deg: Rpy, kind: str) -> Need:
     """The Pinocchio run with the controller ``kind`` under the same wrench times
     :func:`small_amplitude`, over the first :data:`VARIANT_FRACTION` of the record (a
     causal run from rest: the full-amplitude run's first samples are the same run at full
     amplitude)."""
-    key = f"controlled_small_run:{rpy_deg}:{kind}"
-    if key not in ctx.cache:
-        job = _controlled_job(ctx, rpy_deg, kind)
-        a = small_amplitude(ctx)
-        n = round(ctx.record_length * VARIANT_FRACTION / job.dt)
-        ctx.progress(
-            f"Pinocchio simulator: {n * job.dt:g} s at {rpy_deg} deg, {kind} feedforward, "
-            f"{a:g} of the amplitude"
-        )
-        ctx.cache[key] = simulator(ctx, rpy_deg).run(
-            a * job.wrench[:n],
-            dt=job.dt,
-            controller=job.spec().build(),
-            point=job.point,
-        )
-    return ctx.cache[key]
+    return controlled(ctx, "pinocchio", rpy_deg, kind, small_amplitude(ctx))
+
+
+def controlled_small_run(ctx: Context, rpy_deg: Rpy, kind: str) -> TimeHistory:
+    return ctx.result(controlled_small(ctx, rpy_deg, kind))
 
 
 #: Length of the stability runs [s]: the four cases at the design's delay (their verdict:
@@ -445,27 +429,35 @@ def _kicked_loop_job(
     )  # fmt: skip
 
 
+def _stability(ctx: Context, engine: str, name: str, delay: float, design: Any) -> TimeHistory:
+    job = stability_job(ctx, name, delay, design)
+    if engine == "pybullet":
+        return run_pybullet_job(job)
+    from psm.engines.pinocchio_sim import Simulator
+    from psm.paper import SUPPORT_CASES
+    from psm.validation import claims_stability as cs
+
+    c = cs.case(ctx, next(s for s in SUPPORT_CASES if s.name == name))
+    sim = Simulator(c.pose.pin, c.pose.q, damping=job.damping)
+    return sim.run(job.wrench, dt=job.dt, controller=job.spec().build())
+
+
+def stability(ctx: Context, engine: str, name: str, delay: float, design: Any = None) -> Need:
+    """The stability case ``name`` with ``delay`` [s] in the loop (:func:`stability_job`)
+    in ``engine``; on a variant ``design`` in PyBullet only."""
+    if engine not in ENGINES or (engine == "pinocchio" and design is not None):
+        raise ValueError("the Pinocchio simulator runs the design under validation only")
+    of = "" if design is None else f" of {design.name}"
+    return Need(
+        engine, _stability, (engine, name, delay, design),
+        f"{engine}: the {name} loop{of}, delay {delay * 1e3:.0f} ms",
+    )  # fmt: skip
+
+
 def stability_run(
     ctx: Context, engine: str, name: str, delay: float, design: Any = None
 ) -> TimeHistory:
-    tag = "" if design is None else f"{design.content_hash}:"
-    key = f"stability_run:{engine}:{tag}{name}:{delay}"
-    if engine == "pybullet":
-        return _pybullet(ctx, key, lambda: stability_job(ctx, name, delay, design))
-    if design is not None:
-        raise ValueError("the Pinocchio simulator runs the design under validation only")
-    if key not in ctx.cache:
-        from psm.engines.pinocchio_sim import Simulator
-
-        job = stability_job(ctx, name, delay)
-        ctx.progress(f"Pinocchio simulator: {job.label}")
-        from psm.paper import SUPPORT_CASES
-        from psm.validation import claims_stability as cs
-
-        c = cs.case(ctx, next(s for s in SUPPORT_CASES if s.name == name))
-        sim = Simulator(c.pose.pin, c.pose.q, damping=job.damping)
-        ctx.cache[key] = sim.run(job.wrench, dt=job.dt, controller=job.spec().build())
-    return ctx.cache[key]
+    return ctx.result(stability(ctx, engine, name, delay, design))
 
 
 def map_spot_job(ctx: Context, spot: Any) -> PyBulletJob:
@@ -490,103 +482,18 @@ def map_spot_job(ctx: Context, spot: Any) -> PyBulletJob:
     )  # fmt: skip
 
 
+def _map_spot(ctx: Context, spot: Any) -> TimeHistory:
+    return run_pybullet_job(map_spot_job(ctx, spot))
+
+
+def map_spot(ctx: Context, spot: Any) -> Need:
+    """A spot check of the stability map in PyBullet (:func:`map_spot_job`)."""
+    return Need(
+        "pybullet", _map_spot, (spot,),
+        f"pybullet: map point x{spot.factor:.3g} bus mass, {spot.c_f:.1f} N*s/m, delay "
+        f"{spot.delay * 1e3:.0f} ms",
+    )  # fmt: skip
+
+
 def map_spot_run(ctx: Context, spot: Any) -> TimeHistory:
-    return _pybullet(ctx, f"map_spot:pybullet:{spot.key}", lambda: map_spot_job(ctx, spot))
-
-
-def passive_run(ctx: Context, engine: str, rpy_deg: tuple[float, float, float]) -> TimeHistory:
-    return pinocchio_run(ctx, rpy_deg) if engine == "pinocchio" else pybullet_run(ctx, rpy_deg)
-
-
-def _floor_job(ctx: Context) -> PyBulletJob:
-    rpy = TEST_ORIENTATIONS_DEG[0]
-    dt = ctx.design.disturbance.time_step
-    zero = np.zeros((round(NOISE_FLOOR_SECONDS / dt), 6))
-    return replace(_passive_job(ctx, rpy), label="the noise floor, no input", wrench=zero)
-
-
-def prefetch(ctx: Context, claim_ids: list[str]) -> None:
-    """Hand every PyBullet time-domain run the selected claims will need to a worker
-    process (:attr:`Context.executor`), in the order the claims need them, so that they
-    run while this process computes the rest; the claims then collect the results. The
-    Pinocchio runs they will need are queued too, made here whenever a claim would wait
-    for the worker (:func:`_work_while`)."""
-    wants_passive = any(
-        i.startswith(("transmissibility.engines_db", "dynamics.time_response", "feedforward."))
-        for i in claim_ids
-    )
-    wants_control = any(i.startswith("feedforward.") for i in claim_ids)
-    from psm.validation.claims_transmissibility import pybullet_orientations
-
-    jobs: list[tuple[str, Any]] = []
-    idle: list[Any] = []
-    # the stability runs come last: their claims come last
-    last: list[tuple[str, Any]] = []
-    last_idle: list[Any] = []
-    if any(i.startswith(("stability.cases", "stability.growth_rate")) for i in claim_ids):
-        from psm.validation.claims_stability import growth_runs
-
-        for name, delay in growth_runs(ctx):
-            key = f"stability_run:pybullet:{name}:{delay}"
-            last.append((key, lambda n=name, d=delay: stability_job(ctx, n, d)))
-            last_idle.append(lambda n=name, d=delay: stability_run(ctx, "pinocchio", n, d))
-    if not wants_passive:
-        _submit(ctx, last, last_idle)
-        _submit_map(ctx, claim_ids)
-        return
-    for rpy in pybullet_orientations(ctx):
-        jobs.append((f"pybullet_run:{rpy}", lambda r=rpy: _passive_job(ctx, r)))
-    if any(i.startswith("dynamics.time_response") for i in claim_ids):
-        jobs.append(("noise_floor:pybullet", lambda: _floor_job(ctx)))
-    if wants_control:
-        for kind in CONTROLLERS:
-            for rpy in pybullet_orientations(ctx):
-                key = f"controlled_run:pybullet:{rpy}:{kind}"
-                jobs.append((key, lambda r=rpy, k=kind: _controlled_job(ctx, r, k)))
-    if any(i.startswith(("dynamics.time_response", "feedforward.")) for i in claim_ids):
-        for rpy in pybullet_orientations(ctx):
-            idle.append(lambda r=rpy: pinocchio_run(ctx, r))
-            idle.append(lambda r=rpy: pinocchio_small_run(ctx, r))
-    if wants_control:
-        for kind in CONTROLLERS:
-            for rpy in pybullet_orientations(ctx):
-                idle.append(lambda r=rpy, k=kind: controlled_run(ctx, "pinocchio", r, k))
-                idle.append(lambda r=rpy, k=kind: controlled_small_run(ctx, r, k))
-    _submit(ctx, jobs + last, idle + last_idle)
-    _submit_map(ctx, claim_ids)
-
-
-def _submit_map(ctx: Context, claim_ids: list[str]) -> None:
-    """The stability map's spot checks and the payload-mode variant's run go last:
-    choosing the spots needs the map, computed here while the worker starts on the runs
-    already handed to it."""
-    if any(i.startswith("stability.unmodeled_mode") for i in claim_ids):
-        from psm.validation.claims_stability import mirror_runs
-
-        jobs_m = [
-            (
-                f"stability_run:pybullet:{d.content_hash}:{n}:{t}",
-                lambda n=n, t=t, d=d: stability_job(ctx, n, t, d),
-            )
-            for n, t, d in mirror_runs(ctx)
-        ]
-        _submit(ctx, jobs_m, [])
-    if any(i.startswith("stability.map") for i in claim_ids):
-        from psm.validation.claims_stability import spots
-
-        jobs = [
-            (f"map_spot:pybullet:{s.key}", lambda s=s: map_spot_job(ctx, s)) for s in spots(ctx)
-        ]
-        _submit(ctx, jobs, [])
-
-
-def _submit(ctx: Context, jobs: list[tuple[str, Any]], idle: list[Any]) -> None:
-    if jobs:
-        ctx.progress(f"{len(jobs)} PyBullet runs handed to a worker process")
-    submitted = ctx.cache.setdefault(SUBMITTED, {})
-    for key, make in jobs:
-        if key not in ctx.cache:
-            job = make()
-            submitted[key] = job
-            ctx.cache[key] = ctx.executor.submit(run_pybullet_job, job)
-    ctx.cache[IDLE_WORK] = ctx.cache.get(IDLE_WORK, []) + idle
+    return ctx.result(map_spot(ctx, spot))

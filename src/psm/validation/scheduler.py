@@ -24,6 +24,7 @@ A worker that dies costs its tasks a retry (``retries``), not the run.
 from __future__ import annotations
 
 import contextlib
+import os
 import sys
 import time
 import traceback
@@ -80,12 +81,35 @@ class TaskError(PsmError):
         super().__init__(f"{label}: {type(error).__name__}: {error}")
 
 
-def _one_blas_thread(fn: Callable[..., Any], *args: Any) -> Any:
-    """``fn(*args)`` with one BLAS/OpenMP thread (the worker's side of every task)."""
+@dataclass(frozen=True)
+class Timed:
+    """A task's result with the CPU and wall seconds it took where it ran."""
+
+    value: Any
+    cpu: float
+    wall: float
+
+
+def _process_cpu() -> float:
+    """CPU seconds this process has used (user and system)."""
+    t = os.times()
+    return t.user + t.system
+
+
+def _unwrap(x: Any) -> Any:
+    return x.value if isinstance(x, Timed) else x
+
+
+def _one_blas_thread(fn: Callable[..., Any], *args: Any) -> Timed:
+    """``fn(*args)`` with one BLAS/OpenMP thread (the worker's side of every task), the
+    results of its dependencies unwrapped, its own timed."""
     from threadpoolctl import threadpool_limits
 
+    args = tuple(_unwrap(a) for a in args)
     with threadpool_limits(limits=1):
-        return fn(*args)
+        c0, w0 = time.process_time(), time.perf_counter()
+        value = fn(*args)
+        return Timed(value, time.process_time() - c0, time.perf_counter() - w0)
 
 
 @dataclass
@@ -153,6 +177,7 @@ class Scheduler:
         self.tasks: dict[str, Task] = {}
         self.results: dict[str, Any] = {}  # in-process mode
         self.errors: dict[str, TaskError] = {}
+        self.timings: dict[str, tuple[float, float]] = {}  # CPU and wall [s] by key
         self._futures: dict[str, Any] = {}
         self._client: Any = None
         self._cluster: Any = None
@@ -170,8 +195,6 @@ class Scheduler:
         if self.address is not None:
             self._client = Client(self.address)
         else:
-            import os
-
             n = self.workers if self.workers is not None else (os.cpu_count() or 1)
             self._cluster = LocalCluster(
                 n_workers=n,
@@ -182,6 +205,8 @@ class Scheduler:
             )
             self._client = Client(self._cluster)
         n_workers = len(self._client.scheduler_info().get("workers", {}))
+        self._t_start = time.time()
+        self._cpu_start = self._client.run(_process_cpu)
         self.progress.message(
             f"Dask cluster: {n_workers} worker(s), dashboard {self._client.dashboard_link}"
         )
@@ -227,13 +252,67 @@ class Scheduler:
         else:
             args = [self.results[a.key] if isinstance(a, Ref) else a for a in task.args]
             try:
-                self.results[key] = _one_blas_thread(task.fn, *args)
+                timed = _one_blas_thread(task.fn, *args)
+                self.results[key] = timed
+                self.timings[key] = (timed.cpu, timed.wall)
             except Exception as exc:  # noqa: BLE001 - recorded, the graph goes on
                 self.errors[key] = TaskError(task.label or key, exc, traceback.format_exc())
         self.progress.finished(task, failed=key in self.errors)
 
     def _done(self, task: Task, future: Any) -> None:
         self.progress.finished(task, failed=future.status == "error")
+
+    def _cluster_timings(self) -> float:
+        """Each task's compute seconds from the cluster's task stream (one thread per
+        worker: its wall time is its CPU time, the results stay where they are); returns
+        the CPU seconds the worker processes spent since the cluster started."""
+        for entry in self._client.get_task_stream(start=self._t_start):
+            key = entry.get("key")
+            spans = [s for s in entry.get("startstops", ()) if s.get("action") == "compute"]
+            if key in self.tasks and spans:
+                seconds = float(sum(s["stop"] - s["start"] for s in spans))
+                self.timings[key] = (seconds, seconds)
+        now = self._client.run(_process_cpu)
+        return float(sum(now.values()) - sum(self._cpu_start.get(w, 0.0) for w in now))
+
+    def report(self, wall: float) -> dict[str, Any]:
+        """What the graph cost: every finished task's CPU and wall seconds, the total CPU,
+        the critical path (the longest chain of dependent tasks, by wall time) and the
+        floor on the workers used, ``max(critical path, CPU / workers)``."""
+        workers_cpu = None if self.in_process else self._cluster_timings()
+        finish: dict[str, float] = {}
+        for key, task in self.tasks.items():  # submitted in dependency order
+            own = self.timings.get(key, (0.0, 0.0))[1]
+            finish[key] = own + max((finish[d] for d in task.deps), default=0.0)
+        cpu = sum(c for c, _ in self.timings.values())
+        if workers_cpu is not None:  # the worker processes' own count, overhead included
+            cpu = workers_cpu
+        critical = max(finish.values(), default=0.0)
+        n = self.worker_count
+        per_kind: dict[str, dict[str, float]] = {}
+        for key, (c, _w) in self.timings.items():
+            k = per_kind.setdefault(self.tasks[key].kind, {"tasks": 0, "cpu_seconds": 0.0})
+            k["tasks"] += 1
+            k["cpu_seconds"] += c
+        return {
+            "workers": n,
+            "wall_seconds": wall,
+            "cpu_seconds": cpu,
+            "critical_path_seconds": critical,
+            "floor_seconds": max(critical, cpu / max(n, 1)),
+            "per_kind": per_kind,
+            "tasks": [
+                {"kind": t.kind, "label": t.label, "cpu_seconds": self.timings[k][0],
+                 "wall_seconds": self.timings[k][1], "deps": len(t.deps)}
+                for k, t in self.tasks.items() if k in self.timings
+            ],
+        }  # fmt: skip
+
+    @property
+    def worker_count(self) -> int:
+        if self.in_process:
+            return 1
+        return len(self._client.scheduler_info().get("workers", {}))
 
     def value(self, ref: Ref) -> Any:
         """The result of ``ref`` (waiting for it on a cluster); raises :class:`TaskError`
@@ -247,11 +326,14 @@ class Scheduler:
         """The results of ``refs``, a :class:`TaskError` in place of each that raised."""
         refs = list(refs)
         if self.in_process:
-            return [self.errors.get(r.key, self.results.get(r.key)) for r in refs]
+            return [
+                self.errors[r.key] if r.key in self.errors else _unwrap(self.results[r.key])
+                for r in refs
+            ]
         out = []
         for r in refs:
             try:
-                out.append(self._futures[r.key].result())
+                out.append(_unwrap(self._futures[r.key].result()))
             except Exception as exc:  # noqa: BLE001 - the task's own error, recorded
                 root = self._root_failure(r.key)
                 tb = self._futures[root].traceback()

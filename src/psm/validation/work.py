@@ -1,0 +1,224 @@
+"""What a claim asks for, named by its content, and how a worker computes it.
+
+A :class:`Need` is a pure computation on a validation run's :class:`~psm.validation.
+context.Context`: ``fn(ctx, *args)`` with ``fn`` a module-level function. Its key is a hash
+of the run's configuration (the design's content, quick or full, the gates) and of ``fn``
+and ``args`` (the engine, the orientation, the controller, the record length, the seed
+stream they name), never a name given by hand. An engine record, a linearization, a sweep
+point, the stability map: each is a Need; a claim declares the Needs it reads
+(``needs(ctx)`` beside the claim in :data:`psm.validation.runner.CLAIMS`) and reads them
+with :meth:`Context.result`.
+
+:func:`need_task` and :func:`claim_task` are the tasks of the graph
+(:mod:`psm.validation.scheduler`): each builds (once per process, by the configuration's
+content) the worker's own Context, hands it the results of the task's dependencies, and
+runs the Need or the claim. A claim's figures are written into a folder of the worker's
+and returned as bytes, so a worker on another machine needs nothing but psm installed.
+
+Results that are cheap enough to compute where they are read (a pose's linearization,
+the loci of one case) are :func:`memoized` on the Context: computed once per process and
+content of their arguments.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+import tempfile
+import time
+from collections.abc import Callable, Iterable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import TYPE_CHECKING, Any, TypeVar
+
+from psm.design import Design, content_hash
+from psm.errors import PsmError
+from psm.validation.gates import Gate, Record, error_record
+
+if TYPE_CHECKING:
+    from psm.validation.context import Context
+
+F = TypeVar("F", bound=Callable[..., Any])
+
+
+@dataclass(frozen=True)
+class RunConfig:
+    """Everything a worker needs to rebuild a run's Context: the design (its content, not
+    a path), quick or full, and the gates the client read (so that a remote worker judges
+    with the client's gates file, not its own)."""
+
+    design: Design
+    quick: bool
+    gates: dict[str, Gate]
+
+    @functools.cached_property
+    def token(self) -> str:
+        from dask.base import tokenize
+
+        return str(tokenize(self.design, self.quick, self.gates))
+
+    def __dask_tokenize__(self) -> str:
+        return self.token
+
+
+@dataclass(frozen=True)
+class Need:
+    """``fn(ctx, *args)``: a pure computation on a run's Context (module docstring).
+
+    ``kind`` groups Needs for the progress display (``pybullet``, ``pinocchio``,
+    ``analytic``); ``deps`` are the Needs ``fn`` reads through :meth:`Context.result`,
+    handed to it first.
+    """
+
+    kind: str
+    fn: Callable[..., Any]
+    args: tuple[Any, ...] = ()
+    label: str = ""
+    deps: tuple[Need, ...] = ()
+
+    def key(self, config: RunConfig) -> str:
+        from dask.base import tokenize
+
+        what = tokenize(config.token, self.fn.__module__, self.fn.__qualname__, self.args)
+        return f"{self.kind}-{what}"
+
+
+@dataclass(frozen=True)
+class Claim:
+    """One entry of psm validate: the claim ids ``compute(ctx)`` records (in report
+    order) and ``needs(ctx)``, the Needs it reads (planned on the client; it may read a
+    Need's result to know what else it needs, e.g. the map's spot checks)."""
+
+    ids: tuple[str, ...]
+    compute: Callable[[Context], Record | list[Record]]
+    needs: Callable[[Context], Iterable[Need]] | None = None
+
+
+class UndeclaredNeed(PsmError):
+    """A claim or a Need read a result it did not declare: the graph would not have made
+    it (a new claim that needs a run must say so in its ``needs``)."""
+
+    def __init__(self, need: Need) -> None:
+        self.need = need
+        super().__init__(
+            f"{need.label or need.fn.__qualname__} ({need.kind}) was read but not declared: "
+            "add it to the needs of the claim (or the deps of the Need) that reads it"
+        )
+
+
+def memo_key(fn: Callable[..., Any], args: tuple[Any, ...]) -> tuple[Any, ...]:
+    """The key of a :func:`memoized` result: the function and its arguments, a design by
+    its content hash, an object with a ``memo_key`` by that (e.g. a pose case), another
+    dataclass by :func:`psm.design.content_hash` of its content, a plain value as itself."""
+    parts: list[Any] = [fn.__module__, fn.__qualname__]
+    for a in args:
+        if isinstance(a, Design):
+            parts.append(("design", a.content_hash))
+        elif hasattr(a, "memo_key"):
+            parts.append(("key", a.memo_key))
+        elif dataclasses.is_dataclass(a):
+            parts.append(("content", content_hash(a)))
+        else:
+            hash(a)  # a plain value: refused early if it cannot name a result
+            parts.append(a)
+    return tuple(parts)
+
+
+def memoized(fn: F) -> F:
+    """``fn(ctx, *args)`` computed once per Context and content of ``args``
+    (:func:`memo_key`), kept in ``ctx.memo``."""
+
+    @functools.wraps(fn)
+    def wrapper(ctx: Context, *args: Any) -> Any:
+        key = memo_key(fn, args)
+        if key not in ctx.memo:
+            ctx.memo[key] = fn(ctx, *args)
+        return ctx.memo[key]
+
+    return wrapper  # type: ignore[return-value]
+
+
+# -------------------------------------------------------------------------- worker side
+
+#: The Context of each configuration this process has worked for (by content), with its
+#: memoized results: a worker keeps its models and linearizations warm across tasks.
+_CONTEXTS: dict[str, Context] = {}
+
+
+def worker_context(config: RunConfig) -> Context:
+    """This process's Context for ``config`` (built once; its files in a folder of its
+    own)."""
+    from psm.validation.context import Context
+
+    ctx = _CONTEXTS.get(config.token)
+    if ctx is None:
+        out = Path(tempfile.mkdtemp(prefix="psm-worker-"))
+        ctx = Context(
+            design=config.design,
+            out_dir=out,
+            quick=config.quick,
+            verbose=False,
+            gates=config.gates,
+            mode="task",
+        )
+        _CONTEXTS[config.token] = ctx
+    return ctx
+
+
+def forget_contexts() -> None:
+    """Close and drop this process's worker Contexts (the end of an in-process run)."""
+    for ctx in _CONTEXTS.values():
+        ctx.close()
+    _CONTEXTS.clear()
+
+
+def _deliver(ctx: Context, needs: Iterable[Need], values: Iterable[Any]) -> None:
+    ctx.inputs = {n.key(ctx.config): v for n, v in zip(needs, values, strict=True)}
+
+
+def need_task(config: RunConfig, need: Need, *dep_values: Any) -> Any:
+    """The task of a Need: ``need.fn(ctx, *need.args)`` on this process's Context, with
+    the results of ``need.deps`` (``dep_values``, in their order) delivered."""
+    ctx = worker_context(config)
+    _deliver(ctx, need.deps, dep_values)
+    try:
+        return need.fn(ctx, *need.args)
+    finally:
+        ctx.inputs = {}
+
+
+@dataclass
+class ClaimOutput:
+    """What a claim task returns: its records, the figures it wrote (bytes by file name)
+    and the seconds it took."""
+
+    records: list[Record]
+    figures: dict[str, bytes] = field(default_factory=dict)
+    seconds: float = 0.0
+    timings: dict[str, Any] = field(default_factory=dict)
+
+
+def claim_task(
+    config: RunConfig,
+    ids: tuple[str, ...],
+    fn: Callable[[Context], Record | list[Record]],
+    needs: tuple[Need, ...],
+    *values: Any,
+) -> ClaimOutput:
+    """The task of a claim: ``fn(ctx)`` with the results of its ``needs`` delivered; a
+    claim that raises gives a failed record per id with the error (as psm validate
+    always did). Its figures are written into a fresh folder and returned."""
+    ctx = worker_context(config)
+    _deliver(ctx, needs, values)
+    t0 = time.perf_counter()
+    ctx.timings = {}
+    ctx.figures_dir = Path(tempfile.mkdtemp(prefix="psm-figures-", dir=ctx.out_dir))
+    try:
+        out = fn(ctx)
+        records = out if isinstance(out, list) else [out]
+    except Exception as exc:  # noqa: BLE001 - recorded as a failed gate, not hidden
+        records = [error_record(ctx.gates[i], exc) for i in ids]
+    finally:
+        ctx.inputs = {}
+    figures = {p.name: p.read_bytes() for p in sorted(ctx.figures_dir.iterdir())}
+    return ClaimOutput(records, figures, time.perf_counter() - t0, dict(ctx.timings))
