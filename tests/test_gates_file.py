@@ -189,7 +189,7 @@ REFUSALS = [
         _set(C + ENG + "|parameters|coherance", 0.99),
         ENG,
         "parameters.coherance read by no method "
-        "(this claim reads ['bound_ratio', 'coherence', 'family_alpha'])",
+        "(this claim reads ['bound_ratio', 'coherence', 'family_alpha', 'quick_dof'])",
     ),
     (
         _set(C + ENG + "|parameters|coherence", 1.5),
