@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import copy
 import tomllib
+from pathlib import Path
 from typing import Any
 
 import pytest
@@ -41,3 +42,13 @@ def geometry(reference: Design) -> Geometry:
 def reference_tables() -> dict[str, Any]:
     """The parsed reference TOML, a fresh copy per test to mutate."""
     return copy.deepcopy(tomllib.loads(shipped_design_text("reference")))
+
+
+#: psm.design.generate.generate(0)'s text, committed: a generated design whose numbers
+#: are the same on every CPU (tests/data/generated_0.toml says why).
+GENERATED_0 = Path(__file__).parent / "data" / "generated_0.toml"
+
+
+@pytest.fixture(scope="session")
+def generated_0_text() -> str:
+    return GENERATED_0.read_text(encoding="utf-8")

@@ -50,22 +50,38 @@ def test_gradient_to_tight_eps_reaches_the_newton_solution(geometry):
     np.testing.assert_allclose(g.coarse, n.coarse, atol=1e-12)
 
 
-def test_default_step_is_inside_the_stability_limit(geometry):
-    n_f = jacobians(geometry, geometry.home_translation, np.eye(3))[0][FINE, :3]
+def test_default_step_contracts_as_steepest_descent_at_its_best(geometry):
+    """mu = 2 / (lambda_min + lambda_max) of N_f^T N_f contracts the linearized error by
+    rho = (kappa - 1) / (kappa + 1) per step, kappa = lambda_max / lambda_min: from a
+    residual d_0, max |d_f| <= sqrt(kappa) rho^k |d_0| (the error in t maps to d_f by
+    N_f, whose condition is sqrt(kappa)), so the gradient method needs at most
+    log(eps / (sqrt(kappa) |d_0|)) / log(rho) steps, one more for the nonlinearity at a
+    target 0.6-1.1 deg from home (measured 19 of a bound of 20.0); a step of 1 /
+    lambda_max instead, also stable, takes 30."""
+    rpy = np.array([0.01, -0.01, 0.02])
+    r = rotation_base_from_platform(rpy)
+    n_f = jacobians(geometry, geometry.home_translation, r)[0][FINE, :3]
     lam = np.linalg.eigvalsh(n_f.T @ n_f)
-    assert 0.0 < default_step(geometry) < 2.0 / lam[-1]
+    rho = (lam[-1] - lam[0]) / (lam[-1] + lam[0])
+    d0 = float(np.linalg.norm(displacements(geometry, geometry.home_translation, r)[FINE]))
+    steps = np.log(1e-6 / (np.sqrt(lam[-1] / lam[0]) * d0)) / np.log(rho)
+    a = adjust(geometry, rpy, method="gradient", eps=1e-6)
+    assert a.iterations <= np.ceil(steps) + 1
+    slow = adjust(geometry, rpy, method="gradient", eps=1e-6, mu=1.0 / lam[-1])
+    assert slow.iterations > np.ceil(steps) + 1
 
 
-def test_the_gradient_step_is_taken_at_the_target():
-    """On a generated design (psm.design.generate, seed 0) the yaw vertices of the test
-    paths turn the fine legs so far that N_f^T N_f's largest eigenvalue there exceeds
-    2 / mu of the step taken at home (steepest descent with it diverges); the step taken
-    at the target is inside the limit there, and the paper's gradient method converges."""
-    from psm.design.generate import generate
-    from psm.rotations import rotation_base_from_platform
+def test_the_gradient_step_is_taken_at_the_target(generated_0_text):
+    """On a generated design (psm.design.generate, seed 0; its text committed as
+    tests/data/generated_0.toml, the same numbers on every CPU) the yaw vertex (16.2
+    deg) of the test paths turns the fine legs so far that N_f^T N_f's largest
+    eigenvalue there exceeds 2 / mu of the step taken at home (by 0.24 %): steepest
+    descent with the home step does not converge there in 1000 steps, while the step
+    taken at the target does (the paper's gradient method, 141 steps)."""
+    from psm.design import loads_design
     from psm.trajectories import paper_trajectories
 
-    g = Geometry.from_design(generate(0).design)
+    g = Geometry.from_design(loads_design(generated_0_text))
     home = default_step(g)
     worst = None
     for path in paper_trajectories(g, quick=True):
@@ -78,7 +94,8 @@ def test_the_gradient_step_is_taken_at_the_target():
     assert worst is not None
     top, rpy, r = worst
     assert home > 2.0 / top  # the home step is beyond the limit at this target
-    assert 0.0 < default_step(g, r) < 2.0 / top
+    with pytest.raises(ConvergenceError, match="gradient"):
+        adjust(g, rpy, method="gradient", eps=1e-6, mu=home, max_iter=1000)
     a = adjust(g, rpy, method="gradient", eps=1e-6)
     assert a.fine_residual < 1e-6
 
