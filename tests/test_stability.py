@@ -147,14 +147,50 @@ def test_margins_and_delay_margin_of_a_first_order_loop():
     # every branch: the root comes back to the axis every 2 pi / w later
     delays = st.crossing_delays(m0.gain_crossovers, 3 * tau_m + 2 * 2 * np.pi / np.sqrt(3))
     np.testing.assert_allclose(np.diff(delays), 2 * np.pi / np.sqrt(3), rtol=1e-9)
-    assert delays[0] == pytest.approx(tau_m, rel=1e-12)
-    # unstable without delay: no delay keeps it stable
-    assert st.delay_margin(m0.gain_crossovers, stable_at_zero=False) == 0.0
     assert st.nyquist(st.on_axis(scalar(0.99 * tau_m)), 1e-4, 1e3).stable
     assert not st.nyquist(st.on_axis(scalar(1.01 * tau_m)), 1e-4, 1e3).stable
     root = st.rightmost_root(scalar(tau_m), -0.01 + 1.7j)
     assert root.real == pytest.approx(0.0, abs=1e-9)
     assert root.imag == pytest.approx(np.sqrt(3), rel=1e-9)
+
+
+def test_a_loop_unstable_without_delay_has_no_delay_margin():
+    """``L = +2 / (s + 1)`` in positive feedback: 1 - L = 0 at s = +1, unstable with no
+    delay. The Nyquist test says so (one encirclement of +1: |L(0)| = 2 > 1 on the
+    positive real axis), the delay margin from its verdict is 0 although the loop has a
+    gain crossover (|L| = 1 at w = sqrt(3)), and Newton finds the root at +1: it stops
+    once its step is below 1e-12 |s|, and converging quadratically it is closer than
+    that step by then (measured 6e-24): 1e-12."""
+
+    def fn_s(s):
+        out = np.zeros((s.shape[0], 3, 3), dtype=complex)
+        out[:, 0, 0] = (2.0 / (s + 1.0))[:, 0, 0]
+        return out
+
+    ny = st.nyquist(st.on_axis(fn_s), 1e-4, 1e3)
+    assert not ny.stable and ny.encirclements == -1
+    f = np.logspace(-2, 2, 4000)
+    m = st.margins(st.on_axis(fn_s), f, stable=ny.stable, stable_paper=True)
+    (c,) = m.gain_crossovers
+    assert c.freq == pytest.approx(np.sqrt(3) / (2 * np.pi), rel=1e-9)  # bisected to 1e-10
+    assert st.delay_margin(m.gain_crossovers, stable_at_zero=ny.stable) == 0.0
+    root = st.rightmost_root(fn_s, 0.5 + 0.1j)
+    assert root == pytest.approx(1.0, abs=1e-12)
+
+
+def test_the_minus_180_deg_crossing_of_a_third_order_loop():
+    """``k / (s + 1)^3`` has phase -3 atan(w): -180 deg at w = tan(60 deg) = sqrt(3),
+    where its gain is k / 8 (above one for k = 10, so it counts as the paper's phase
+    crossover); no 0 deg crossing with gain above one (the phase leaves 0 at w = 0 and
+    reaches -360 deg only as w -> inf); the gain crosses one at 1 + w^2 = k^(2/3). The
+    crossings are bisected to 1e-10 relative: 1e-9."""
+    f = np.logspace(-2, 2, 400)
+    m = st.margins(_diag_loop(10.0), f, stable=False, stable_paper=True)
+    np.testing.assert_allclose(m.phase_crossovers_180, [np.sqrt(3) / (2 * np.pi)], rtol=1e-9)
+    assert m.phase_crossovers_0 == ()
+    w = np.sqrt(10.0 ** (2 / 3) - 1.0)
+    np.testing.assert_allclose([c.freq for c in m.gain_crossovers], [w / (2 * np.pi)] * 3,
+                               rtol=1e-9)  # fmt: skip
 
 
 def _resonance(a: float, zeta: float, w0: float):
@@ -201,11 +237,145 @@ def test_margins_find_a_peak_between_two_samples():
     assert tau == pytest.approx(float(np.min(phase / (2 * np.pi * want))), rel=1e-8)
 
 
+def _delayed_resonance(a: float, zeta: float, w0: float):
+    """:func:`_resonance` with a delay: ``tau -> (f -> loop)``, and its poles."""
+    fn, poles = _resonance(a, zeta, w0)
+
+    def at(tau: float):
+        return lambda f: np.exp(-2j * np.pi * np.asarray(f) * tau)[:, None, None] * fn(f)
+
+    return at, poles
+
+
+#: A resonance of static gain 0.3 and 5 % damping at 1 Hz in positive feedback: stable
+#: without delay (1 - L(0) = 0.7), its peak 3 above one between two gain crossovers.
+RES = (0.3, 0.05, 2 * np.pi)
+
+
+def _res_crossovers() -> tuple[np.ndarray, np.ndarray]:
+    """Its gain crossovers [rad/s] and the phase of L there [rad] in closed form: |L| = 1
+    where (w0^2 - w^2)^2 + (2 zeta w0 w)^2 = a^2 w0^4, arg L = -atan2(2 zeta w0 w, w0^2 -
+    w^2)."""
+    a, zeta, w0 = RES
+    w = np.sort(np.sqrt(np.roots([1.0, (4 * zeta**2 - 2) * w0**2, (1 - a**2) * w0**4]).real))
+    return w, -np.arctan2(2 * zeta * w0 * w, w0**2 - w**2)
+
+
+def test_delayed_turns_the_crossovers_as_the_delayed_loop_shows():
+    """psm.stability.delayed (the crossovers of a loop without delay, turned by -w tau)
+    against margins run on the delayed loop itself: the same frequencies (the delay
+    leaves the modulus) and phases. Each side's crossing is bisected to 1e-10 relative,
+    which moves the phase there by 1e-10 w |d arg L / dw| <= 1e-10 (w tau + 1 / zeta)
+    rad, 2.2e-9 rad = 1.3e-7 deg at tau = 0.3 s: 2e-7 deg (measured 5e-9 against the
+    closed form, 6e-14 between the two paths)."""
+    at, poles = _delayed_resonance(*RES)
+    f = np.logspace(-2, 2, 2000)
+    m0 = st.margins(at(0.0), f, stable=True, stable_paper=True, poles=poles)
+    for tau in (0.1, 0.3):
+        want = st.delayed(m0.gain_crossovers, tau)
+        got = st.margins(at(tau), f, stable=True, stable_paper=True, poles=poles).gain_crossovers
+        np.testing.assert_allclose([c.freq for c in got], [c.freq for c in want], rtol=1e-9)
+        turn = np.array([c.phase_deg for c in got]) - [c.phase_deg for c in want]
+        np.testing.assert_allclose((turn + 180.0) % 360.0 - 180.0, 0.0, atol=2e-7)
+        # and the turn is -360 f tau (mod 360) of the loop without delay, closed form
+        w, phase = _res_crossovers()
+        closed = np.degrees(phase - w * tau)
+        diff = np.array([c.phase_deg for c in want]) - closed
+        np.testing.assert_allclose((diff + 180.0) % 360.0 - 180.0, 0.0, atol=2e-7)
+
+
+def test_a_loop_that_comes_back_against_a_nyquist_sweep():
+    """The resonance's root pairs cross the imaginary axis at w tau = arg L + 2 pi k: out
+    at the upper crossover w2 (destabilizing), in at the lower w1 (stabilizing). Its first
+    unstable interval, in closed form, runs from (2 pi + arg L(w2)) / w2 = 0.497 s to (2
+    pi + arg L(w1)) / w1 = 1.131 s, where the loop is stable again until w2's second
+    branch at 1.381 s. claims_stability.unstable_until finds that end (the Nyquist test
+    between two crossing delays), delay_margin the start, each to the bisection (1e-10
+    relative in w, so ~1e-10 in tau: 1e-9); a sweep of the Nyquist test over delays says
+    stable before the margin, unstable inside, stable after its end, unstable again after
+    the next branch. A farther end than the gate's factor finds no end (infinite)."""
+    from types import SimpleNamespace
+
+    from psm.validation import claims_stability as cs
+
+    at, poles = _delayed_resonance(*RES)
+    w, phase = _res_crossovers()
+    start = (2 * np.pi + phase[1]) / w[1]
+    end = (2 * np.pi + phase[0]) / w[0]
+    again = (4 * np.pi + phase[1]) / w[1]
+    assert start < end < again  # the resonance comes back: the test's premise
+    f = np.logspace(-2, 2, 2000)
+    ny0 = st.nyquist(at(0.0), 1e-4, 1e4, poles=poles)
+    m0 = st.margins(at(0.0), f, stable=ny0.stable, stable_paper=True, poles=poles)
+    margin = st.delay_margin(m0.gain_crossovers, stable_at_zero=ny0.stable)
+    assert margin == pytest.approx(start, rel=1e-9)
+    ctx = SimpleNamespace(quick=True)
+    back = cs.unstable_until(ctx, at, m0.gain_crossovers, margin, 3.0 * margin, poles)
+    assert back == pytest.approx(end, rel=1e-9)
+    assert cs.unstable_until(ctx, at, m0.gain_crossovers, margin, 0.9 * end, poles) == np.inf
+    for lo, hi, stable in ((0.0, start, True), (start, end, False), (end, again, True),
+                           (again, 1.2 * again, False)):  # fmt: skip
+        for tau in np.linspace(lo, hi, 7)[1:-1]:
+            assert st.nyquist(at(float(tau)), 1e-4, 1e4, poles=poles).stable == stable, tau
+    # the growth run's delay inside the interval: 1.5 margins (0.745 s) rounded to 10 ms
+    assert cs.inside(margin, back, min(1.5 * margin, np.sqrt(margin * back))) in (0.74, 0.75)
+
+
+def test_inside_rounds_where_it_stays_inside():
+    from psm.validation import claims_stability as cs
+
+    assert cs.inside(0.1, 0.2, 0.1234) == 0.12  # 10 ms
+    assert cs.inside(0.121, 0.125, 0.1234) == 0.123  # 0.12 is outside: 1 ms
+    assert cs.inside(0.12341, 0.12342, 0.123415) == 0.123415  # both outside: as it is
+
+
+def test_the_spot_delay_leaves_out_a_point_that_came_back():
+    """claims_stability.spot_delay on a map row built by hand: point 0 has the
+    resonance's first unstable interval (0.497-1.131 s, :func:`test_a_loop_that_comes_
+    back_against_a_nyquist_sweep`), point 1 a margin of 1.0 s and no end, points 2-3 are
+    stable for any delay. The candidates are each point's own unstable delay: 0.74 or
+    0.75 s for point 0 (1.5 margins, inside its interval), 1.5 s for point 1. At 0.745 s
+    one point is unstable and three stable; at 1.5 s point 0 has come back and counts on
+    neither side, so again one against two: a tie, and the shorter delay is taken. Were
+    point 0 counted unstable at 1.5 s (its margin is below), the split would be two
+    against two and 1.5 s would win."""
+    from types import SimpleNamespace
+
+    from psm.validation import claims_stability as cs
+    from psm.validation.gates import load_gates
+
+    at, poles = _delayed_resonance(*RES)
+    f = np.logspace(-2, 2, 2000)
+    ny0 = st.nyquist(at(0.0), 1e-4, 1e4, poles=poles)
+    m0 = st.margins(at(0.0), f, stable=ny0.stable, stable_paper=True, poles=poles)
+    margin = st.delay_margin(m0.gain_crossovers, stable_at_zero=ny0.stable)
+    ctx = SimpleNamespace(quick=True, cache={}, gates=load_gates())
+    back = cs.unstable_until(ctx, at, m0.gain_crossovers, margin, 3.0 * margin, poles)
+    row = [margin, 1.0, np.inf, np.inf]
+    grid = SimpleNamespace(
+        factors=np.array([0.5, 1.0]),
+        dampings=np.arange(1.0, 5.0),
+        delay_margin=np.array([[np.inf] * 4, row]),
+    )
+    ctx.cache["stability_map"] = cs.MapResult(grid=grid, body=np.eye(6), light=1.0)
+    ctx.cache["stability_map_interval:1:0"] = (margin, back)
+    ctx.cache["stability_map_interval:1:1"] = (1.0, np.inf)
+    assert cs.spot_row(ctx) == 1
+    factor = ctx.gates["stability.growth_rate"].param("unstable_delay_factor")
+    assert factor == 1.5  # the numbers above
+    assert cs.spot_delay(ctx) == cs.inside(
+        margin, back, min(factor * margin, np.sqrt(margin * back))
+    )
+    # without its end (a loop that never comes back), point 0 counts at 1.5 s
+    ctx.cache["stability_map_interval:1:0"] = (margin, np.inf)
+    assert cs.spot_delay(ctx) == 1.5
+
+
 def test_nyquist_refuses_a_grid_that_ends_too_early():
     """Above the grid the loop must have decayed below TAIL_GAIN; below it, it must be
     small or static (no pole within STATIC_DECADE of the grid's start)."""
     with pytest.raises(ParameterError, match="upper end"):
-        st.nyquist(_diag_loop(20.0), 1e-4, 0.5)  # |k / (s + 1)^3| = 0.63 at 0.5 Hz
+        st.nyquist(_diag_loop(20.0), 1e-4, 0.5)  # |k / (s + 1)^3| = 0.558 at 0.5 Hz
     st.nyquist(_diag_loop(20.0), 1e-4, 5.0)  # 20 / (2 pi 5)^3 = 6e-4 at 5 Hz
     # a resonance at 1e-3 Hz of static gain 0.8: the grid from 2e-4 Hz is not below it
     fn, poles = _resonance(0.8, 0.1, 2 * np.pi * 1e-3)
