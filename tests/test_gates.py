@@ -647,3 +647,431 @@ def test_unmodeled_mode_fails_on_a_stretched_record(ctx):
         assert record.agreement["deviation"]["pybullet"] > 1.0
     finally:
         ctx.cache[key] = saved
+
+
+# --------------------------------------------------------------------------------------
+# "not judged": an agreement part with nothing to judge
+
+
+def test_an_agreement_part_with_nothing_to_judge_says_so():
+    """A deviation of None is a part not judged: the entry is ``not judged`` (which does
+    not fail the CI gate) unless a judged part fails; every part judged and within its
+    tolerance passes."""
+    from psm.validation.gates import agreement_part
+
+    gate = _gate(kind="finding+agreement", agreement_tolerance={"a": 1.0, "b": 0.0})
+    assert agreement_part(gate, {"a": 0.5, "b": 0.0}, "d")["status"] == "pass"
+    part = agreement_part(gate, {"a": 0.5, "b": None}, "d")
+    assert part["status"] == "not judged" and part["deviation"] == {"a": 0.5, "b": None}
+    assert agreement_part(gate, {"a": 2.0, "b": None}, "d")["status"] == "fail"
+    rec = Record(id="x.y", kind="finding", unit="-", paper=None, values={}, tolerance=None,
+                 status="finding", detail="d", agreement=part)  # fmt: skip
+    assert not rec.gate_failed()
+
+
+# --------------------------------------------------------------------------------------
+# the stability claims' parameters come from gates.toml: each changed there changes the
+# outcome it shapes
+
+
+def _with_param(tmp_path, claim, name, value):
+    """The shipped gates file with parameter ``name`` of ``claim`` set to ``value`` (in
+    the claim's one-line ``parameters = { ... }`` table), loaded."""
+    import re
+
+    from psm.validation.gates import gates_path
+
+    text = gates_path().read_text(encoding="utf-8")
+    head = text.index(f'[claims."{claim}"]')
+    start = text.index("parameters = {", head)
+    end = text.index("\n", start)
+    line, n = re.subn(rf"\b{name} = [^,}}]+", f"{name} = {value!r}", text[start:end])
+    assert n == 1, (claim, name)
+    path = tmp_path / "gates.toml"
+    path.write_text(text[:start] + line + text[end:], encoding="utf-8")
+    gates = load_gates(path)
+    assert gates[claim].param(name) == value
+    return gates
+
+
+def test_the_kick_is_read_from_gates_toml(ctx, tmp_path):
+    """kick_n and kick_steps set the force pulse every kicked loop run is given (the job
+    handed to PyBullet and the Pinocchio simulator alike)."""
+    from psm.validation import claims_stability as cs
+
+    tau = ctx.design.control.loop_delay
+    spec = runs.stability_job(ctx, "LSM", tau).spec()
+    assert (spec.kick, spec.kick_steps) == ((1e-3, 0.0, 0.0), 10)
+    shipped = ctx.gates
+    try:
+        ctx.gates = _with_param(tmp_path, "stability.cases", "kick_n", 2e-3)
+        assert runs.stability_job(ctx, "LSM", tau).spec().kick == (2e-3, 0.0, 0.0)
+        ctx.gates = _with_param(tmp_path, "stability.cases", "kick_steps", 25.0)
+        assert runs.stability_job(ctx, "LSM", tau).spec().kick_steps == 25
+        assert cs.kick(ctx) == ((1e-3, 0.0, 0.0), 25)
+    finally:
+        ctx.gates = shipped
+
+
+@pytest.mark.parametrize(("name", "value"), [("verdict_window", 0.5), ("kick_steps", 200.0)])
+def test_the_time_domain_verdict_is_read_from_gates_toml(ctx, tmp_path, name, value):
+    """The verdict compares the largest applied fine force in the record's last
+    verdict_window with its first, after kick_steps: another window, or another part of
+    the record skipped, gives the ratio of those slices of the record (recomputed here
+    from the run's forces)."""
+    from psm.validation import claims_stability as cs
+
+    tau = ctx.design.control.loop_delay
+    h = runs.stability_run(ctx, "pinocchio", "LSM", tau)
+    before = cs._time_verdict(ctx, h)["end_over_start"]
+    shipped = ctx.gates
+    try:
+        ctx.gates = _with_param(tmp_path, "stability.cases", name, value)
+        got = cs._time_verdict(ctx, h)["end_over_start"]
+    finally:
+        ctx.gates = shipped
+    skip = int(value) if name == "kick_steps" else 10
+    f = np.abs(h.fine_force[skip:])
+    q = round(len(f) * (value if name == "verdict_window" else 0.25))
+    # the same max and division of the same samples, in one process: bit-identical
+    assert got == float(f[-q:].max() / f[:q].max())
+    assert got != before
+
+
+def test_the_margin_check_step_is_read_from_gates_toml(ctx, tmp_path):
+    """check_step: the Nyquist test around the LSM's margin at 1 -+ e, e the smaller of
+    check_step and half the gap to the next crossing delay (0.0011 on the reference
+    design): a check_step of 5e-4 is the step taken, and the verdicts still flip."""
+    from psm.validation import claims_stability as cs
+
+    lsm = next(c for c in cs.cases(ctx) if c.name == "LSM")
+    shipped_step = cs.margin_check(ctx, lsm)["step"]
+    assert 5e-4 < shipped_step < 0.01
+    shipped = ctx.gates
+    try:
+        ctx.gates = _with_param(tmp_path, "stability.delay_margin", "check_step", 5e-4)
+        check = cs.margin_check(ctx, lsm)
+    finally:
+        ctx.gates = shipped
+    assert check["step"] == 5e-4 and check["consistent"]
+
+
+def test_the_unstable_delay_factor_is_read_from_gates_toml(ctx, tmp_path):
+    """The growing run's delay: unstable_delay_factor times the LSM's margin (0.1107 s),
+    rounded to 10 ms where that stays inside the unstable interval: 1.5 -> 0.17 s, 1.2 ->
+    0.13 s."""
+    from psm.validation import claims_stability as cs
+
+    assert cs.unstable_delay(ctx) == 0.17
+    shipped, saved = ctx.gates, _drop(ctx, "unstable_delay:")
+    try:
+        ctx.gates = _with_param(tmp_path, "stability.growth_rate", "unstable_delay_factor", 1.2)
+        assert cs.unstable_delay(ctx) == 0.13
+    finally:
+        ctx.gates = shipped
+        _drop(ctx, "unstable_delay:")
+        ctx.cache.update(saved)
+
+
+def test_the_record_caps_are_read_from_gates_toml(ctx, tmp_path):
+    """max_seconds_quick caps the growing run's record (here its 2 windows of min_growth
+    e-folds or min_periods periods would be longer than 1 s), max_seconds the same in a
+    full run; a spot check's record is 4 s or as long as its mode needs up to the cap (a
+    mode decaying at 0.01 1/s would need 200 s)."""
+    from types import SimpleNamespace
+
+    from psm.validation import claims_stability as cs
+
+    delay = cs.unstable_delay(ctx)
+    slow = complex(-0.01, 2 * np.pi * 4.5)
+    assert cs.map_seconds(ctx, slow) == 8.0  # the shipped max_seconds_quick
+    full = SimpleNamespace(quick=False, gates=ctx.gates)
+    assert cs.map_seconds(full, slow) == 40.0  # max_seconds
+    shipped = ctx.gates
+    try:
+        ctx.gates = _with_param(tmp_path, "stability.growth_rate", "max_seconds_quick", 1.0)
+        assert cs.unstable_seconds(ctx, "LSM", delay) == 1.0
+        assert cs.map_seconds(ctx, slow) == runs.MAP_SECONDS
+        gates = _with_param(tmp_path, "stability.growth_rate", "max_seconds", 20.0)
+        assert cs.map_seconds(SimpleNamespace(quick=False, gates=gates), slow) == 20.0
+    finally:
+        ctx.gates = shipped
+
+
+@pytest.mark.parametrize(("name", "value"), [("max_fit_residual", 1e-9), ("min_growth", 1e6)])
+def test_the_growth_fit_thresholds_are_read_from_gates_toml(ctx, tmp_path, name, value):
+    """A fit residual allowed of 1e-9 (no fit explains its record that well: the growing
+    run's is 0.016), or 1e6 e-folds asked of a record (the growing run shows 2.5): no run
+    is judged, the growing one included, and the gate says not judged (it does not
+    fail)."""
+    from psm.validation import claims_stability as cs
+
+    assert cs.growth_rate(ctx).status == "pass"
+    shipped = ctx.gates
+    try:
+        ctx.gates = _with_param(tmp_path, "stability.growth_rate", name, value)
+        record = cs.growth_rate(ctx)
+    finally:
+        ctx.gates = shipped
+    assert record.status == "not judged" and not record.gate_failed()
+    assert not any(v[e]["judged"] for v in record.extra["runs"].values() for e in cs.ENGINES)
+    assert "does not resolve its rightmost root" in record.detail
+
+
+def test_the_pade_diagnostic_is_shaped_by_gates_toml(ctx, tmp_path):
+    """pade_newton, how far Newton moved the Pade poles it started from (reported, not
+    judged), over the roots where |s| tau < pade_reach and Re s > seen: no root there
+    with a reach of 1e-9 rad (0); with seen at -1e-9 1/s only growing roots (those of the
+    run beyond the margin; none of the decaying runs'), a different number."""
+    from psm.validation import claims_stability as cs
+
+    shipped_value = cs.growth_rate(ctx).extra["pade_newton"]
+    assert shipped_value > 0.0
+    shipped = ctx.gates
+    try:
+        ctx.gates = _with_param(tmp_path, "stability.growth_rate", "pade_reach", 1e-9)
+        assert cs.growth_rate(ctx).extra["pade_newton"] == 0.0
+        ctx.gates = _with_param(tmp_path, "stability.growth_rate", "seen", -1e-9)
+        seen = cs.growth_rate(ctx).extra["pade_newton"]
+    finally:
+        ctx.gates = shipped
+    assert 0.0 < seen != shipped_value
+
+
+def test_the_leftmost_pole_is_read_from_gates_toml(ctx, tmp_path):
+    """leftmost: closed-loop poles of the Pade realization left of it start no Newton
+    search; at -1 1/s instead of -50 fewer roots are predicted, every start right of it."""
+    from psm.validation import claims_stability as cs
+
+    lsm = next(c for c in cs.cases(ctx) if c.name == "LSM")
+    delay = cs.unstable_delay(ctx)
+    before = cs.prediction(ctx, lsm, delay)
+    shipped, saved = ctx.gates, _drop(ctx, "stability_prediction:")
+    try:
+        ctx.gates = _with_param(tmp_path, "stability.growth_rate", "leftmost", -1.0)
+        pred = cs.prediction(ctx, lsm, delay)
+    finally:
+        ctx.gates = shipped
+        _drop(ctx, "stability_prediction:")
+        ctx.cache.update(saved)
+    assert np.all(pred.pade.real > -1.0) and np.any(before.pade.real <= -1.0)
+    assert 0 < len(pred.roots) < len(before.roots)
+    assert pred.roots[0] == before.roots[0]  # the rightmost is the same search
+
+
+def test_the_spot_count_is_read_from_gates_toml(ctx, tmp_path):
+    """spot_count_quick = 2 instead of 1: up to two decisive spots per side of the map's
+    boundary (the reference row has them), spot_count likewise in a full run."""
+    from types import SimpleNamespace
+
+    from psm.validation import claims_stability as cs
+
+    one = cs.spots(ctx)
+    assert sorted(s.stable for s in one) == [False, True]
+    shipped, saved = ctx.gates, _drop(ctx, "stability_map_spots")
+    try:
+        ctx.gates = _with_param(tmp_path, "stability.map", "spot_count_quick", 2.0)
+        two = cs.spots(ctx)
+        gates = _with_param(tmp_path, "stability.map", "spot_count", 5.0)
+        assert cs.spot_count(SimpleNamespace(quick=False, gates=gates)) == 5
+    finally:
+        ctx.gates = shipped
+        _drop(ctx, "stability_map_spots")
+        ctx.cache.update(saved)
+    assert sorted(s.stable for s in two) == [False, False, True, True]
+    assert {s.key for s in one} < {s.key for s in two}
+
+
+def test_the_quick_dof_is_read_from_gates_toml(ctx, tmp_path):
+    """quick_dof: a quick run's records are a quarter of the 16 s duration (4 s) but at
+    least (6 + quick_dof) H1 segments of 0.5 s: 10 dof ask 8 s, 40 dof are capped at 16 s."""
+    assert ctx.record_length == 4.0
+    shipped = ctx.gates
+    try:
+        ctx.gates = _with_param(tmp_path, "transmissibility.engines_db", "quick_dof", 10.0)
+        assert ctx.record_length == 8.0
+        ctx.gates = _with_param(tmp_path, "transmissibility.engines_db", "quick_dof", 40.0)
+        assert ctx.record_length == 16.0
+    finally:
+        ctx.gates = shipped
+
+
+# --------------------------------------------------------------------------------------
+# the stability agreement parts fail (or say not judged) where they must
+
+
+def test_delay_margin_fails_when_it_is_too_short(ctx, monkeypatch):
+    """A delay margin reported at 0.8 of the true one (as if a crossover's branch were
+    misplaced): half of it and 1 - e of it are stable, but 1 + e of it too (0.81 of the
+    true margin), where the test asks unstable: the Nyquist part fails."""
+    from psm import stability as st
+    from psm.validation import claims_stability as cs
+
+    saved = _drop(ctx, "stability_analysis:")
+    original = st.delay_margin
+    monkeypatch.setattr(
+        st,
+        "delay_margin",
+        lambda c, *, stable_at_zero: 0.8 * original(c, stable_at_zero=stable_at_zero),
+    )
+    try:
+        record = cs.delay_margin(ctx)
+    finally:
+        monkeypatch.undo()
+        _drop(ctx, "stability_analysis:")
+        ctx.cache.update(saved)
+    check = record.extra["nyquist_check"]["LSM"]
+    assert check["half"] and check["inside"] and check["outside"]  # all stable
+    assert record.agreement["status"] == "fail"
+    assert record.agreement["deviation"]["nyquist"] == 1.0
+
+
+@pytest.mark.parametrize("pinocchio_margin", [np.inf, 0.0])
+def test_delay_margin_fails_on_a_margin_of_another_kind(ctx, pinocchio_margin):
+    """Pinocchio's LSM margin infinite (no crossover found) or zero (unstable without
+    delay) where the exact plant's is finite (0.1107 s): no relative difference to take,
+    the deviation is infinite and the part fails."""
+    from dataclasses import replace as dc_replace
+
+    from psm.validation import claims_stability as cs
+
+    lsm = next(c for c in cs.cases(ctx) if c.name == "LSM")
+    cs.analysis(ctx, lsm, "pinocchio")
+    key = f"stability_analysis:{lsm.label}:pinocchio:{ctx.design.control.loop_delay}"
+    saved = ctx.cache[key]
+    try:
+        ctx.cache[key] = dc_replace(saved, delay_margin=pinocchio_margin)
+        record = cs.delay_margin(ctx)
+    finally:
+        ctx.cache[key] = saved
+    assert record.agreement["status"] == "fail"
+    assert record.agreement["deviation"]["pinocchio"] == np.inf
+    margins = {"exact": {"LSM": 0.11}, "pinocchio": {"LSM": pinocchio_margin}}
+    assert cs._margin_dev(margins) == np.inf
+    assert cs._margin_dev({"exact": {"OSM": np.inf}, "pinocchio": {"OSM": np.inf}}) == 0.0
+
+
+def test_delay_margin_not_judged_without_a_finite_margin(ctx, monkeypatch):
+    """No case with a finite margin (each analysis's margin made infinite, on both
+    sides alike): nothing to check the Nyquist test across, the part says not judged."""
+    from dataclasses import replace as dc_replace
+
+    from psm.validation import claims_stability as cs
+
+    for c in cs.cases(ctx):
+        for s in cs.SOURCES:
+            cs.analysis(ctx, c, s)
+    saved = {k: v for k, v in ctx.cache.items() if k.startswith("stability_analysis:")}
+    try:
+        for k, v in saved.items():
+            if hasattr(v, "delay_margin"):
+                ctx.cache[k] = dc_replace(v, delay_margin=np.inf)
+        record = cs.delay_margin(ctx)
+    finally:
+        ctx.cache.update(saved)
+    assert record.extra["nyquist_check"] == {}
+    assert record.agreement["deviation"] == {"pinocchio": 0.0, "nyquist": None}
+    assert record.agreement["status"] == "not judged" and not record.gate_failed()
+
+
+def test_lsm_margins_fail_when_pinocchio_turns_the_loop(ctx, monkeypatch):
+    """Pinocchio's loop given 1 us more delay: its phase turns by 360 f tau' = 2.0e-3 deg
+    at the LSM's crossovers (5.16-5.57 Hz in the paper, 4.4-4.7 Hz here, the (1, 1)
+    element's and the loci's) while its gain crossovers stay where they were (a delay
+    leaves the modulus): the margin part, pinocchio_deg, moves by 360 f tau' of the
+    crossover that sets the margin, beyond its
+    1e-4 deg, and pinocchio_hz stays at its unperturbed value (the same modulus bisected
+    to the same frequencies, 1e-10 relative)."""
+    from psm.validation import claims_stability as cs
+
+    before = cs.lsm_margins(ctx).agreement["deviation"]
+    extra = 1e-6
+    loop, loop_matrix = cs.loop, cs.loop_matrix
+
+    def turned(f):
+        return lambda ctx_, c, source, delay: f(
+            ctx_, c, source, delay + (extra if source == "pinocchio" else 0.0)
+        )
+
+    saved = _drop(ctx, "stability_analysis:")
+    monkeypatch.setattr(cs, "loop", turned(loop))
+    monkeypatch.setattr(cs, "loop_matrix", turned(loop_matrix))
+    try:
+        record = cs.lsm_margins(ctx)
+    finally:
+        monkeypatch.undo()
+        _drop(ctx, "stability_analysis:")
+        ctx.cache.update(saved)
+    dev = record.agreement["deviation"]
+    hz = [
+        f
+        for k in ("element_11", "loci")
+        for f in record.extra[k]["exact"]["LSM"]["gain_crossovers_hz"]
+    ]
+    lo, hi = 360.0 * min(hz) * extra, 360.0 * max(hz) * extra
+    assert record.agreement["status"] == "fail"
+    assert lo - before["pinocchio_deg"] <= dev["pinocchio_deg"] <= hi + before["pinocchio_deg"]
+    assert dev["pinocchio_deg"] > 1e-4
+    assert dev["pinocchio_hz"] == pytest.approx(before["pinocchio_hz"], abs=2e-10)
+
+
+@pytest.mark.parametrize("kept", ["none", "stable"])
+def test_map_not_judged_without_a_decisive_spot_on_each_side(ctx, kept):
+    """The map's PyBullet part with no decisive spot on one side (only the stable one
+    kept) or on either (none): not judged, its deviation None, the exactness part still
+    judged; the record does not fail."""
+    from psm.validation import claims_stability as cs
+
+    spots = cs.spots(ctx)
+    saved = ctx.cache["stability_map_spots"]
+    try:
+        ctx.cache["stability_map_spots"] = (
+            [s for s in spots if s.stable] if kept == "stable" else []
+        )
+        record = cs.stability_map(ctx)
+    finally:
+        ctx.cache["stability_map_spots"] = saved
+    part = record.agreement
+    assert part["status"] == "not judged" and not record.gate_failed()
+    assert part["deviation"]["pybullet"] is None and part["deviation"]["exactness"] < 1e-7
+    side = "either side" if kept == "none" else "one side"
+    assert f"PyBullet not judged: no decisive spot on {side}" in part["detail"]
+
+
+def test_growth_rate_not_judged_without_a_growing_run(ctx, monkeypatch):
+    """Every case stable for any delay (no finite margin, so no run beyond one): the four
+    runs at the design's delay decay, nothing can grow, the gate says not judged."""
+    from psm.validation import claims_stability as cs
+
+    monkeypatch.setattr(cs, "unstable_case", lambda c: None)
+    record = cs.growth_rate(ctx)
+    assert record.status == "not judged" and not record.gate_failed()
+    assert "No case has a finite delay margin" in record.detail
+    assert list(record.extra["runs"]) == [f"{s} at 20 ms" for s in ("OSM", "LSM", "LDOSM", "LDLSM")]
+
+
+def test_growth_rate_fails_when_one_engine_alone_judges_the_growing_run(ctx):
+    """PyBullet's growing run replaced by seeded noise of the same size: no one mode
+    explains it (fit residual near 1, above max_fit_residual = 0.5), so PyBullet does not
+    judge it while Pinocchio does. Both engines step the same loop (their records agree
+    to ~1e-3), so a fit that resolves one and not the other is a difference between them:
+    the gate fails (with neither, it would say not judged)."""
+    from dataclasses import replace as dc_replace
+
+    from psm.validation import claims_stability as cs
+
+    assert cs.growth_rate(ctx).status == "pass"  # (its runs made and cached)
+    name = cs.unstable_case(ctx)
+    delay = cs.unstable_delay(ctx, name)
+    key = f"stability_run:pybullet:{name}:{delay}"
+    saved = ctx.cache[key]
+    noise = np.random.default_rng(5).standard_normal(saved.fine_force.shape)
+    try:
+        ctx.cache[key] = dc_replace(saved, fine_force=np.abs(saved.fine_force).max() * noise)
+        record = cs.growth_rate(ctx)
+    finally:
+        ctx.cache[key] = saved
+    run = record.extra["runs"][f"{name} at {delay * 1e3:.0f} ms"]
+    assert run["pinocchio"]["judged"] and not run["pybullet"]["resolved"]
+    assert record.status == "fail" and record.gate_failed()
+    assert "is judged by pinocchio only: the engines differ on it" in record.detail

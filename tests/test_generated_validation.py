@@ -10,6 +10,7 @@ from typing import Any
 import pytest
 
 from psm.design.generate import generate
+from psm.validation.gates import load_gates
 from psm.validation.runner import CLAIMS, run
 
 #: Seeds of the designs validated here.
@@ -33,12 +34,25 @@ def test_every_claim_is_computed(generated_run):
 
 def test_every_agreement_gate_holds(generated_run):
     """Every agreement record passes, and every agreement part of a paper claim or a
-    finding; judged, not merely not failed ("not judged" counts against it here)."""
+    finding; judged, not merely not failed ("not judged" counts against it here, and a
+    part left out of the deviations would too: every part of the gate is there). Every
+    gate with an agreement (kind ``*agreement``) has its record or part, and the delay
+    margin's Nyquist check had a margin to check across."""
     g, result = generated_run
+    gates = load_gates()
     bad = {}
     for r in result.records:
+        gate = gates[r.id]
+        if gate.kind.endswith("agreement") and not (r.kind == "agreement" or r.agreement):
+            bad[r.id] = f"no agreement part ({gate.kind}): {r.detail[:300]}"
         if r.kind == "agreement" and r.status != "pass":
             bad[r.id] = f"{r.status}: {r.detail[:300]}"
-        if r.agreement is not None and r.agreement.get("status") != "pass":
-            bad[r.id] = f"agreement {r.agreement.get('status')}: {r.agreement.get('detail')}"
+        if r.agreement is not None:
+            if r.agreement.get("status") != "pass":
+                bad[r.id] = f"agreement {r.agreement.get('status')}: {r.agreement.get('detail')}"
+            if set(r.agreement["deviation"]) != set(gate.agreement_tolerance):
+                parts = sorted(r.agreement["deviation"])
+                bad[r.id] = f"parts {parts}, gate {gate.agreement_tolerance}"
     assert not bad, (g.seed, bad)
+    margin = next(r for r in result.records if r.id == "stability.delay_margin")
+    assert margin.extra["nyquist_check"], (g.seed, margin.detail)

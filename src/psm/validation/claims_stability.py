@@ -631,7 +631,8 @@ def delay_margin(ctx: Context) -> Record:
         if mc is not None:
             check[c.name] = mc
     dev = _margin_dev(margins)
-    consistent = all(v["consistent"] for v in check.values())
+    # not judged (None) where no case has a finite margin to check across
+    consistent = all(v["consistent"] for v in check.values()) if check else None
     smallest = {s: min(margins[s].values()) for s in ("analytic", "pinocchio")}
     path, fig = ctx.figure_path("stability_transmissibility.png")
     _transmissibility_figure(ctx, path)
@@ -658,10 +659,14 @@ def delay_margin(ctx: Context) -> Record:
            or "no finite margin"),
         agreement=agreement_part(
             gate,
-            {"pinocchio": dev, "nyquist": 0.0 if consistent else 1.0},
-            f"Pinocchio's delay margins against the exact plant's: {dev:.1e} relative; the "
-            "Nyquist test changes its verdict across each margin and not before"
-            + ("" if consistent else " NOT everywhere"),
+            {"pinocchio": dev, "nyquist": None if consistent is None else float(not consistent)},
+            f"Pinocchio's delay margins against the exact plant's: {dev:.1e} relative; "
+            + (
+                "the Nyquist check not judged: no case has a finite margin to check across"
+                if consistent is None
+                else "the Nyquist test changes its verdict across each margin and not before"
+                + ("" if consistent else " NOT everywhere")
+            ),
         ),
         extra={"margins": margins, "stable_without_delay": zero, "nyquist_check": check},
     )  # fmt: skip
@@ -858,8 +863,9 @@ def growth_rate(ctx: Context) -> Record:
     for name, delay in growth_runs(ctx):
         c = next(x for x in cases(ctx) if x.name == name)
         pred = prediction(ctx, c, delay)
-        # the Newton roots against the Pade poles they started from, where the Pade
-        # approximant holds (|s| tau < pade_reach) and the records look (Re s > seen)
+        # how far Newton moved the Pade poles it started from (reported, not judged: no
+        # bound is derived for it), where the Pade approximant holds (|s| tau <
+        # pade_reach) and the records look (Re s > seen)
         for r in pred.roots:
             if abs(r) * delay < gate.param("pade_reach") and r.real > gate.param("seen"):
                 pade_dev = max(pade_dev, float(np.min(np.abs(pred.pade - r)) / abs(r)))
@@ -888,18 +894,25 @@ def growth_rate(ctx: Context) -> Record:
             }
     judged = [k for k, v in rows.items() if all(v[e]["judged"] for e in ENGINES)]
     grows = [k for k in judged if rows[k]["rightmost_root"][0] > 0]
-    deviation = max(ratio.values()) if grows and not lagging else np.inf
     grower = unstable_case(ctx)
     growing = None if grower is None else f"{grower} at {unstable_delay(ctx, grower) * 1e3:.0f} ms"
+    # the growing run judged by one engine and not the other: the engines step the same
+    # loop and their records agree far closer than the fit's thresholds, so one resolving
+    # the growth and the other not is a difference between them (fails); by neither, the
+    # record cannot tell (not judged, below)
+    by = [] if growing is None else [e for e in ENGINES if rows[growing][e]["judged"]]
+    mixed = 0 < len(by) < len(ENGINES)
+    deviation = max(ratio.values()) if grows and not lagging and not mixed else np.inf
     fig = _time_figure_path(ctx)
     detail = (
         "the dominant mode of each engine's run (one damped sinusoid fitted to the "
         "applied fine forces over the record's second half) against the root of "
         "det(E - L(s)) it lands on (Newton from the poles of a Pade realization, order "
-        f"{PADE_ORDER}, which it meets to {pade_dev:.1e}); bound: one over the fitted "
-        "window in rate and in angular frequency (what a record of that length resolves "
-        "with other modes near) plus the discretization (the stepped loop's pole, latency "
-        "and delay buffer included, against the continuous root). "
+        f"{PADE_ORDER}, its starting points, which it moves by up to {pade_dev:.1e} "
+        "relative where the approximant holds: reported, not judged); bound: one over the "
+        "fitted window in rate and in angular frequency (what a record of that length "
+        "resolves with other modes near) plus the discretization (the stepped loop's pole, "
+        "latency and delay buffer included, against the continuous root). "
         + "; ".join(
             f"{k}: root {v['rightmost_root'][0]:+.4f} 1/s at {v['rightmost_root'][1]:.3f} Hz"
             " (rightmost), measured "
@@ -915,6 +928,12 @@ def growth_rate(ctx: Context) -> Record:
         f"rate from zero), largest ratio to the bound {max(ratio.values()):.2f}; where the "
         "rightmost root grows the fit must land on a root growing as fast within the bound"
         + (f", and does NOT in {', '.join(lagging)}" if lagging else "")
+        + (
+            f"; the growing run ({growing}) is judged by {', '.join(by)} only: the engines "
+            "differ on it (FAILS)"
+            if mixed
+            else ""
+        )
         + ("" if grows else ", and no judged run grows")
         + ". Runs not judged are reported, not gated (on the reference design the stable "
         "cases' rightmost root is a support mode decaying in about a minute; in a few "
@@ -926,7 +945,7 @@ def growth_rate(ctx: Context) -> Record:
             gate, detail + ". No case has a finite delay margin (every loop is stable for "
             "any delay): no run grows, nothing to judge", rows, pade_dev, fig,
         )  # fmt: skip
-    if not any(rows[growing][e]["judged"] for e in ENGINES):
+    if not by:
         cap = "max_seconds_quick" if ctx.quick else "max_seconds"
         return _not_judged(
             gate, detail + f". The growing run ({growing}) does not resolve its rightmost "
@@ -1407,9 +1426,8 @@ def stability_map(ctx: Context) -> Record:
     # judged where both sides have a decisive spot (a row no boundary crosses, or whose
     # points near it change too slowly for a record within the budget, has none)
     crossed = spot_delay(ctx) is not None and all(n_side.values())
-    deviation = {"exactness": exactness}
-    if crossed:
-        deviation["pybullet"] = float(wrong)
+    # not judged (None) where a side has no decisive spot: the part's status says so
+    deviation = {"exactness": exactness, "pybullet": float(wrong) if crossed else None}
     return finding_record(
         gate,
         paper="not studied (the paper tests four points at 0.02 s)",

@@ -3,8 +3,10 @@
 A :class:`Record` is one row of ``results.json`` in the format of docs/claims.md. Its status
 comes from the gate of its claim: ``pass``/``fail`` for agreement gates, ``reproduced``/
 ``not reproduced`` for paper gates, ``finding`` for a finding (a measurement with no
-paper outcome behind it: reported, never judged). A claim that is both paper (or finding)
-and agreement carries its agreement part in ``agreement``. :meth:`Record.gate_failed` says
+paper outcome behind it: reported, never judged), ``not judged`` for an agreement with
+nothing to judge on the design (it does not fail). A claim that is both paper (or finding)
+and agreement carries its agreement part in ``agreement``, whose status is one of
+``pass``, ``fail`` and ``not judged``. :meth:`Record.gate_failed` says
 whether the CI gate fails on it: an agreement that fails, or a paper outcome other than the
 expected one (a finding fails only through its agreement part).
 """
@@ -14,7 +16,7 @@ from __future__ import annotations
 import math
 import os
 import tomllib
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from dataclasses import asdict, dataclass, field, fields
 from importlib import resources
 from pathlib import Path
@@ -436,14 +438,20 @@ def finding_record(
     )
 
 
-def agreement_part(gate: Gate, deviation: dict[str, float], detail: str) -> dict[str, Any]:
-    """The ``agreement`` entry of a claim that is both paper and agreement: each source's
-    deviation against its tolerance."""
-    ok = all(agreement_status(v, gate.agreement_tol(s)) == "pass" for s, v in deviation.items())
+def agreement_part(
+    gate: Gate, deviation: Mapping[str, float | None], detail: str
+) -> dict[str, Any]:
+    """The ``agreement`` entry of a claim that is both paper (or finding) and agreement:
+    each source's deviation against its tolerance. A deviation of None is a part with
+    nothing to judge on this design: the entry is ``not judged`` unless a judged part
+    fails (``fail`` wins; every part judged and within its tolerance is ``pass``)."""
+    judged = {s: v for s, v in deviation.items() if v is not None}
+    ok = all(agreement_status(v, gate.agreement_tol(s)) == "pass" for s, v in judged.items())
+    status = "fail" if not ok else ("pass" if len(judged) == len(deviation) else "not judged")
     return {
-        "status": "pass" if ok else "fail",
+        "status": status,
         "tolerance": gate.agreement_tolerance,
-        "deviation": deviation,
+        "deviation": dict(deviation),
         "detail": detail,
     }
 
