@@ -54,3 +54,70 @@ def test_importing_the_package_loads_no_engine():
     )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert out.stdout.strip() == "[]"
+
+
+def _validation_imports(path: Path) -> set[str]:
+    """The psm.validation modules ``path`` imports, at the top or inside a function (a
+    lazy import is still a dependency), but not under ``if TYPE_CHECKING:`` (names for
+    the type checker only, never imported at run time)."""
+    tree = ast.parse(path.read_text(encoding="utf-8"))
+    skipped: set[int] = set()
+    for node in ast.walk(tree):
+        if isinstance(node, ast.If) and "TYPE_CHECKING" in ast.unparse(node.test):
+            skipped.update(id(n) for stmt in node.body for n in ast.walk(stmt))
+    found = set()
+    for node in ast.walk(tree):
+        if id(node) in skipped:
+            continue
+        if isinstance(node, ast.Import):
+            found.update(a.name for a in node.names)
+        elif isinstance(node, ast.ImportFrom) and node.module:
+            if node.module == "psm.validation":  # from psm.validation import runs
+                found.update(f"psm.validation.{a.name}" for a in node.names)
+            else:
+                found.add(node.module)
+    own = path.stem
+    return {
+        n.split(".")[2]
+        for n in found
+        if n.startswith("psm.validation.") and n.split(".")[2] != own
+    }
+
+
+def _cycle(graph: dict[str, set[str]]) -> list[str] | None:
+    """One import cycle of ``graph`` (module -> modules it imports) as a path that ends
+    where it starts, or None (depth-first search, three colours)."""
+    state: dict[str, int] = {}
+    stack: list[str] = []
+
+    def visit(m: str) -> list[str] | None:
+        state[m] = 1
+        stack.append(m)
+        for n in sorted(graph.get(m, ())):
+            if state.get(n) == 1:
+                return [*stack[stack.index(n) :], n]
+            if n not in state and (found := visit(n)):
+                return found
+        stack.pop()
+        state[m] = 2
+        return None
+
+    for m in sorted(graph):
+        if m not in state and (found := visit(m)):
+            return found
+    return None
+
+
+def test_the_cycle_search_finds_a_cycle():
+    """The search below can fail: a three-module cycle beside an acyclic branch."""
+    graph = {"a": {"b"}, "b": {"c", "d"}, "c": {"a"}, "d": set()}
+    assert _cycle(graph) == ["a", "b", "c", "a"]
+    assert _cycle({"a": {"b"}, "b": {"c"}, "c": set()}) is None
+
+
+def test_no_import_cycle_inside_psm_validation():
+    """psm.validation's modules form a layered graph: no module imports (even lazily,
+    inside a function) one that imports it back, directly or through others."""
+    graph = {p.stem: _validation_imports(p) for p in (SRC / "validation").glob("*.py")}
+    assert graph["runner"], "the import graph was not read"  # the runner imports claims
+    assert _cycle(graph) is None, " -> ".join(_cycle(graph) or [])

@@ -41,10 +41,10 @@ from psm.validation import figures, runs
 from psm.validation.claims_transmissibility import (
     BAND,
     pybullet_orientations,
-    segment_seconds,
     sigmas,
 )
 from psm.validation.context import Context
+from psm.validation.durations import segment_seconds
 from psm.validation.dynamics_cases import pose_case, state_space
 from psm.validation.gates import (
     Record,

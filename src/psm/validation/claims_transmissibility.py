@@ -18,6 +18,7 @@ from psm.support import scaled_support
 from psm.timedomain import TimeHistory
 from psm.validation import figures, runs
 from psm.validation.context import Context
+from psm.validation.durations import DIFFERENCES, segment_seconds
 from psm.validation.dynamics_cases import pose_case, state_space
 from psm.validation.gates import Record, agreement_record, agreement_status, paper_record
 from psm.validation.identification import H1Estimate, h1
@@ -28,25 +29,6 @@ CArray = NDArray[np.complex128]
 
 #: Frequency band of the paper's Fig. 8 [Hz].
 BAND = (0.1, 1000.0)
-#: Welch segment of the H1 identification [s]: 1 Hz resolution and, over the design's
-#: 16 s, 16 non-overlapping segments (10 degrees of freedom beyond the 6 inputs); a quick
-#: run's quarter-length record gets half-length segments.
-SEGMENT = 1.0
-#: Order of the differences an identification takes of its record (accelerations from
-#: positions, :func:`identify`): each drops one sample.
-DIFFERENCES = 2
-
-
-def segment_seconds(quick: bool) -> float:
-    """The H1's Welch segment [s]: :data:`SEGMENT`, half of it in a quick run (whose
-    records are shorter)."""
-    return SEGMENT / 2 if quick else SEGMENT
-
-
-def h1_record_seconds(dof: float, *, quick: bool) -> float:
-    """The shortest record [s] whose H1 leaves ``dof`` degrees of freedom (non-overlapping
-    segments) beyond its 6 inputs (the support wrench's six components)."""
-    return (6 + dof) * segment_seconds(quick)
 
 
 def grid(ctx: Context) -> Array:

@@ -34,46 +34,7 @@ from pathlib import Path
 from typing import Any
 
 from psm.errors import PsmError
-
-
-@dataclass(frozen=True)
-class RoundOff:
-    """What a recomputation may move a number by: ``atol`` absolute, or ``rtol`` of the
-    larger magnitude, whichever is more."""
-
-    rtol: float
-    atol: float
-
-    def allows(self, a: float, b: float) -> bool:
-        return abs(a - b) <= max(self.atol, self.rtol * max(abs(a), abs(b)))
-
-    def __str__(self) -> str:
-        return f"{self.rtol:g} rel. or {self.atol:g}"
-
-
-@dataclass(frozen=True)
-class Allowances:
-    """The ``[compare]`` table of the gates file: the default round-off and the claims'
-    own."""
-
-    default: RoundOff
-    claims: dict[str, RoundOff] = field(default_factory=dict)
-
-    def of(self, claim: str) -> RoundOff:
-        return self.claims.get(claim, self.default)
-
-
-def _round_off(table: dict[str, Any], where: str) -> RoundOff:
-    for key in ("rtol", "atol", "why"):
-        if key not in table:
-            raise PsmError(f"gates file [{where}] has no {key!r}")
-    rtol, atol = table["rtol"], table["atol"]
-    for key, x in (("rtol", rtol), ("atol", atol)):
-        if not _number(x) or not math.isfinite(x) or x < 0:
-            raise PsmError(f"gates file [{where}] {key} = {x!r}: must be a finite number >= 0")
-    if not str(table["why"]).strip():
-        raise PsmError(f"gates file [{where}] has an empty 'why'")
-    return RoundOff(float(rtol), float(atol))
+from psm.validation.allowances import Allowances, RoundOff, allowances_from_table, is_number
 
 
 def load_allowances(path: Path | None = None) -> Allowances:
@@ -88,22 +49,6 @@ def load_allowances(path: Path | None = None) -> Allowances:
     if not isinstance(table, dict):
         raise PsmError(f"gates file {path} has no [compare] table")
     return allowances_from_table(table)
-
-
-def allowances_from_table(table: dict[str, Any]) -> Allowances:
-    """The ``[compare]`` table checked: ``rtol``, ``atol`` (finite, >= 0) and ``why`` for
-    the default and for every claim under ``claims``, and nothing else."""
-    unknown = sorted(set(table) - {"rtol", "atol", "why", "claims"})
-    if unknown:
-        raise PsmError(f"gates file [compare]: unknown field(s) {', '.join(unknown)}")
-    claims: dict[str, RoundOff] = {}
-    for cid, t in table.get("claims", {}).items():
-        where = f"compare.claims.{cid!r}"
-        extra = sorted(set(t) - {"rtol", "atol", "why"})
-        if extra:
-            raise PsmError(f"gates file [{where}]: unknown field(s) {', '.join(extra)}")
-        claims[cid] = _round_off(t, where)
-    return Allowances(_round_off(table, "compare"), claims)
 
 
 #: Fields of a record that are the gate, not the measurement: compared for equality.
@@ -173,10 +118,6 @@ def _leaves(x: Any, path: str = "") -> Iterator[tuple[str, Any]]:
         yield path, x
 
 
-def _number(x: Any) -> bool:
-    return isinstance(x, int | float) and not isinstance(x, bool)
-
-
 def _agreement_tolerance(record: dict[str, Any], where: str) -> float | None:
     """The claim's own tolerance for the number at ``where``, if its agreement gate may
     bound it: a value of an agreement record (its tolerance, which bounds the deviations
@@ -190,7 +131,7 @@ def _agreement_tolerance(record: dict[str, Any], where: str) -> float | None:
         tol = (record.get("agreement") or {}).get("tolerance")
         if isinstance(tol, dict):
             tol = tol.get(source)
-    return float(tol) if _number(tol) else None
+    return float(tol) if is_number(tol) else None
 
 
 def _compare_number(
@@ -235,7 +176,7 @@ def _compare_record(
     ma, mb = _measured(a), _measured(b)
     for where in sorted(set(ma) | set(mb)):
         x, y = ma.get(where, _MISSING), mb.get(where, _MISSING)
-        if _number(x) and _number(y):
+        if is_number(x) and is_number(y):
             tol = _agreement_tolerance(a, where)
             move = _compare_number(cid, where, float(x), float(y), tol, round_off)
             if move is not None:

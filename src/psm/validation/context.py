@@ -29,6 +29,12 @@ from psm.errors import DesignError, PsmError
 from psm.kinematics import Geometry
 from psm.trajectories import Trajectory, paper_trajectories
 from psm.urdf import check_urdf, write_urdf
+from psm.validation.durations import (
+    DIFFERENCES,
+    h1_record_seconds,
+    segment_seconds,
+    stability_dt,
+)
 from psm.validation.gates import Gate, load_gates
 from psm.validation.work import Need, RunConfig, UndeclaredNeed
 from psm.workspace import WorkspaceResult, traverse_workspace
@@ -124,10 +130,8 @@ class Context:
         a quick run: :data:`QUICK_RECORD_FRACTION` of it, but no shorter than the quick
         H1 identification needs to count its random error (``quick_dof`` degrees of
         freedom, transmissibility.engines_db's parameter;
-        :func:`psm.validation.claims_transmissibility.h1_record_seconds`) and no longer
+        :func:`psm.validation.durations.h1_record_seconds`) and no longer
         than the duration."""
-        from psm.validation.claims_transmissibility import h1_record_seconds
-
         d = self.design.disturbance.duration
         if not self.quick:
             return d
@@ -137,16 +141,9 @@ class Context:
     def check_design(self) -> None:
         """What this run asks of the design beyond its own checks, refused before any
         work: records long enough for the H1 identifications (more segments of
-        :func:`claims_transmissibility.segment_seconds` than :data:`H1_INPUTS`, after the
+        :func:`psm.validation.durations.segment_seconds` than :data:`H1_INPUTS`, after the
         samples its differences drop), and the controller's filters realizable at the
         stability runs' step (:func:`psm.design.checks.check_filters`)."""
-        from psm.validation.claims_transmissibility import (
-            DIFFERENCES,
-            h1_record_seconds,
-            segment_seconds,
-        )
-        from psm.validation.runs import stability_dt
-
         d = self.design.disturbance
         segment = segment_seconds(self.quick)
         need_samples = (H1_INPUTS + 1) * round(segment / d.time_step) + DIFFERENCES

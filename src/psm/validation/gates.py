@@ -23,6 +23,7 @@ from pathlib import Path
 from typing import Any
 
 from psm.errors import PsmError
+from psm.validation.allowances import allowances_from_table
 
 GATES_ENV = "PSM_GATES"
 
@@ -271,8 +272,6 @@ def load_gates(path: Path | None = None) -> dict[str, Gate]:
             f"gates file {path}: unknown table(s) {', '.join(extra)} (only [claims], [compare])"
         )
     if "compare" in data:  # psm compare's round-off (psm.validation.compare), checked here too
-        from psm.validation.compare import allowances_from_table
-
         allowances_from_table(data["compare"])
     claims = data.get("claims", {})
     if not isinstance(claims, dict):

@@ -21,18 +21,23 @@ from psm.errors import ParameterError
 from psm.validation import claims_adjustment as adj
 from psm.validation import claims_dynamics as dyn
 from psm.validation import claims_feedforward as ffw
+from psm.validation import claims_growth as stg
 from psm.validation import claims_harness as har
 from psm.validation import claims_kinematics as kin
 from psm.validation import claims_kinetic as kin_e
+from psm.validation import claims_map as stm
 from psm.validation import claims_stability as stb
 from psm.validation import claims_time as tim
 from psm.validation import claims_transmissibility as trn
+from psm.validation import claims_unmodeled as stu
 from psm.validation import claims_workspace as ws
+from psm.validation import stability_cases as stc
 from psm.validation.context import Context
 from psm.validation.gates import Record, error_record
 from psm.validation.report import write_reports
 from psm.validation.scheduler import Ref, Scheduler, Task
-from psm.validation.work import Claim, Need, claim_task, forget_contexts, need_task
+from psm.validation.tasks import claim_task, forget_contexts, need_task
+from psm.validation.work import Claim, Need
 from psm.workspace import AXES
 
 WORKSPACE_IDS = tuple(f"workspace.{ax}_{side}_deg" for ax in AXES for side in ("min", "max"))
@@ -73,9 +78,9 @@ CLAIMS: tuple[Claim, ...] = (
     Claim(("stability.cases",), stb.stability_cases, stb.cases_needs),
     Claim(("stability.lsm_margins",), stb.lsm_margins),
     Claim(("stability.delay_margin",), stb.delay_margin),
-    Claim(("stability.growth_rate",), stb.growth_rate, stb.growth_needs),
-    Claim(("stability.map",), stb.stability_map, stb.map_needs),
-    Claim(("stability.unmodeled_mode",), stb.unmodeled_mode, stb.unmodeled_needs),
+    Claim(("stability.growth_rate",), stg.growth_rate, stc.growth_needs),
+    Claim(("stability.map",), stm.stability_map, stm.map_needs),
+    Claim(("stability.unmodeled_mode",), stu.unmodeled_mode, stu.unmodeled_needs),
 )
 
 ENV_PACKAGES = (
