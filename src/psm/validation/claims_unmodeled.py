@@ -18,9 +18,9 @@ from psm.paper import (
     SUPPORT_CASES,
 )
 from psm.validation import figures
-from psm.validation.claims_feedforward import pinocchio_closed_loop
 from psm.validation.context import Context
 from psm.validation.durations import stability_dt
+from psm.validation.feedforward_loops import pinocchio_closed_loop
 from psm.validation.gates import (
     Record,
     agreement_part,

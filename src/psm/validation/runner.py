@@ -21,6 +21,7 @@ from psm.errors import ParameterError
 from psm.validation import claims_adjustment as adj
 from psm.validation import claims_dynamics as dyn
 from psm.validation import claims_feedforward as ffw
+from psm.validation import claims_feedforward_time as fft
 from psm.validation import claims_growth as stg
 from psm.validation import claims_harness as har
 from psm.validation import claims_kinematics as kin
@@ -68,11 +69,11 @@ CLAIMS: tuple[Claim, ...] = (
     Claim(("feedforward.ideal_exact",), ffw.ideal_exact),
     Claim(("feedforward.max_attenuation_db",), ffw.max_attenuation, ffw.max_attenuation_needs),
     Claim(("feedforward.amplification_100_700hz_db",), ffw.amplification, ffw.amplification_needs),
-    Claim(("feedforward.rms_rejection_pct",), ffw.rms_rejection, ffw.table2_needs("paper")),
-    Claim(("feedforward.rms_prediction",), ffw.rms_prediction, ffw.table2_needs("paper")),
-    Claim(("feedforward.jitter_radius",), ffw.jitter_radius, ffw.table2_needs("paper")),
-    Claim(("feedforward.exact_gains",), ffw.exact_gains, ffw.exact_gains_needs),
-    Claim(("feedforward.engine_floor",), ffw.engine_floor, ffw.table2_needs("ideal")),
+    Claim(("feedforward.rms_rejection_pct",), fft.rms_rejection, fft.table2_needs("paper")),
+    Claim(("feedforward.rms_prediction",), fft.rms_prediction, fft.table2_needs("paper")),
+    Claim(("feedforward.jitter_radius",), fft.jitter_radius, fft.table2_needs("paper")),
+    Claim(("feedforward.exact_gains",), fft.exact_gains, fft.exact_gains_needs),
+    Claim(("feedforward.engine_floor",), fft.engine_floor, fft.table2_needs("ideal")),
     Claim(("stability.nominal_poles",), stb.nominal_poles),
     Claim(("stability.small_gain_bound",), stb.small_gain_bound),
     Claim(("stability.cases",), stb.stability_cases, stb.cases_needs),
