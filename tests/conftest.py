@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import copy
+import json
 import tomllib
 from pathlib import Path
 from typing import Any
@@ -52,3 +53,20 @@ GENERATED_0 = Path(__file__).parent / "data" / "generated_0.toml"
 @pytest.fixture(scope="session")
 def generated_0_text() -> str:
     return GENERATED_0.read_text(encoding="utf-8")
+
+
+#: Worker processes of the quick validation's local cluster (CI's machine has 2 cores).
+QUICK_RUN_WORKERS = 2
+
+
+@pytest.fixture(scope="session")
+def quick_run(tmp_path_factory) -> tuple[Any, dict[str, Any], Path]:
+    """The quick validation of the reference design on a real local Dask cluster of
+    :data:`QUICK_RUN_WORKERS` processes (the default mode of psm validate): its result,
+    its results.json and its folder, shared by the tests that read it."""
+    from psm.validation.runner import run
+
+    out = tmp_path_factory.mktemp("validate")
+    result = run(reference_design(), out, quick=True, verbose=False, workers=QUICK_RUN_WORKERS)
+    payload = json.loads((out / "results.json").read_text(encoding="utf-8"))
+    return result, payload, out

@@ -78,9 +78,7 @@ def _validation_imports(path: Path) -> set[str]:
                 found.add(node.module)
     own = path.stem
     return {
-        n.split(".")[2]
-        for n in found
-        if n.startswith("psm.validation.") and n.split(".")[2] != own
+        n.split(".")[2] for n in found if n.startswith("psm.validation.") and n.split(".")[2] != own
     }
 
 

@@ -5,9 +5,6 @@ from __future__ import annotations
 
 import json
 from pathlib import Path
-from typing import Any
-
-import pytest
 
 from psm.design import reference_design
 from psm.validation.gates import load_gates
@@ -77,14 +74,6 @@ REFERENCE = {
     "feedforward.rms_prediction": "analytic",
     "stability.growth_rate": "analytic",
 }
-
-
-@pytest.fixture(scope="session")
-def quick_run(tmp_path_factory) -> tuple[Any, dict[str, Any], Path]:
-    out = tmp_path_factory.mktemp("validate")
-    result = run(reference_design(), out, quick=True, verbose=False)
-    payload = json.loads((out / "results.json").read_text(encoding="utf-8"))
-    return result, payload, out
 
 
 def test_no_gate_fails(quick_run):

@@ -219,13 +219,18 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: list[str] | None = None) -> int:
     """Run one subcommand. A psm error (bad input, a refused result) prints one line and
-    returns 2; anything else is a bug and is raised with its traceback."""
+        returns 2; Ctrl-C prints one line and returns 130 (a cluster psm started is closed on
+    the way out, its worker processes with it); anything else is a bug and is raised with its
+    traceback."""
     args = build_parser().parse_args(argv)
     try:
         return int(args.func(args))
     except BrokenPipeError:  # the reader of our output went away (`psm compare ... | head`)
         sys.stderr.close()
         return 0
+    except KeyboardInterrupt:  # Ctrl-C: the scheduler's context has closed its cluster
+        print(f"psm {args.command}: interrupted", file=sys.stderr)
+        return 130
     except PsmError as exc:
         if args.debug:
             traceback.print_exc(file=sys.stderr)

@@ -1,0 +1,171 @@
+"""psm validate as a Dask graph (issue 14): the same results.json byte for byte in this
+process, on a local cluster and on an external one; a worker killed mid-run costs its
+tasks a retry, not the run; Ctrl-C closes the cluster and leaves no process behind.
+
+The local-cluster run is the session's quick validation (``quick_run`` in conftest.py,
+two worker processes); the others run here, on the same machine, so their bytes must be
+the same (across machines only agreement within each gate is promised: psm compare).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from collections.abc import Iterator
+from pathlib import Path
+from typing import IO, Any
+
+import pytest
+
+from psm.design import reference_design
+from psm.validation.runner import run
+
+#: The console script of this environment (the tests drive psm as a user does).
+PSM = str(Path(sys.executable).with_name("psm"))
+#: How long a cluster process may take to start or to go away [s] (process start-up and
+#: Dask's own close timeouts are a few seconds; this is an upper bound, not a measurement).
+PROCESS_SECONDS = 60.0
+
+
+def _records(payload: dict[str, Any], prefix: str) -> str:
+    """The records of the claims ``prefix`` selects, as results.json writes them."""
+    chosen = [r for r in payload["claims"] if r["id"].startswith(prefix)]
+    assert chosen, prefix
+    return json.dumps(chosen, indent=2)
+
+
+def test_in_process_gives_the_local_cluster_s_bytes(quick_run, tmp_path):
+    """``--workers 0`` (Dask's in-process mode) against the local cluster, on the claims
+    whose engine runs each go to their own task: the adjustment paths in PyBullet and
+    Pinocchio (a fresh model per path, so the order of the tasks cannot leak a state)."""
+    _, payload, _ = quick_run
+    run(reference_design(), tmp_path, quick=True, only="adjustment.", verbose=False, workers=0)
+    here = json.loads((tmp_path / "results.json").read_text(encoding="utf-8"))
+    assert _records(here, "adjustment.") == _records(payload, "adjustment.")
+
+
+def _descendants(pid: int) -> set[int]:
+    """Every process below ``pid`` (children, their children, ...), from /proc."""
+    parents: dict[int, int] = {}
+    for entry in Path("/proc").iterdir():
+        if entry.name.isdigit():
+            try:
+                stat = (entry / "stat").read_text()
+            except OSError:
+                continue
+            parents[int(entry.name)] = int(stat.rsplit(")", 1)[1].split()[1])
+    found: set[int] = set()
+    frontier = {pid}
+    while frontier:
+        frontier = {c for c, p in parents.items() if p in frontier} - found
+        found |= frontier
+    return found
+
+
+def _alive(pid: int) -> bool:
+    """``pid`` exists and is not a zombie (an exited process not yet reaped)."""
+    try:
+        stat = Path(f"/proc/{pid}/stat").read_text()
+    except OSError:
+        return False
+    return stat.rsplit(")", 1)[1].split()[0] != "Z"
+
+
+def _lines(stream: IO[str]) -> Iterator[str]:
+    for line in stream:
+        yield line.rstrip("\n")
+
+
+def _wait_gone(pids: set[int]) -> set[int]:
+    deadline = time.monotonic() + PROCESS_SECONDS
+    while time.monotonic() < deadline and any(_alive(p) for p in pids):
+        time.sleep(0.2)
+    return {p for p in pids if _alive(p)}
+
+
+@pytest.fixture
+def external_cluster(tmp_path) -> Iterator[tuple[str, list[subprocess.Popen[bytes]]]]:
+    """A ``dask scheduler`` and two ``dask worker`` processes (one thread, no nanny: a
+    killed worker stays dead), as a user starts them; all stopped afterwards."""
+    file = tmp_path / "scheduler.json"
+    dask = [sys.executable, "-m", "dask"]
+    quiet = {"stdout": subprocess.DEVNULL, "stderr": subprocess.DEVNULL}
+    scheduler = subprocess.Popen(
+        [*dask, "scheduler", "--scheduler-file", str(file), "--port", "0",
+         "--dashboard-address", ":0"], **quiet,
+    )  # fmt: skip
+    procs = [scheduler]
+    try:
+        deadline = time.monotonic() + PROCESS_SECONDS
+        while not file.exists() and time.monotonic() < deadline:
+            time.sleep(0.2)
+        address = json.loads(file.read_text())["address"]
+        worker = [*dask, "worker", "--scheduler-file", str(file), "--nthreads", "1",
+                  "--no-nanny", "--memory-limit", "0"]  # fmt: skip
+        procs += [subprocess.Popen(worker, **quiet) for _ in range(2)]
+        from distributed import Client
+
+        with Client(address, timeout=PROCESS_SECONDS) as client:
+            client.wait_for_workers(2, timeout=PROCESS_SECONDS)
+        yield address, procs[1:]
+    finally:
+        for p in reversed(procs):
+            p.kill()
+            p.wait()
+
+
+def test_an_external_cluster_with_a_worker_killed_mid_run_gives_the_same_bytes(
+    quick_run, external_cluster, tmp_path
+):
+    """The quick validation on ``dask scheduler`` + two ``dask worker`` processes, one
+    of them killed (SIGKILL) once ten tasks are done: the run finishes on the other, its
+    results.json byte-identical to the local cluster's."""
+    _, _, out = quick_run
+    address, workers = external_cluster
+    cmd = [PSM, "validate", "--quick", "--scheduler", address, "--out", str(tmp_path / "v")]
+    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    assert proc.stderr is not None
+    done_after_kill = 0
+    victim = workers[0]
+    log = []
+    for line in _lines(proc.stderr):
+        log.append(line)
+        if " tasks (" not in line:
+            continue
+        if victim.poll() is None and int(line.split("]")[1].split("/")[0]) >= 10:
+            victim.send_signal(signal.SIGKILL)
+            victim.wait()
+        elif victim.poll() is not None:
+            done_after_kill += 1
+    assert proc.wait() == 0, "\n".join(log[-30:])
+    assert victim.returncode == -signal.SIGKILL
+    assert done_after_kill > 0, "the worker was killed after the last task"
+    mine = (tmp_path / "v" / "results.json").read_bytes()
+    assert mine == (out / "results.json").read_bytes()
+
+
+def test_ctrl_c_stops_the_run_and_leaves_no_process(tmp_path):
+    """Ctrl-C (SIGINT to the terminal's process group) during a run on a local cluster:
+    psm says it was interrupted, exits 130, and every process it started is gone."""
+    cmd = [PSM, "validate", "--quick", "--workers", "2", "--out", str(tmp_path)]
+    proc = subprocess.Popen(
+        cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
+        start_new_session=True,
+    )  # fmt: skip
+    assert proc.stderr is not None
+    started: set[int] = set()
+    lines = _lines(proc.stderr)
+    for line in lines:
+        if " tasks (" in line:  # the cluster is up and working
+            started = _descendants(proc.pid)
+            break
+    assert len(started) >= 2, "no worker processes found"  # two workers (and their nannies)
+    os.killpg(proc.pid, signal.SIGINT)
+    rest = list(lines)
+    assert proc.wait(timeout=PROCESS_SECONDS) == 130, rest[-20:]
+    assert any("interrupted" in line for line in rest), rest[-20:]
+    assert not _wait_gone(started), "processes left behind"
