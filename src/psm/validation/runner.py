@@ -8,6 +8,7 @@ A claim whose computation raises is recorded as failed with the error; the run g
 from __future__ import annotations
 
 import json
+import os
 import platform
 import sys
 import time
@@ -197,6 +198,7 @@ def run(
     from threadpoolctl import threadpool_limits
 
     start = time.perf_counter()
+    cpu0 = os.times()
     plan = Context(design=design, out_dir=out_dir, quick=quick, verbose=verbose, mode="plan")
     chosen = selected(only)
     with threadpool_limits(limits=1), Scheduler(workers, address, verbose) as s:
@@ -236,6 +238,9 @@ def run(
     }
     (out_dir / "results.json").write_text(json.dumps(payload, indent=2) + "\n", encoding="utf-8")
     timings["total_seconds"] = seconds
+    # this process's own CPU (planning, the client, in-process tasks) beside the workers'
+    cpu1 = os.times()
+    timings["client_cpu_seconds"] = (cpu1.user - cpu0.user) + (cpu1.system - cpu0.system)
     (out_dir / "timings.json").write_text(json.dumps(timings, indent=2) + "\n", encoding="utf-8")
     write_reports(payload, plan.gates, out_dir)
     return result
