@@ -118,3 +118,26 @@ def test_a_killed_worker_costs_a_retry_not_the_run():
         out = s.values(refs)
     assert [r[0] for r in out] == [float(x * x) for x in range(6)]
     assert victim not in {r[1] for r in out}
+
+
+#: Sleep of each task of the timing test [s]: far above Dask's per-task overhead (ms).
+NAP = 0.3
+
+
+@pytest.mark.parametrize("workers", [0, 2])
+def test_the_report_times_every_task_and_finds_the_critical_path(workers):
+    """Two sleeps side by side and a third after one of them: every task is timed (its
+    wall seconds at least its sleep, in this process and from a cluster's task stream),
+    and the critical path is the chain of two sleeps, not the sum of all three."""
+    with Scheduler(workers=workers, verbose=False) as s:
+        a = s.submit(Task("nap", slow_square, (2.0, NAP), "a"))
+        b = s.submit(Task("nap", slow_square, (3.0, NAP), "b"))
+        c = s.submit(Task("nap", slow_square, (a, NAP), "after a"))
+        assert s.values([a, b, c]) == [4.0, 9.0, 16.0]
+        report = s.report(wall=3 * NAP)
+    walls = {t["label"]: t["wall_seconds"] for t in report["tasks"]}
+    assert set(walls) == {"a", "b", "after a"}
+    assert min(walls.values()) >= NAP
+    # the chain a -> after a; a task's start-up (ms) is far below the one NAP of slack
+    assert 2 * NAP <= report["critical_path_seconds"] < 3 * NAP
+    assert report["workers"] == max(workers, 1)

@@ -190,7 +190,7 @@ class Scheduler:
     def __enter__(self) -> Scheduler:
         if self.in_process:
             return self
-        from distributed import Client, LocalCluster
+        from distributed import Client, LocalCluster, get_task_stream
 
         if self.address is not None:
             self._client = Client(self.address)
@@ -205,7 +205,10 @@ class Scheduler:
             )
             self._client = Client(self._cluster)
         n_workers = len(self._client.scheduler_info().get("workers", {}))
-        self._t_start = time.time()
+        # every task's compute span from here on (the scheduler's task stream, recorded
+        # from this point: without a dashboard nothing records it otherwise)
+        self._stream = get_task_stream(client=self._client)
+        self._stream.__enter__()
         self._cpu_start = self._client.run(_process_cpu)
         self.progress.message(
             f"Dask cluster: {n_workers} worker(s), dashboard {self._client.dashboard_link}"
@@ -266,7 +269,8 @@ class Scheduler:
         """Each task's compute seconds from the cluster's task stream (one thread per
         worker: its wall time is its CPU time, the results stay where they are); returns
         the CPU seconds the worker processes spent since the cluster started."""
-        for entry in self._client.get_task_stream(start=self._t_start):
+        self._stream.__exit__(None, None, None)
+        for entry in self._stream.data:
             key = entry.get("key")
             spans = [s for s in entry.get("startstops", ()) if s.get("action") == "compute"]
             if key in self.tasks and spans:
