@@ -1,5 +1,5 @@
 """Bad input is refused with an error naming the parameter, the value and the limit: names
-that would become paths, cache keys that two designs could share, options and design
+that would become paths, content keys that two designs could share, options and design
 fields that gave a traceback, a NaN or a silently different result (issue 13, section 4).
 """
 
@@ -112,7 +112,7 @@ def test_an_array_joint_parent_that_names_no_joint(reference_tables):
     )
 
 
-# -- cache keys and file names ----------------------------------------------------------------
+# -- content keys and file names --------------------------------------------------------------
 
 
 def test_content_hash_follows_the_content_not_the_name_or_the_file(reference):

@@ -4,18 +4,20 @@ their tolerance."""
 
 from __future__ import annotations
 
+from contextlib import contextmanager
 from dataclasses import replace
 
 import numpy as np
 import pytest
 
-from psm.design import content_hash
+from perturb import drop, forget, memo_keys, overridden, perturbed, restored, result
 from psm.errors import PsmError
 from psm.paper import TEST_ORIENTATIONS_DEG
-from psm.timedomain import TimeHistory
 from psm.validation import claims_time, claims_transmissibility, runs
 from psm.validation.context import Context
+from psm.validation.dynamics_cases import _pose_case, _state_space, pose_case
 from psm.validation.gates import Gate, Record, agreement_record, load_gates, paper_record
+from psm.validation.work import memo_key
 
 
 def _gate(**kw) -> Gate:
@@ -94,19 +96,18 @@ def test_plant_engines_fails_on_a_perturbed_mass(ctx):
     suspension resonances by 5e-6, which their quality factor (~80) turns into ~1e-3 of
     the plant near them: far beyond the 1e-6 tolerance."""
     assert claims_transmissibility.plant_engines(ctx).status == "pass"
-    keys = [k for k in ctx.cache if k.startswith(f"pose:{content_hash(ctx.design, None)}:")]
+    # the design's own pose cases (its support module), one per orientation
+    own = ("design", ctx.design.content_hash)
+    keys = [k for k in memo_keys(ctx, _pose_case) if k[2] == own and k[4] is None]
     assert len(keys) == len(TEST_ORIENTATIONS_DEG)
-    saved = {k: ctx.cache[k] for k in keys}
-    try:
+    with restored(ctx):
         for k in keys:
-            case = ctx.cache[k]
-            ctx.cache[k] = replace(
+            case = ctx.memo[k]
+            ctx.memo[k] = replace(
                 case, exact=replace(case.exact, m_ef=case.exact.m_ef * (1 + 1e-5))
             )
         record = claims_transmissibility.plant_engines(ctx)
         assert record.status == "fail" and record.gate_failed()
-    finally:
-        ctx.cache.update(saved)
 
 
 @pytest.mark.parametrize("engine", ["pinocchio", "pybullet"])
@@ -117,17 +118,15 @@ def test_time_response_fails_on_a_perturbed_engine(ctx, engine):
     scale error cancels (it is linear), so N cannot absorb it."""
     rpy = TEST_ORIENTATIONS_DEG[0]
     assert claims_time.time_response_engines(ctx).status == "pass"
-    keys = [f"{engine}_run:{rpy}"] + (
-        [f"pinocchio_small_run:{rpy}"] if engine == "pinocchio" else []
+    needs = [runs.passive(ctx, engine, rpy)] + (
+        [runs.pinocchio_small(ctx, rpy)] if engine == "pinocchio" else []
     )
-    saved: dict[str, TimeHistory] = {k: ctx.cache[k] for k in keys}
-    try:
-        for k in keys:
-            ctx.cache[k] = replace(saved[k], platform=saved[k].platform * 1.01)
+    with restored(ctx):
+        for n in needs:
+            h = ctx.result(n)
+            ctx.override(n, replace(h, platform=h.platform * 1.01))
         record = claims_time.time_response_engines(ctx)
         assert record.status == "fail" and record.values[engine] > 1.0
-    finally:
-        ctx.cache.update(saved)
 
 
 def test_time_response_fails_on_a_slightly_wrong_linear_model(ctx):
@@ -138,21 +137,16 @@ def test_time_response_fails_on_a_slightly_wrong_linear_model(ctx):
     the integrator part D of the bound stays consistent."""
     rpy = TEST_ORIENTATIONS_DEG[0]
     assert claims_time.time_response_engines(ctx).status == "pass"
-    keys = [f"linear_run:{rpy}:zoh", f"linear_run:{rpy}:semi-implicit euler"]
-    saved = {k: ctx.cache.pop(k) for k in keys}
-    ss_key = f"ss:pose:{content_hash(ctx.design, None)}:{rpy}:None"
-    ss = ctx.cache[ss_key]
-    try:
-        n = ss.a.shape[0] // 2
-        a = ss.a.copy()
-        a[n:, :n] /= 1.001
-        ctx.cache[ss_key] = replace(ss, a=a)
+    args = (pose_case(ctx, ctx.design, rpy), None)
+    ss = result(ctx, _state_space, args)
+    n = ss.a.shape[0] // 2
+    a = ss.a.copy()
+    a[n:, :n] /= 1.001
+    with perturbed(ctx, _state_space, args, replace(ss, a=a)):
+        forget(ctx, runs.linear(ctx, rpy, "zoh"), runs.linear(ctx, rpy, "semi-implicit euler"))
         record = claims_time.time_response_engines(ctx)
         assert record.status == "fail"
         assert record.values["pinocchio"] > 1.0 and record.values["pybullet"] > 1.0
-    finally:
-        ctx.cache[ss_key] = ss
-        ctx.cache.update(saved)
 
 
 def test_time_response_record_states_how_it_was_made(ctx):
@@ -173,12 +167,6 @@ def test_time_response_record_states_how_it_was_made(ctx):
 # the feedforward agreement gates fail when one side is perturbed
 
 
-def _drop(ctx, prefix):
-    """Remove cached results whose key starts with ``prefix``; return them."""
-    gone = {k: ctx.cache.pop(k) for k in list(ctx.cache) if k.startswith(prefix)}
-    return gone
-
-
 def test_ideal_exact_fails_on_inconsistent_gains(ctx, monkeypatch):
     """K_wop cancels G_P only with the gains of the model it acts on: a mass gain off by
     1e-6 leaves ~1e-6 of the feedthrough, far above the 1e-9 tolerance."""
@@ -186,21 +174,20 @@ def test_ideal_exact_fails_on_inconsistent_gains(ctx, monkeypatch):
     from psm.validation import claims_feedforward as cf
 
     assert cf.ideal_exact(ctx).status == "pass"
-    saved = _drop(ctx, "ff_loop:")
     real = ff.gains
 
     def off(model, source=""):
         g = real(model, source)
         return ff.Gains(g.acc * (1 + 1e-6), g.vel, g.dis, g.source)
 
-    monkeypatch.setattr(ff, "gains", off)
-    try:
-        record = cf.ideal_exact(ctx)
-        assert record.status == "fail" and record.values["analytic"] > 1e-7
-    finally:
-        monkeypatch.undo()
-        _drop(ctx, "ff_loop:")
-        ctx.cache.update(saved)
+    with restored(ctx):
+        drop(ctx, cf._loop)
+        monkeypatch.setattr(ff, "gains", off)
+        try:
+            record = cf.ideal_exact(ctx)
+            assert record.status == "fail" and record.values["analytic"] > 1e-7
+        finally:
+            monkeypatch.undo()
 
 
 def test_max_attenuation_agreement_fails_on_a_perturbed_closed_loop(ctx):
@@ -211,21 +198,20 @@ def test_max_attenuation_agreement_fails_on_a_perturbed_closed_loop(ctx):
     from psm.validation import claims_feedforward as cf
 
     assert cf.max_attenuation(ctx).agreement["status"] == "pass"
-    keys = [k for k in ctx.cache if k.startswith(f"ff_loop:{ctx.design.content_hash}:")]
-    saved = {k: ctx.cache[k] for k in keys}
-    try:
+    # the loops of the design under validation (not of its ideal variant)
+    own = ("design", ctx.design.content_hash)
+    keys = [k for k in memo_keys(ctx, cf._loop) if k[3] == own]
+    assert len(keys) == len(TEST_ORIENTATIONS_DEG)
+    with restored(ctx):
         for k in keys:
-            lp = ctx.cache[k]
+            lp = ctx.memo[k]
             active = dict(lp.active)
             active["pinocchio paper"] = active["pinocchio paper"] + 1e-6 * lp.passive["exact"]
-            ctx.cache[k] = dc_replace(lp, active=active)
-        _drop(ctx, "ff_attenuation:")
+            ctx.memo[k] = dc_replace(lp, active=active)
+        drop(ctx, cf.attenuation)
         record = cf.max_attenuation(ctx)
         assert record.agreement["status"] == "fail" and record.gate_failed()
         assert record.agreement["deviation"]["analytic"] > 1e-7
-    finally:
-        ctx.cache.update(saved)
-        _drop(ctx, "ff_attenuation:")
 
 
 def test_max_attenuation_agreement_fails_when_pybullet_parts_from_pinocchio(ctx):
@@ -235,21 +221,16 @@ def test_max_attenuation_agreement_fails_when_pybullet_parts_from_pinocchio(ctx)
     from psm.validation import claims_feedforward as cf
 
     assert cf.max_attenuation(ctx).agreement["status"] == "pass"
-    key = f"ff_ident:pybullet:{TEST_ORIENTATIONS_DEG[0]}"
-    saved = ctx.cache[key]
-    try:
-        f, sv_a, sv_p = saved
-        ctx.cache[key] = (f, 1.05 * sv_a, sv_p)
-        _drop(ctx, "ff_attenuation:")
+    args = ("pybullet", TEST_ORIENTATIONS_DEG[0])
+    f, sv_a, sv_p = result(ctx, cf._engine_identification, args)
+    with perturbed(ctx, cf._engine_identification, args, (f, 1.05 * sv_a, sv_p),
+                   dropping=(cf.attenuation,)):  # fmt: skip
         record = cf.max_attenuation(ctx)
         assert record.agreement["status"] == "fail"
         assert record.agreement["deviation"]["pybullet"] > 1.0
-        ctx.cache[key] = (f[:0], sv_a[:0], sv_p[:0])
-        _drop(ctx, "ff_attenuation:")
+    with perturbed(ctx, cf._engine_identification, args, (f[:0], sv_a[:0], sv_p[:0]),
+                   dropping=(cf.attenuation,)):  # fmt: skip
         assert cf.max_attenuation(ctx).agreement["status"] == "fail"
-    finally:
-        ctx.cache[key] = saved
-        _drop(ctx, "ff_attenuation:")
 
 
 def test_rms_prediction_fails_when_an_engine_is_off(ctx):
@@ -262,17 +243,11 @@ def test_rms_prediction_fails_when_an_engine_is_off(ctx):
     from psm.validation import claims_feedforward as cf
 
     assert cf.rms_prediction(ctx).status == "pass"
-    key = f"controlled_run:pinocchio:{TEST_ORIENTATIONS_DEG[0]}:paper"
-    saved = ctx.cache[key]
-    old = _drop(ctx, "ff_table2:")
-    try:
-        ctx.cache[key] = dc_replace(saved, platform=10.0 * saved.platform)
+    need = runs.controlled(ctx, "pinocchio", TEST_ORIENTATIONS_DEG[0], "paper")
+    h = ctx.result(need)
+    with overridden(ctx, need, dc_replace(h, platform=10.0 * h.platform), dropping=(cf.table2,)):
         record = cf.rms_prediction(ctx)
         assert record.status == "fail" and record.values["pinocchio"] > 1.0
-    finally:
-        ctx.cache[key] = saved
-        _drop(ctx, "ff_table2:")
-        ctx.cache.update(old)
 
 
 @pytest.mark.parametrize(
@@ -280,14 +255,14 @@ def test_rms_prediction_fails_when_an_engine_is_off(ctx):
     [
         # a linear model error, common to both amplitudes: both Pinocchio runs 2 % off
         # move the extrapolated linear part by 2 %, far beyond a N + closures (~5e-5 here)
-        (("controlled_small_run:", "controlled_run:pinocchio:"), "pinocchio"),
+        (("small", "pinocchio"), "pinocchio"),
         # the small run alone 2 % off: its linear part moves by 2 %
-        (("controlled_small_run:",), "pinocchio"),
+        (("small",), "pinocchio"),
         # PyBullet 2 % off Pinocchio: far beyond the resolution a N + closures (~2e-5)
-        (("controlled_run:pybullet:",), "pybullet_pinocchio"),
+        (("pybullet",), "pybullet_pinocchio"),
         # the full-amplitude Pinocchio run alone 2 % off: the pinocchio part reads it as
         # nonlinearity (its blind spot, stated in the gate); PyBullet's comparison sees it
-        (("controlled_run:pinocchio:",), "pybullet_pinocchio"),
+        (("pinocchio",), "pybullet_pinocchio"),
     ],
 )
 def test_rms_rejection_agreement_fails_when_a_run_parts_from_the_model(ctx, runs_, part):
@@ -296,19 +271,25 @@ def test_rms_rejection_agreement_fails_when_a_run_parts_from_the_model(ctx, runs
     from psm.validation import claims_feedforward as cf
 
     assert cf.rms_rejection(ctx).agreement["status"] == "pass"
-    keys = [f"{r}{TEST_ORIENTATIONS_DEG[0]}:paper" for r in runs_]
-    saved = {k: ctx.cache[k] for k in keys}
-    old = _drop(ctx, "ff_table2:")
-    try:
-        for k in keys:
-            ctx.cache[k] = dc_replace(saved[k], platform=1.02 * saved[k].platform)
+    with restored(ctx):
+        for n in _controlled_needs(ctx, runs_, TEST_ORIENTATIONS_DEG[0], "paper"):
+            h = ctx.result(n)
+            ctx.override(n, dc_replace(h, platform=1.02 * h.platform))
+        drop(ctx, cf.table2)
         record = cf.rms_rejection(ctx)
         assert record.agreement["status"] == "fail"
         assert record.agreement["deviation"][part] > 1.0
-    finally:
-        ctx.cache.update(saved)
-        _drop(ctx, "ff_table2:")
-        ctx.cache.update(old)
+
+
+def _controlled_needs(ctx, which, rpy, kind):
+    """The controlled runs named in ``which``: ``small`` (Pinocchio at the small
+    amplitude), ``pinocchio`` and ``pybullet`` (full amplitude)."""
+    return [
+        runs.controlled_small(ctx, rpy, kind)
+        if w == "small"
+        else runs.controlled(ctx, w, rpy, kind)
+        for w in which
+    ]
 
 
 # --------------------------------------------------------------------------------------
@@ -333,22 +314,22 @@ def test_the_settle_fraction_is_read_from_gates_toml(ctx, tmp_path):
     from psm.validation import claims_feedforward as cf
 
     rpy = TEST_ORIENTATIONS_DEG[0]
-    shipped, old = ctx.gates, _drop(ctx, "ff_table2:") | _drop(ctx, "ff_predictions:")
-    try:
-        ctx.gates = _gates_with(tmp_path, "{ settle_fraction = 0.25", "{ settle_fraction = 0.5")
-        record = cf.rms_rejection(ctx)
-        assert "over the last 50% of the record" in record.detail
-        h = runs.controlled_run(ctx, "pinocchio", rpy, "paper")
-        table = record.extra["table"][str(rpy)]["pinocchio"]
-        # the same jitter.rms on the same slice of the same record, in one process: the
-        # same operations in the same order, bit-identical (no CPU dependence can enter
-        # between two evaluations on one machine); another window would differ entirely
-        np.testing.assert_array_equal(table["active"], jitter.rms(h.platform[h.samples // 2 :]))
-    finally:
-        ctx.gates = shipped
-        _drop(ctx, "ff_table2:")
-        _drop(ctx, "ff_predictions:")
-        ctx.cache.update(old)
+    shipped = ctx.gates
+    with restored(ctx):
+        drop(ctx, cf.table2, cf.predictions)
+        try:
+            ctx.gates = _gates_with(tmp_path, "{ settle_fraction = 0.25", "{ settle_fraction = 0.5")
+            record = cf.rms_rejection(ctx)
+            assert "over the last 50% of the record" in record.detail
+            h = runs.controlled_run(ctx, "pinocchio", rpy, "paper")
+            table = record.extra["table"][str(rpy)]["pinocchio"]
+            # the same jitter.rms on the same slice of the same record, in one process:
+            # the same operations in the same order, bit-identical (no CPU dependence can
+            # enter between two evaluations on one machine); another window would differ
+            # entirely
+            np.testing.assert_array_equal(table["active"], jitter.rms(h.platform[h.samples // 2 :]))
+        finally:
+            ctx.gates = shipped
     assert "over the last 75% of the record" in cf.rms_rejection(ctx).detail
 
 
@@ -393,20 +374,18 @@ def test_the_small_amplitude_is_read_from_gates_toml(ctx, tmp_path, monkeypatch)
 
     rpy = TEST_ORIENTATIONS_DEG[0]
     shipped = ctx.gates
-    saved = _drop(ctx, "pinocchio_small_run:") | _drop(ctx, "controlled_small_run:")
-    monkeypatch.setattr(runs, "simulator", lambda c, r: Echo())
-    try:
-        ctx.gates = _gates_with(tmp_path, "small_amplitude = 0.01", "small_amplitude = 0.02")
-        assert runs.small_amplitude(ctx) == 0.02
-        w = runs.excitation(ctx, rpy).wrench
-        np.testing.assert_array_equal(runs.pinocchio_small_run(ctx, rpy), 0.02 * w)
-        small = runs.controlled_small_run(ctx, rpy, "paper")
-        np.testing.assert_array_equal(small, 0.02 * w[: len(small)])
-    finally:
-        ctx.gates = shipped
-        _drop(ctx, "pinocchio_small_run:")
-        _drop(ctx, "controlled_small_run:")
-        ctx.cache.update(saved)
+    with restored(ctx):  # the echoed runs are forgotten after the test
+        monkeypatch.setattr(runs, "simulator", lambda c, r: Echo())
+        try:
+            ctx.gates = _gates_with(tmp_path, "small_amplitude = 0.01", "small_amplitude = 0.02")
+            assert runs.small_amplitude(ctx) == 0.02
+            w = runs.excitation(ctx, rpy).wrench
+            np.testing.assert_array_equal(runs.pinocchio_small_run(ctx, rpy), 0.02 * w)
+            small = runs.controlled_small_run(ctx, rpy, "paper")
+            np.testing.assert_array_equal(small, 0.02 * w[: len(small)])
+        finally:
+            ctx.gates = shipped
+            monkeypatch.undo()
 
 
 def test_the_papers_limits_come_from_psm_paper(ctx, monkeypatch):
@@ -429,26 +408,34 @@ def test_the_papers_limits_come_from_psm_paper(ctx, monkeypatch):
 # stability gates
 
 
+@contextmanager
 def _with_stiffer_pinocchio(ctx, factor):
     """Every stability case's Pinocchio linearization with its stiffness feedback (the
     lower-left block of A) scaled by ``factor``: the engine's model moved, the analytic
-    side untouched. Returns the saved cache entries."""
+    side untouched; the loop analyses (:func:`_drop_analyses`) redone from them.
+    Restored after."""
     from dataclasses import replace as dc_replace
 
     from psm.paper import SUPPORT_CASES
     from psm.validation import claims_stability as cs
 
-    saved = {}
-    for spec in SUPPORT_CASES:
-        key = f"stability_case:{ctx.design.content_hash}:{spec.name}"
-        c = cs.case(ctx, spec)
-        saved[key] = c
-        a = c.ss.a.copy()
-        n = a.shape[0] // 2
-        a[n:, :n] *= factor
-        ctx.cache[key] = dc_replace(c, ss=dc_replace(c.ss, a=a))
-    saved.update(_drop(ctx, "stability_analysis:"))
-    return saved
+    with restored(ctx):
+        for spec in SUPPORT_CASES:
+            c = cs.case(ctx, spec)
+            a = c.ss.a.copy()
+            n = a.shape[0] // 2
+            a[n:, :n] *= factor
+            ctx.memo[memo_key(cs._case, (spec, None))] = dc_replace(c, ss=dc_replace(c.ss, a=a))
+        _drop_analyses(ctx)
+        yield
+
+
+def _drop_analyses(ctx):
+    """Forget every loop analysis of the stability claims (the Nyquist tests, margins and
+    delay margins of the loop and of its (1, 1) element)."""
+    from psm.validation import claims_stability as cs
+
+    drop(ctx, cs._analysis, cs.element_analysis)
 
 
 def test_nominal_poles_fail_on_a_perturbed_linearization(ctx):
@@ -457,13 +444,9 @@ def test_nominal_poles_fail_on_a_perturbed_linearization(ctx):
     from psm.validation import claims_stability as cs
 
     assert cs.nominal_poles(ctx).status == "pass"
-    saved = _with_stiffer_pinocchio(ctx, 1.0 + 1e-5)
-    try:
+    with _with_stiffer_pinocchio(ctx, 1.0 + 1e-5):
         record = cs.nominal_poles(ctx)
         assert record.status == "fail" and record.values["pinocchio"] > 1e-6
-    finally:
-        ctx.cache.update(saved)
-        _drop(ctx, "stability_analysis:")
 
 
 def test_small_gain_bound_fails_when_eq_63_is_off(ctx, monkeypatch):
@@ -484,15 +467,11 @@ def test_margins_and_delay_margin_fail_on_a_perturbed_linearization(ctx):
 
     assert cs.lsm_margins(ctx).agreement["status"] == "pass"
     assert cs.delay_margin(ctx).agreement["status"] == "pass"
-    saved = _with_stiffer_pinocchio(ctx, 1.0 + 1e-5)
-    try:
+    with _with_stiffer_pinocchio(ctx, 1.0 + 1e-5):
         m = cs.lsm_margins(ctx)
         assert m.agreement["status"] == "fail" and m.agreement["deviation"]["pinocchio_hz"] > 1e-6
         d = cs.delay_margin(ctx)
         assert d.agreement["status"] == "fail" and d.agreement["deviation"]["pinocchio"] > 1e-6
-    finally:
-        ctx.cache.update(saved)
-        _drop(ctx, "stability_analysis:")
 
 
 def test_delay_margin_fails_when_it_is_not_the_smallest(ctx, monkeypatch):
@@ -502,20 +481,20 @@ def test_delay_margin_fails_when_it_is_not_the_smallest(ctx, monkeypatch):
     from psm.validation import claims_stability as cs
 
     assert cs.delay_margin(ctx).agreement["deviation"]["nyquist"] == 0.0
-    saved = _drop(ctx, "stability_analysis:")
     original = st.delay_margin
-    monkeypatch.setattr(
-        st,
-        "delay_margin",
-        lambda c, *, stable_at_zero: 1.2 * original(c, stable_at_zero=stable_at_zero),
-    )
-    try:
-        record = cs.delay_margin(ctx)
-        assert record.agreement["status"] == "fail"
-        assert record.agreement["deviation"]["nyquist"] == 1.0
-    finally:
-        _drop(ctx, "stability_analysis:")
-        ctx.cache.update(saved)
+    with restored(ctx):
+        _drop_analyses(ctx)
+        monkeypatch.setattr(
+            st,
+            "delay_margin",
+            lambda c, *, stable_at_zero: 1.2 * original(c, stable_at_zero=stable_at_zero),
+        )
+        try:
+            record = cs.delay_margin(ctx)
+            assert record.agreement["status"] == "fail"
+            assert record.agreement["deviation"]["nyquist"] == 1.0
+        finally:
+            monkeypatch.undo()
 
 
 def test_cases_agreement_fails_when_an_engine_disagrees(ctx):
@@ -527,15 +506,12 @@ def test_cases_agreement_fails_when_an_engine_disagrees(ctx):
 
     tau = ctx.design.control.loop_delay
     assert cs.stability_cases(ctx).agreement["status"] == "pass"
-    key = f"stability_run:pybullet:LSM:{tau}"
-    saved = ctx.cache[key]
-    try:
-        grow = np.exp(3.0 * saved.t)[:, None]
-        ctx.cache[key] = dc_replace(saved, fine_force=saved.fine_force * grow)
+    need = runs.stability(ctx, "pybullet", "LSM", tau)
+    h = ctx.result(need)
+    grow = np.exp(3.0 * h.t)[:, None]
+    with overridden(ctx, need, dc_replace(h, fine_force=h.fine_force * grow)):
         record = cs.stability_cases(ctx)
         assert record.agreement["status"] == "fail" and record.gate_failed()
-    finally:
-        ctx.cache[key] = saved
 
 
 def test_growth_rate_fails_on_a_stretched_record(ctx):
@@ -546,14 +522,11 @@ def test_growth_rate_fails_on_a_stretched_record(ctx):
     from psm.validation import claims_stability as cs
 
     assert cs.growth_rate(ctx).status == "pass"
-    key = f"stability_run:pybullet:LSM:{cs.unstable_delay(ctx)}"
-    saved = ctx.cache[key]
-    try:
-        ctx.cache[key] = dc_replace(saved, t=1.1 * saved.t)
+    need = runs.stability(ctx, "pybullet", "LSM", cs.unstable_delay(ctx))
+    h = ctx.result(need)
+    with overridden(ctx, need, dc_replace(h, t=1.1 * h.t)):
         record = cs.growth_rate(ctx)
         assert record.status == "fail" and record.values["pybullet"] > 1.0
-    finally:
-        ctx.cache[key] = saved
 
 
 def test_growth_rate_fails_when_the_fit_lags_the_rightmost_root(ctx):
@@ -568,8 +541,8 @@ def test_growth_rate_fails_when_the_fit_lags_the_rightmost_root(ctx):
     name = cs.unstable_case(ctx)
     delay = cs.unstable_delay(ctx, name)
     pred = cs.prediction(ctx, next(c for c in cs.cases(ctx) if c.name == name), delay)
-    key = f"stability_run:pybullet:{name}:{delay}"
-    saved = ctx.cache[key]
+    need = runs.stability(ctx, "pybullet", name, delay)
+    saved = ctx.result(need)
     window = saved.t[-1] / 2
     slow = [
         r for r in pred.roots
@@ -577,14 +550,11 @@ def test_growth_rate_fails_when_the_fit_lags_the_rightmost_root(ctx):
     ]  # fmt: skip
     assert slow, pred.roots
     mode = np.real(np.exp(slow[0] * saved.t))[:, None] * np.array([[1.0, 0.5, -0.3]])
-    try:
-        ctx.cache[key] = dc_replace(saved, fine_force=1e-3 * mode)
+    with overridden(ctx, need, dc_replace(saved, fine_force=1e-3 * mode)):
         record = cs.growth_rate(ctx)
         run = record.extra["runs"][f"{name} at {delay * 1e3:.0f} ms"]["pybullet"]
         assert run["judged"] and not run["keeps_pace"]
         assert record.status == "fail" and record.gate_failed()
-    finally:
-        ctx.cache[key] = saved
 
 
 def test_map_fails_when_a_spot_lands_on_the_other_side(ctx):
@@ -596,17 +566,12 @@ def test_map_fails_when_a_spot_lands_on_the_other_side(ctx):
 
     assert cs.stability_map(ctx).agreement["status"] == "pass"
     spot = next(s for s in cs.spots(ctx) if s.stable)
-    key = f"map_spot:pybullet:{spot.key}"
-    saved = ctx.cache[key]
-    try:
-        ctx.cache[key] = dc_replace(
-            saved, fine_force=saved.fine_force * np.exp(3.0 * saved.t)[:, None]
-        )
+    need = runs.map_spot(ctx, spot)
+    h = ctx.result(need)
+    with overridden(ctx, need, dc_replace(h, fine_force=h.fine_force * np.exp(3.0 * h.t)[:, None])):
         record = cs.stability_map(ctx)
         assert record.agreement["status"] == "fail"
         assert record.agreement["deviation"]["pybullet"] == 1.0
-    finally:
-        ctx.cache[key] = saved
 
 
 def test_map_fails_when_its_margins_are_off(ctx, monkeypatch):
@@ -618,15 +583,16 @@ def test_map_fails_when_its_margins_are_off(ctx, monkeypatch):
     from psm.validation import claims_stability as cs
 
     assert cs.stability_map(ctx).agreement["deviation"]["exactness"] < 1e-7
-    saved = ctx.cache.pop("stability_map")
     original = st._regula_falsi
-    monkeypatch.setattr(st, "_regula_falsi", lambda g, a, b: original(g, a, b, iterations=0))
-    try:
-        record = cs.stability_map(ctx)
-        assert record.agreement["status"] == "fail"
-        assert record.agreement["deviation"]["exactness"] > 1e-7
-    finally:
-        ctx.cache["stability_map"] = saved
+    with restored(ctx):
+        forget(ctx, cs.map_need(ctx))  # the map made again; its spots as memoized
+        monkeypatch.setattr(st, "_regula_falsi", lambda g, a, b: original(g, a, b, iterations=0))
+        try:
+            record = cs.stability_map(ctx)
+            assert record.agreement["status"] == "fail"
+            assert record.agreement["deviation"]["exactness"] > 1e-7
+        finally:
+            monkeypatch.undo()
 
 
 def test_unmodeled_mode_fails_on_a_stretched_record(ctx):
@@ -638,15 +604,12 @@ def test_unmodeled_mode_fails_on_a_stretched_record(ctx):
 
     assert cs.unmodeled_mode(ctx).agreement["status"] == "pass"
     ((name, delay, design),) = cs.mirror_runs(ctx)
-    key = f"stability_run:pybullet:{design.content_hash}:{name}:{delay}"
-    saved = ctx.cache[key]
-    try:
-        ctx.cache[key] = dc_replace(saved, t=saved.t * 1.1)
+    need = runs.stability(ctx, "pybullet", name, delay, design)
+    h = ctx.result(need)
+    with overridden(ctx, need, dc_replace(h, t=h.t * 1.1)):
         record = cs.unmodeled_mode(ctx)
         assert record.agreement["status"] == "fail"
         assert record.agreement["deviation"]["pybullet"] > 1.0
-    finally:
-        ctx.cache[key] = saved
 
 
 # --------------------------------------------------------------------------------------
@@ -763,14 +726,14 @@ def test_the_unstable_delay_factor_is_read_from_gates_toml(ctx, tmp_path):
     from psm.validation import claims_stability as cs
 
     assert cs.unstable_delay(ctx) == 0.17
-    shipped, saved = ctx.gates, _drop(ctx, "unstable_delay:")
-    try:
-        ctx.gates = _with_param(tmp_path, "stability.growth_rate", "unstable_delay_factor", 1.2)
-        assert cs.unstable_delay(ctx) == 0.13
-    finally:
-        ctx.gates = shipped
-        _drop(ctx, "unstable_delay:")
-        ctx.cache.update(saved)
+    shipped = ctx.gates
+    with restored(ctx):
+        drop(ctx, cs._unstable_delay)
+        try:
+            ctx.gates = _with_param(tmp_path, "stability.growth_rate", "unstable_delay_factor", 1.2)
+            assert cs.unstable_delay(ctx) == 0.13
+        finally:
+            ctx.gates = shipped
 
 
 def test_the_record_caps_are_read_from_gates_toml(ctx, tmp_path):
@@ -846,14 +809,14 @@ def test_the_leftmost_pole_is_read_from_gates_toml(ctx, tmp_path):
     lsm = next(c for c in cs.cases(ctx) if c.name == "LSM")
     delay = cs.unstable_delay(ctx)
     before = cs.prediction(ctx, lsm, delay)
-    shipped, saved = ctx.gates, _drop(ctx, "stability_prediction:")
-    try:
-        ctx.gates = _with_param(tmp_path, "stability.growth_rate", "leftmost", -1.0)
-        pred = cs.prediction(ctx, lsm, delay)
-    finally:
-        ctx.gates = shipped
-        _drop(ctx, "stability_prediction:")
-        ctx.cache.update(saved)
+    shipped = ctx.gates
+    with restored(ctx):
+        drop(ctx, cs.prediction)
+        try:
+            ctx.gates = _with_param(tmp_path, "stability.growth_rate", "leftmost", -1.0)
+            pred = cs.prediction(ctx, lsm, delay)
+        finally:
+            ctx.gates = shipped
     assert np.all(pred.pade.real > -1.0) and np.any(before.pade.real <= -1.0)
     assert 0 < len(pred.roots) < len(before.roots)
     assert pred.roots[0] == before.roots[0]  # the rightmost is the same search
@@ -868,16 +831,16 @@ def test_the_spot_count_is_read_from_gates_toml(ctx, tmp_path):
 
     one = cs.spots(ctx)
     assert sorted(s.stable for s in one) == [False, True]
-    shipped, saved = ctx.gates, _drop(ctx, "stability_map_spots")
-    try:
-        ctx.gates = _with_param(tmp_path, "stability.map", "spot_count_quick", 2.0)
-        two = cs.spots(ctx)
-        gates = _with_param(tmp_path, "stability.map", "spot_count", 5.0)
-        assert cs.spot_count(SimpleNamespace(quick=False, gates=gates)) == 5
-    finally:
-        ctx.gates = shipped
-        _drop(ctx, "stability_map_spots")
-        ctx.cache.update(saved)
+    shipped = ctx.gates
+    with restored(ctx):
+        drop(ctx, cs.spots)
+        try:
+            ctx.gates = _with_param(tmp_path, "stability.map", "spot_count_quick", 2.0)
+            two = cs.spots(ctx)
+            gates = _with_param(tmp_path, "stability.map", "spot_count", 5.0)
+            assert cs.spot_count(SimpleNamespace(quick=False, gates=gates)) == 5
+        finally:
+            ctx.gates = shipped
     assert sorted(s.stable for s in two) == [False, False, True, True]
     assert {s.key for s in one} < {s.key for s in two}
 
@@ -907,19 +870,18 @@ def test_delay_margin_fails_when_it_is_too_short(ctx, monkeypatch):
     from psm import stability as st
     from psm.validation import claims_stability as cs
 
-    saved = _drop(ctx, "stability_analysis:")
     original = st.delay_margin
-    monkeypatch.setattr(
-        st,
-        "delay_margin",
-        lambda c, *, stable_at_zero: 0.8 * original(c, stable_at_zero=stable_at_zero),
-    )
-    try:
-        record = cs.delay_margin(ctx)
-    finally:
-        monkeypatch.undo()
-        _drop(ctx, "stability_analysis:")
-        ctx.cache.update(saved)
+    with restored(ctx):
+        _drop_analyses(ctx)
+        monkeypatch.setattr(
+            st,
+            "delay_margin",
+            lambda c, *, stable_at_zero: 0.8 * original(c, stable_at_zero=stable_at_zero),
+        )
+        try:
+            record = cs.delay_margin(ctx)
+        finally:
+            monkeypatch.undo()
     check = record.extra["nyquist_check"]["LSM"]
     assert check["half"] and check["inside"] and check["outside"]  # all stable
     assert record.agreement["status"] == "fail"
@@ -937,13 +899,10 @@ def test_delay_margin_fails_on_a_margin_of_another_kind(ctx, pinocchio_margin):
 
     lsm = next(c for c in cs.cases(ctx) if c.name == "LSM")
     cs.analysis(ctx, lsm, "pinocchio")
-    key = f"stability_analysis:{lsm.label}:pinocchio:{ctx.design.control.loop_delay}"
-    saved = ctx.cache[key]
-    try:
-        ctx.cache[key] = dc_replace(saved, delay_margin=pinocchio_margin)
+    args = (lsm, "pinocchio", ctx.design.control.loop_delay)
+    saved = result(ctx, cs._analysis, args)
+    with perturbed(ctx, cs._analysis, args, dc_replace(saved, delay_margin=pinocchio_margin)):
         record = cs.delay_margin(ctx)
-    finally:
-        ctx.cache[key] = saved
     assert record.agreement["status"] == "fail"
     assert record.agreement["deviation"]["pinocchio"] == np.inf
     margins = {"exact": {"LSM": 0.11}, "pinocchio": {"LSM": pinocchio_margin}}
@@ -961,14 +920,10 @@ def test_delay_margin_not_judged_without_a_finite_margin(ctx, monkeypatch):
     for c in cs.cases(ctx):
         for s in cs.SOURCES:
             cs.analysis(ctx, c, s)
-    saved = {k: v for k, v in ctx.cache.items() if k.startswith("stability_analysis:")}
-    try:
-        for k, v in saved.items():
-            if hasattr(v, "delay_margin"):
-                ctx.cache[k] = dc_replace(v, delay_margin=np.inf)
+    with restored(ctx):
+        for k in memo_keys(ctx, cs._analysis):
+            ctx.memo[k] = dc_replace(ctx.memo[k], delay_margin=np.inf)
         record = cs.delay_margin(ctx)
-    finally:
-        ctx.cache.update(saved)
     assert record.extra["nyquist_check"] == {}
     assert record.agreement["deviation"] == {"pinocchio": 0.0, "nyquist": None}
     assert record.agreement["status"] == "not judged" and not record.gate_failed()
@@ -993,15 +948,14 @@ def test_lsm_margins_fail_when_pinocchio_turns_the_loop(ctx, monkeypatch):
             ctx_, c, source, delay + (extra if source == "pinocchio" else 0.0)
         )
 
-    saved = _drop(ctx, "stability_analysis:")
-    monkeypatch.setattr(cs, "loop", turned(loop))
-    monkeypatch.setattr(cs, "loop_matrix", turned(loop_matrix))
-    try:
-        record = cs.lsm_margins(ctx)
-    finally:
-        monkeypatch.undo()
-        _drop(ctx, "stability_analysis:")
-        ctx.cache.update(saved)
+    with restored(ctx):
+        _drop_analyses(ctx)
+        monkeypatch.setattr(cs, "loop", turned(loop))
+        monkeypatch.setattr(cs, "loop_matrix", turned(loop_matrix))
+        try:
+            record = cs.lsm_margins(ctx)
+        finally:
+            monkeypatch.undo()
     dev = record.agreement["deviation"]
     hz = [
         f
@@ -1023,14 +977,8 @@ def test_map_not_judged_without_a_decisive_spot_on_each_side(ctx, kept):
     from psm.validation import claims_stability as cs
 
     spots = cs.spots(ctx)
-    saved = ctx.cache["stability_map_spots"]
-    try:
-        ctx.cache["stability_map_spots"] = (
-            [s for s in spots if s.stable] if kept == "stable" else []
-        )
+    with perturbed(ctx, cs.spots, (), [s for s in spots if s.stable] if kept == "stable" else []):
         record = cs.stability_map(ctx)
-    finally:
-        ctx.cache["stability_map_spots"] = saved
     part = record.agreement
     assert part["status"] == "not judged" and not record.gate_failed()
     assert part["deviation"]["pybullet"] is None and part["deviation"]["exactness"] < 1e-7
@@ -1060,17 +1008,14 @@ def test_growth_rate_fails_when_one_engine_alone_judges_the_growing_run(ctx):
 
     from psm.validation import claims_stability as cs
 
-    assert cs.growth_rate(ctx).status == "pass"  # (its runs made and cached)
+    assert cs.growth_rate(ctx).status == "pass"  # (its runs made and kept)
     name = cs.unstable_case(ctx)
     delay = cs.unstable_delay(ctx, name)
-    key = f"stability_run:pybullet:{name}:{delay}"
-    saved = ctx.cache[key]
-    noise = np.random.default_rng(5).standard_normal(saved.fine_force.shape)
-    try:
-        ctx.cache[key] = dc_replace(saved, fine_force=np.abs(saved.fine_force).max() * noise)
+    need = runs.stability(ctx, "pybullet", name, delay)
+    h = ctx.result(need)
+    noise = np.random.default_rng(5).standard_normal(h.fine_force.shape)
+    with overridden(ctx, need, dc_replace(h, fine_force=np.abs(h.fine_force).max() * noise)):
         record = cs.growth_rate(ctx)
-    finally:
-        ctx.cache[key] = saved
     run = record.extra["runs"][f"{name} at {delay * 1e3:.0f} ms"]
     assert run["pinocchio"]["judged"] and not run["pybullet"]["resolved"]
     assert record.status == "fail" and record.gate_failed()

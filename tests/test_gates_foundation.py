@@ -3,11 +3,13 @@ transmissibility and feedforward-variant claims fail when one side of the compar
 perturbed beyond the gate's tolerance (and pass unperturbed).
 
 Each test perturbs one source only: an engine adapter the claim calls (Pinocchio's
-platform pose, PyBullet's settled pose or mass matrix), a cached engine result (a run, a
-linearization, Pinocchio's exact matrices) or the analytic side's own function; the
-docstring derives the size of the perturbation against the tolerance of
-``validation/gates.toml``, and the test checks the deviation of the perturbed source, not
-only the status. One quick context serves the module; every cache entry is restored.
+platform pose, PyBullet's settled pose or mass matrix), an engine result the claim reads
+(a run or the orientations reached: a Need's result, put in place by
+``Context.override``), a memoized result (a linearization, Pinocchio's exact matrices:
+``ctx.memo``) or the analytic side's own function; the docstring derives the size of the
+perturbation against the tolerance of ``validation/gates.toml``, and the test checks the
+deviation of the perturbed source, not only the status. One quick context serves the
+module; every result is restored (``perturb.restored``).
 """
 
 from __future__ import annotations
@@ -17,8 +19,9 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
+from perturb import drop, memo_keys, overridden, perturbed, restored, result
 from psm.appendix_a import idealize
-from psm.design import content_hash
+from psm.engines.pybullet import PyBulletModel
 from psm.paper import TEST_ORIENTATIONS_DEG
 from psm.rotations import exp_so3, rotation_base_from_platform, rpy_from_rotation
 from psm.validation import claims_adjustment as ca
@@ -28,7 +31,10 @@ from psm.validation import claims_harness as ch
 from psm.validation import claims_kinematics as ck
 from psm.validation import claims_transmissibility as ct
 from psm.validation import claims_workspace as cw
+from psm.validation import runs
 from psm.validation.context import Context
+from psm.validation.dynamics_cases import _pose_case, _state_space, pose_case
+from psm.validation.work import memo_key
 
 
 @pytest.fixture(scope="module")
@@ -37,11 +43,6 @@ def ctx(tmp_path_factory, reference):
                 verbose=False)  # fmt: skip
     yield c
     c.close()
-
-
-def _drop(ctx, prefix):
-    """Remove cached results whose key starts with ``prefix``; return them."""
-    return {k: ctx.cache.pop(k) for k in list(ctx.cache) if k.startswith(prefix)}
 
 
 def _tilted(r, offset):
@@ -142,13 +143,14 @@ def test_workspace_limits_agreement_fails_on_a_tilted_engine(ctx, monkeypatch, e
 
         monkeypatch.setattr(ctx.pinocchio, "platform_pose", tilted)
     else:
-        real_settle = ctx.pybullet.settle
+        # every PyBullet model the claim opens (ctx.fixed_pybullet: a fresh one per use)
+        real_settle = PyBulletModel.settle
 
-        def tilted_settle(coarse, **kw):
-            s = real_settle(coarse, **kw)
+        def tilted_settle(model, coarse, **kw):
+            s = real_settle(model, coarse, **kw)
             return replace(s, r=_tilted(s.r, offset))
 
-        monkeypatch.setattr(ctx.pybullet, "settle", tilted_settle)
+        monkeypatch.setattr(PyBulletModel, "settle", tilted_settle)
     after = cw.workspace_limits(ctx)
     other = "pybullet" if engine == "pinocchio" else "pinocchio"
     assert len(after) == 6
@@ -165,35 +167,23 @@ def test_adjustment_error_max_agreement_fails_on_a_rotated_engine(ctx, engine):
     """Every orientation one engine reached, rotated by OFFSET_RAD about the platform x
     axis (Pinocchio 1e-8 rad, PyBullet 1e-6 rad): its angle to the analytic one becomes
     the offset, 5.7e-7 or 5.7e-5 deg, 14 times the tolerance (4.1e-8, 4.1e-6 deg;
-    unperturbed 5e-13 and 4e-12 deg). The cached runs are perturbed (their angle errors
-    recomputed with them) and restored."""
+    unperturbed 5e-13 and 4e-12 deg). The engine's records (the rotations it reached
+    along each path, a Need per path) are perturbed, the paths' runs and angle errors
+    rebuilt from them, and all restored."""
     record = ca.error_max(ctx)
     assert record.agreement["status"] == "pass" and not record.gate_failed()
-    saved = ctx.cache["adjustment_runs"]
     offset = OFFSET_RAD[engine]
     tilt = exp_so3(np.array([offset, 0.0, 0.0]))
-    try:
-        runs_ = []
-        for run in saved:
-            reached = run.reached[engine] @ tilt
-            runs_.append(
-                replace(
-                    run,
-                    reached={**run.reached, engine: reached},
-                    errors_deg={
-                        **run.errors_deg,
-                        engine: ca._angle_errors(run.trajectory.rpy, reached),
-                    },
-                )
-            )
-        ctx.cache["adjustment_runs"] = runs_
+    with restored(ctx):
+        for i in range(len(ctx.trajectories)):
+            need = ca.reached(ctx, i, engine)
+            ctx.override(need, ctx.result(need) @ tilt)
+        drop(ctx, ca._runs)
         record = ca.error_max(ctx)
         other = "pybullet" if engine == "pinocchio" else "pinocchio"
         assert record.agreement["status"] == "fail" and record.gate_failed()
         assert record.agreement["deviation"][engine] == pytest.approx(np.degrees(offset), rel=1e-4)
         assert record.agreement["deviation"][other] < 1e-10
-    finally:
-        ctx.cache["adjustment_runs"] = saved
 
 
 def test_gradient_vs_newton_fails_when_the_gradient_solution_moves(ctx, monkeypatch):
@@ -235,18 +225,14 @@ def test_fine_residual_fails_when_pinocchio_parts_from_the_analytic_residual(ctx
     assert record.agreement["deviation"]["pinocchio"] < 1e-13
     assert record.values["pinocchio"] < 1e-6
     real = ctx.pinocchio.fine_positions
-    saved = _drop(ctx, "adjustment_engine_fine")
-    try:
+    with restored(ctx):
         for shift, status in ((1e-11, "reproduced"), (2e-6, "not reproduced")):
             monkeypatch.setattr(ctx.pinocchio, "fine_positions", lambda q, s=shift: real(q) + s)
-            _drop(ctx, "adjustment_engine_fine")
+            drop(ctx, ca.engine_fine_displacements)
             record = ca.fine_residual(ctx)
             assert record.agreement["status"] == "fail" and record.gate_failed()
             assert record.agreement["deviation"]["pinocchio"] == pytest.approx(shift, rel=1e-3)
             assert record.status == status
-    finally:
-        _drop(ctx, "adjustment_engine_fine")
-        ctx.cache.update(saved)
 
 
 def test_fine_residual_is_the_mechanisms_not_the_stopping_test(ctx, monkeypatch):
@@ -260,15 +246,16 @@ def test_fine_residual_is_the_mechanisms_not_the_stopping_test(ctx, monkeypatch)
     def off(g, t, r):
         return real(g, t, r) + np.r_[0.0, 0.0, 0.0, 1e-9, 1e-9, 1e-9]
 
-    saved = _drop(ctx, "adjustment_")
-    try:
+    with restored(ctx):
+        # every adjustment this module memoizes, made again with the analytic side moved
+        drop(ctx, ca._lengths, ca._runs, ca._gradient, ca.engine_fine_displacements)
         monkeypatch.setattr(adjustment, "displacements", off)
-        record = ca.fine_residual(ctx)
-        assert record.agreement["status"] == "fail"
-        assert record.agreement["deviation"]["pinocchio"] == pytest.approx(1e-9, rel=1e-2)
-    finally:
-        _drop(ctx, "adjustment_")
-        ctx.cache.update(saved)
+        try:
+            record = ca.fine_residual(ctx)
+            assert record.agreement["status"] == "fail"
+            assert record.agreement["deviation"]["pinocchio"] == pytest.approx(1e-9, rel=1e-2)
+        finally:
+            monkeypatch.undo()
 
 
 def test_the_finite_difference_step_is_read_from_gates_toml(ctx, tmp_path):
@@ -336,25 +323,24 @@ def test_appendix_a_ideal_fails_on_perturbed_pinocchio_leg_blocks(ctx, monkeypat
 
 def test_effective_mass_fails_on_a_perturbed_pinocchio_m_ef(ctx):
     """Pinocchio's exact reduced M_ef of the ideal variant 1e-10 relative too large at
-    every orientation (cached pose cases), Eq. 26 untouched: M_ef differs by 1e-10,
+    every orientation (memoized pose cases), Eq. 26 untouched: M_ef differs by 1e-10,
     100 times the 1e-12 tolerance (unperturbed 4e-15); M_efb and M_eb stay at
     round-off."""
     assert cd.effective_mass(ctx).status == "pass"
-    variant = content_hash(idealize(ctx.design), None)
-    keys = [f"pose:{variant}:{rpy}" for rpy in TEST_ORIENTATIONS_DEG]
-    saved = {k: ctx.cache[k] for k in keys}
-    try:
-        for k, case in saved.items():
+    variant = ("design", idealize(ctx.design).content_hash)
+    keys = [k for k in memo_keys(ctx, _pose_case) if k[2] == variant and k[4] is None]
+    assert len(keys) == len(TEST_ORIENTATIONS_DEG)
+    with restored(ctx):
+        for k in keys:
+            case = ctx.memo[k]
             pe = case.pinocchio_exact
-            ctx.cache[k] = replace(case, pinocchio_exact=replace(pe, m_ef=pe.m_ef * (1 + 1e-10)))
+            ctx.memo[k] = replace(case, pinocchio_exact=replace(pe, m_ef=pe.m_ef * (1 + 1e-10)))
         record = cd.effective_mass(ctx)
         assert record.status == "fail" and record.gate_failed()
         assert record.values["analytic"] == pytest.approx(1e-10, rel=1e-3)
         per = record.extra["ideal_per_orientation"]
         assert all(per[o]["M_ef"] == pytest.approx(1e-10, rel=1e-3) for o in per)
         assert all(per[o][b] < 1e-13 for o in per for b in ("M_efb", "M_eb"))
-    finally:
-        ctx.cache.update(saved)
 
 
 # --------------------------------------------------------------------------------------
@@ -376,17 +362,16 @@ def test_engines_db_fails_on_a_perturbed_analytic_side(ctx):
     tolerance (unperturbed 9e-9 dB); PyBullet's part is untouched."""
     before = ct.engines_db(ctx)
     assert before.status == "pass"
-    saved = {k: ctx.cache[k] for k in ctx.cache if k.startswith("curves:")}
-    assert len(saved) == len(TEST_ORIENTATIONS_DEG)
-    try:
-        for k, c in saved.items():
-            ctx.cache[k] = replace(c, exact=c.exact * (1 + 1e-6))
+    keys = memo_keys(ctx, ct._curves)
+    assert len(keys) == len(TEST_ORIENTATIONS_DEG)
+    with restored(ctx):
+        for k in keys:
+            c = ctx.memo[k]
+            ctx.memo[k] = replace(c, exact=c.exact * (1 + 1e-6))
         record = ct.engines_db(ctx)
         assert record.status == "fail" and record.gate_failed()
         assert record.values["analytic"] == pytest.approx(20 * np.log10(1 + 1e-6), rel=1e-2)
         assert record.extra["pybullet_bound_ratio"] == before.extra["pybullet_bound_ratio"]
-    finally:
-        ctx.cache.update(saved)
 
 
 def test_engines_db_fails_on_a_perturbed_pybullet_run(ctx):
@@ -398,11 +383,9 @@ def test_engines_db_fails_on_a_perturbed_pybullet_run(ctx):
     before = ct.engines_db(ctx)
     assert before.status == "pass"
     rpy = ct.pybullet_orientations(ctx)[0]
-    key = f"pybullet_run:{rpy}"
-    run = ctx.cache[key]
-    saved = _drop(ctx, "curves:")
-    try:
-        ctx.cache[key] = replace(run, platform=1.01 * run.platform)
+    need = runs.passive(ctx, "pybullet", rpy)
+    run = ctx.result(need)
+    with overridden(ctx, need, replace(run, platform=1.01 * run.platform), dropping=(ct._curves,)):
         record = ct.engines_db(ctx)
         assert record.status == "fail" and record.gate_failed()
         assert record.extra["pybullet_bound_ratio"] > 10.0
@@ -411,38 +394,33 @@ def test_engines_db_fails_on_a_perturbed_pybullet_run(ctx):
         judged = "pybullet_points_judged"
         assert record.extra[judged] == before.extra[judged] > 0
         assert record.values["analytic"] == before.values["analytic"]
-    finally:
-        ctx.cache[key] = run
-        _drop(ctx, "curves:")
-        ctx.cache.update(saved)
 
 
 @pytest.mark.parametrize("side", ["pinocchio", "analytic"])
 def test_feedthrough_fails_when_one_path_of_g_p_is_off(ctx, monkeypatch, side):
     """G_P at 1e9 Hz 1e-7 relative too large on one side only, Eq. 40's A_ft untouched:
-    Pinocchio's linearization with its platform-rotation output rows scaled (cached
+    Pinocchio's linearization with its platform-rotation output rows scaled (memoized
     state spaces), or the analytic G_P per support wrench scaled. At 1e9 Hz G_P equals
     A_ft to 1.4e-10, so the entry of largest magnitude moves by 1e-7 of max |A_ft|: ten
     times the 1e-8 tolerance; the other path stays at 1.4e-10."""
     before = ct.feedthrough(ctx)
     assert before.status == "pass"
-    saved = {}
-    if side == "pinocchio":
-        for rpy in TEST_ORIENTATIONS_DEG:
-            key = f"ss:pose:{content_hash(ctx.design, None)}:{rpy}:None"
-            saved[key] = ctx.cache[key]
-            ctx.cache[key] = _scaled_outputs(saved[key], "platform", 1 + 1e-7)
-    else:
-        real = ct.tr.g_p_from_wrench
-        monkeypatch.setattr(ct.tr, "g_p_from_wrench", lambda m, f: (1 + 1e-7) * real(m, f))
-    try:
-        record = ct.feedthrough(ctx)
+    with restored(ctx):
+        if side == "pinocchio":
+            for rpy in TEST_ORIENTATIONS_DEG:
+                key = memo_key(_state_space, (pose_case(ctx, ctx.design, rpy), None))
+                ctx.memo[key] = _scaled_outputs(ctx.memo[key], "platform", 1 + 1e-7)
+        else:
+            real = ct.tr.g_p_from_wrench
+            monkeypatch.setattr(ct.tr, "g_p_from_wrench", lambda m, f: (1 + 1e-7) * real(m, f))
+        try:
+            record = ct.feedthrough(ctx)
+        finally:
+            monkeypatch.undo()
         other = "analytic" if side == "pinocchio" else "pinocchio"
         assert record.status == "fail" and record.gate_failed()
         assert record.values[side] == pytest.approx(1e-7, rel=1e-2)
         assert record.values[other] == before.values[other]
-    finally:
-        ctx.cache.update(saved)
 
 
 def test_mobile_base_factor_fails_on_a_perturbed_pinocchio_mobility(ctx):
@@ -453,10 +431,9 @@ def test_mobile_base_factor_fails_on_a_perturbed_pinocchio_mobility(ctx):
     before = ct.mobile_base_factor(ctx)
     assert before.status == "pass"
     rpy = TEST_ORIENTATIONS_DEG[0]
-    key = f"ss:pose:{content_hash(ctx.design, None)}:{rpy}:None"
-    saved = ctx.cache[key]
-    try:
-        ctx.cache[key] = _scaled_outputs(saved, "base", 1 + 1e-5)
+    args = (pose_case(ctx, ctx.design, rpy), None)
+    saved = result(ctx, _state_space, args)
+    with perturbed(ctx, _state_space, args, _scaled_outputs(saved, "base", 1 + 1e-5)):
         record = ct.mobile_base_factor(ctx)
         assert record.status == "fail" and record.gate_failed()
         assert record.values["pinocchio"] == pytest.approx(
@@ -467,8 +444,6 @@ def test_mobile_base_factor_fails_on_a_perturbed_pinocchio_mobility(ctx):
         assert record.extra["OSM"]["v_analytic"] / record.extra["OSM"]["v_pinocchio"] == (
             pytest.approx(1 - 1e-5, abs=1e-8)
         )
-    finally:
-        ctx.cache[key] = saved
 
 
 # --------------------------------------------------------------------------------------
@@ -481,30 +456,36 @@ def test_mobile_base_factor_fails_on_a_perturbed_pinocchio_mobility(ctx):
     [
         # a model error common to both amplitudes: both Pinocchio runs 1 % off move the
         # extrapolated linear part by 1 %, beyond a N + closures (6e-5 exact, 3e-4 ideal)
-        (("controlled_small_run:", "controlled_run:pinocchio:"), "pinocchio"),
+        (("small", "pinocchio"), "pinocchio"),
         # the small run alone 1 % off: its departure from the loop no longer scales as a
         # times the full one's (0.01 against a N ~ 2e-5..1.3e-4 of the signal)
-        (("controlled_small_run:",), "power_falloff"),
+        (("small",), "power_falloff"),
         # PyBullet 1 % off Pinocchio: beyond a N + closures (2e-5 exact, 1.4e-4 ideal)
-        (("controlled_run:pybullet:",), "pybullet_pinocchio"),
+        (("pybullet",), "pybullet_pinocchio"),
     ],
 )
 def test_variant_agreement_fails_when_a_run_parts_from_the_model(ctx, kind, runs_, part):
     """The exact-gain (feedforward.exact_gains) or ideal-controller
-    (feedforward.engine_floor) runs, cached, with the platform rotation of the named runs
-    1 % larger: the part of the agreement that reads them moves by ~1e-2 against a
-    bound of 2e-5..3e-4 (quick run), 30 to 500 times its bound, and fails (tolerance 1);
-    unperturbed, every part is below 0.05 of its bound."""
+    (feedforward.engine_floor) runs (``small``: Pinocchio's at the small amplitude), with
+    the platform rotation of the named runs 1 % larger: the part of the agreement that
+    reads them moves by ~1e-2 against a bound of 2e-5..3e-4 (quick run), 30 to 500 times
+    its bound, and fails (tolerance 1); unperturbed, every part is below 0.05 of its
+    bound."""
     claim = cf.exact_gains if kind == "exact" else cf.engine_floor
     before = claim(ctx)
     assert before.agreement["status"] == "pass" and not before.gate_failed()
     rpy = ct.pybullet_orientations(ctx)[0]
-    keys = [f"{r}{rpy}:{kind}" for r in runs_]
-    saved = {k: ctx.cache[k] for k in keys}
-    old = _drop(ctx, f"ff_table2:{kind}")
-    try:
-        for k in keys:
-            ctx.cache[k] = replace(saved[k], platform=1.01 * saved[k].platform)
+    needs = [
+        runs.controlled_small(ctx, rpy, kind)
+        if r == "small"
+        else runs.controlled(ctx, r, rpy, kind)
+        for r in runs_
+    ]
+    with restored(ctx):
+        for n in needs:
+            h = ctx.result(n)
+            ctx.override(n, replace(h, platform=1.01 * h.platform))
+        drop(ctx, cf.table2)
         record = claim(ctx)
         assert record.agreement["status"] == "fail" and record.gate_failed()
         assert record.agreement["deviation"][part] > 10.0
@@ -517,7 +498,3 @@ def test_variant_agreement_fails_when_a_run_parts_from_the_model(ctx, kind, runs
             # the Pinocchio parts do not read PyBullet's run
             for p in ("pinocchio", "power_falloff"):
                 assert record.agreement["deviation"][p] == before.agreement["deviation"][p]
-    finally:
-        ctx.cache.update(saved)
-        _drop(ctx, f"ff_table2:{kind}")
-        ctx.cache.update(old)

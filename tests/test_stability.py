@@ -329,7 +329,7 @@ def test_inside_rounds_where_it_stays_inside():
     assert cs.inside(0.12341, 0.12342, 0.123415) == 0.123415  # both outside: as it is
 
 
-def test_the_spot_delay_leaves_out_a_point_that_came_back():
+def test_the_spot_delay_leaves_out_a_point_that_came_back(tmp_path, reference):
     """claims_stability.spot_delay on a map row built by hand: point 0 has the
     resonance's first unstable interval (0.497-1.131 s, :func:`test_a_loop_that_comes_
     back_against_a_nyquist_sweep`), point 1 a margin of 1.0 s and no end, points 2-3 are
@@ -338,18 +338,20 @@ def test_the_spot_delay_leaves_out_a_point_that_came_back():
     one point is unstable and three stable; at 1.5 s point 0 has come back and counts on
     neither side, so again one against two: a tie, and the shorter delay is taken. Were
     point 0 counted unstable at 1.5 s (its margin is below), the split would be two
-    against two and 1.5 s would win."""
+    against two and 1.5 s would win. The map and the intervals are put in a Context in
+    place of the design's (the map is a Need, the intervals are memoized)."""
     from types import SimpleNamespace
 
     from psm.validation import claims_stability as cs
-    from psm.validation.gates import load_gates
+    from psm.validation.context import Context
+    from psm.validation.work import memo_key
 
     at, poles = _delayed_resonance(*RES)
     f = np.logspace(-2, 2, 2000)
     ny0 = st.nyquist(at(0.0), 1e-4, 1e4, poles=poles)
     m0 = st.margins(at(0.0), f, stable=ny0.stable, stable_paper=True, poles=poles)
     margin = st.delay_margin(m0.gain_crossovers, stable_at_zero=ny0.stable)
-    ctx = SimpleNamespace(quick=True, cache={}, gates=load_gates())
+    ctx = Context(design=reference, out_dir=tmp_path, quick=True, verbose=False)
     back = cs.unstable_until(ctx, at, m0.gain_crossovers, margin, 3.0 * margin, poles)
     row = [margin, 1.0, np.inf, np.inf]
     grid = SimpleNamespace(
@@ -357,9 +359,9 @@ def test_the_spot_delay_leaves_out_a_point_that_came_back():
         dampings=np.arange(1.0, 5.0),
         delay_margin=np.array([[np.inf] * 4, row]),
     )
-    ctx.cache["stability_map"] = cs.MapResult(grid=grid, body=np.eye(6), light=1.0)
-    ctx.cache["stability_map_interval:1:0"] = (margin, back)
-    ctx.cache["stability_map_interval:1:1"] = (1.0, np.inf)
+    ctx.override(cs.map_need(ctx), cs.MapResult(grid=grid, body=np.eye(6), light=1.0))
+    ctx.memo[memo_key(cs.point_interval, (1, 0))] = (margin, back)
+    ctx.memo[memo_key(cs.point_interval, (1, 1))] = (1.0, np.inf)
     assert cs.spot_row(ctx) == 1
     factor = ctx.gates["stability.growth_rate"].param("unstable_delay_factor")
     assert factor == 1.5  # the numbers above
@@ -367,7 +369,8 @@ def test_the_spot_delay_leaves_out_a_point_that_came_back():
         margin, back, min(factor * margin, np.sqrt(margin * back))
     )
     # without its end (a loop that never comes back), point 0 counts at 1.5 s
-    ctx.cache["stability_map_interval:1:0"] = (margin, np.inf)
+    ctx.memo[memo_key(cs.point_interval, (1, 0))] = (margin, np.inf)
+    del ctx.memo[memo_key(cs.spot_delay, ())]  # memoized: made again from the new interval
     assert cs.spot_delay(ctx) == 1.5
 
 
