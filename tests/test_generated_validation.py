@@ -27,7 +27,7 @@ def generated_run(request, tmp_path_factory) -> tuple[Any, Any]:
 def test_every_claim_is_computed(generated_run):
     _, result = generated_run
     produced = {r.id for r in result.records}
-    assert produced == {i for ids, _ in CLAIMS for i in ids}
+    assert produced == {i for c in CLAIMS for i in c.ids}
     raised = {r.id: r.detail for r in result.records if r.detail.startswith("not computed")}
     assert not raised, raised
 

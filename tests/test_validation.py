@@ -154,7 +154,7 @@ def test_report_and_environment(quick_run):
 
 def test_gates_cover_every_claim():
     gates = load_gates()
-    produced = {i for ids, _ in CLAIMS for i in ids}
+    produced = {i for c in CLAIMS for i in c.ids}
     assert produced <= set(gates)
     for gate in gates.values():
         assert gate.why.strip()
