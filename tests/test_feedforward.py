@@ -334,7 +334,7 @@ def test_pinocchio_closed_loop_two_ways(tmp_path, reference):
     from psm.engines import pinocchio_dynamics as pd
     from psm.engines.pinocchio import PinocchioModel
     from psm.urdf import write_urdf
-    from psm.validation.claims_feedforward import pinocchio_closed_loop
+    from psm.validation.feedforward_loops import pinocchio_closed_loop
 
     pm = appendix_a_model(reference, np.zeros(3))
     m = PinocchioModel(write_urdf(reference, tmp_path / "ref.urdf"))

@@ -13,7 +13,13 @@ import pytest
 from perturb import drop, forget, memo_keys, overridden, perturbed, restored, result
 from psm.errors import PsmError
 from psm.paper import TEST_ORIENTATIONS_DEG
+from psm.validation import claims_feedforward_time as cft
+from psm.validation import claims_growth as cgr
+from psm.validation import claims_map as cmap
 from psm.validation import claims_time, claims_transmissibility, runs
+from psm.validation import claims_unmodeled as cun
+from psm.validation import feedforward_loops as ffl
+from psm.validation import stability_cases as sc
 from psm.validation.context import Context
 from psm.validation.dynamics_cases import _pose_case, _state_space, pose_case
 from psm.validation.gates import Gate, Record, agreement_record, load_gates, paper_record
@@ -181,7 +187,7 @@ def test_ideal_exact_fails_on_inconsistent_gains(ctx, monkeypatch):
         return ff.Gains(g.acc * (1 + 1e-6), g.vel, g.dis, g.source)
 
     with restored(ctx):
-        drop(ctx, cf._loop)
+        drop(ctx, ffl._loop)
         monkeypatch.setattr(ff, "gains", off)
         try:
             record = cf.ideal_exact(ctx)
@@ -200,7 +206,7 @@ def test_max_attenuation_agreement_fails_on_a_perturbed_closed_loop(ctx):
     assert cf.max_attenuation(ctx).agreement["status"] == "pass"
     # the loops of the design under validation (not of its ideal variant)
     own = ("design", ctx.design.content_hash)
-    keys = [k for k in memo_keys(ctx, cf._loop) if k[3] == own]
+    keys = [k for k in memo_keys(ctx, ffl._loop) if k[3] == own]
     assert len(keys) == len(TEST_ORIENTATIONS_DEG)
     with restored(ctx):
         for k in keys:
@@ -240,13 +246,11 @@ def test_rms_prediction_fails_when_an_engine_is_off(ctx):
     standard deviations, beyond the 3.3 the gate allows."""
     from dataclasses import replace as dc_replace
 
-    from psm.validation import claims_feedforward as cf
-
-    assert cf.rms_prediction(ctx).status == "pass"
+    assert cft.rms_prediction(ctx).status == "pass"
     need = runs.controlled(ctx, "pinocchio", TEST_ORIENTATIONS_DEG[0], "paper")
     h = ctx.result(need)
-    with overridden(ctx, need, dc_replace(h, platform=10.0 * h.platform), dropping=(cf.table2,)):
-        record = cf.rms_prediction(ctx)
+    with overridden(ctx, need, dc_replace(h, platform=10.0 * h.platform), dropping=(cft.table2,)):
+        record = cft.rms_prediction(ctx)
         assert record.status == "fail" and record.values["pinocchio"] > 1.0
 
 
@@ -268,15 +272,13 @@ def test_rms_prediction_fails_when_an_engine_is_off(ctx):
 def test_rms_rejection_agreement_fails_when_a_run_parts_from_the_model(ctx, runs_, part):
     from dataclasses import replace as dc_replace
 
-    from psm.validation import claims_feedforward as cf
-
-    assert cf.rms_rejection(ctx).agreement["status"] == "pass"
+    assert cft.rms_rejection(ctx).agreement["status"] == "pass"
     with restored(ctx):
         for n in _controlled_needs(ctx, runs_, TEST_ORIENTATIONS_DEG[0], "paper"):
             h = ctx.result(n)
             ctx.override(n, dc_replace(h, platform=1.02 * h.platform))
-        drop(ctx, cf.table2)
-        record = cf.rms_rejection(ctx)
+        drop(ctx, cft.table2)
+        record = cft.rms_rejection(ctx)
         assert record.agreement["status"] == "fail"
         assert record.agreement["deviation"][part] > 1.0
 
@@ -311,15 +313,14 @@ def test_the_settle_fraction_is_read_from_gates_toml(ctx, tmp_path):
     """settle_fraction 0.5 instead of 0.25: Table 2's RMS is taken over the last half of
     each record, as the detail says; the RMS is recomputed here from the runs."""
     from psm import jitter
-    from psm.validation import claims_feedforward as cf
 
     rpy = TEST_ORIENTATIONS_DEG[0]
     shipped = ctx.gates
     with restored(ctx):
-        drop(ctx, cf.table2, cf.predictions)
+        drop(ctx, cft.table2, cft.predictions)
         try:
             ctx.gates = _gates_with(tmp_path, "{ settle_fraction = 0.25", "{ settle_fraction = 0.5")
-            record = cf.rms_rejection(ctx)
+            record = cft.rms_rejection(ctx)
             assert "over the last 50% of the record" in record.detail
             h = runs.controlled_run(ctx, "pinocchio", rpy, "paper")
             table = record.extra["table"][str(rpy)]["pinocchio"]
@@ -330,7 +331,7 @@ def test_the_settle_fraction_is_read_from_gates_toml(ctx, tmp_path):
             np.testing.assert_array_equal(table["active"], jitter.rms(h.platform[h.samples // 2 :]))
         finally:
             ctx.gates = shipped
-    assert "over the last 75% of the record" in cf.rms_rejection(ctx).detail
+    assert "over the last 75% of the record" in cft.rms_rejection(ctx).detail
 
 
 def test_the_closure_margin_and_power_falloff_are_read_from_gates_toml(ctx, tmp_path):
@@ -396,10 +397,10 @@ def test_the_papers_limits_come_from_psm_paper(ctx, monkeypatch):
 
     gates = load_gates()
     assert "reduction_pct" not in gates["feedforward.jitter_radius"].parameters
-    for claim in (cf.rms_rejection, cf.jitter_radius):
+    for claim in (cft.rms_rejection, cft.jitter_radius):
         assert claim(ctx).status == "reproduced"
     monkeypatch.setattr(cf, "FEEDFORWARD_REJECTION_PCT", 99.999)
-    for claim in (cf.rms_rejection, cf.jitter_radius):
+    for claim in (cft.rms_rejection, cft.jitter_radius):
         record = claim(ctx)
         assert record.status == "not reproduced", record.id
 
@@ -417,15 +418,14 @@ def _with_stiffer_pinocchio(ctx, factor):
     from dataclasses import replace as dc_replace
 
     from psm.paper import SUPPORT_CASES
-    from psm.validation import claims_stability as cs
 
     with restored(ctx):
         for spec in SUPPORT_CASES:
-            c = cs.case(ctx, spec)
+            c = sc.case(ctx, spec)
             a = c.ss.a.copy()
             n = a.shape[0] // 2
             a[n:, :n] *= factor
-            ctx.memo[memo_key(cs._case, (spec, None))] = dc_replace(c, ss=dc_replace(c.ss, a=a))
+            ctx.memo[memo_key(sc._case, (spec, None))] = dc_replace(c, ss=dc_replace(c.ss, a=a))
         _drop_analyses(ctx)
         yield
 
@@ -435,7 +435,7 @@ def _drop_analyses(ctx):
     delay margins of the loop and of its (1, 1) element)."""
     from psm.validation import claims_stability as cs
 
-    drop(ctx, cs._analysis, cs.element_analysis)
+    drop(ctx, sc._analysis, cs.element_analysis)
 
 
 def test_nominal_poles_fail_on_a_perturbed_linearization(ctx):
@@ -506,7 +506,7 @@ def test_cases_agreement_fails_when_an_engine_disagrees(ctx):
 
     tau = ctx.design.control.loop_delay
     assert cs.stability_cases(ctx).agreement["status"] == "pass"
-    need = runs.stability(ctx, "pybullet", "LSM", tau)
+    need = sc.stability(ctx, "pybullet", "LSM", tau)
     h = ctx.result(need)
     grow = np.exp(3.0 * h.t)[:, None]
     with overridden(ctx, need, dc_replace(h, fine_force=h.fine_force * grow)):
@@ -519,13 +519,11 @@ def test_growth_rate_fails_on_a_stretched_record(ctx):
     looks 0.40 Hz lower, far beyond the bound (1/window ~ 0.7 rad/s = 0.1 Hz here)."""
     from dataclasses import replace as dc_replace
 
-    from psm.validation import claims_stability as cs
-
-    assert cs.growth_rate(ctx).status == "pass"
-    need = runs.stability(ctx, "pybullet", "LSM", cs.unstable_delay(ctx))
+    assert cgr.growth_rate(ctx).status == "pass"
+    need = sc.stability(ctx, "pybullet", "LSM", sc.unstable_delay(ctx))
     h = ctx.result(need)
     with overridden(ctx, need, dc_replace(h, t=1.1 * h.t)):
-        record = cs.growth_rate(ctx)
+        record = cgr.growth_rate(ctx)
         assert record.status == "fail" and record.values["pybullet"] > 1.0
 
 
@@ -538,10 +536,10 @@ def test_growth_rate_fails_when_the_fit_lags_the_rightmost_root(ctx):
 
     from psm.validation import claims_stability as cs
 
-    name = cs.unstable_case(ctx)
-    delay = cs.unstable_delay(ctx, name)
-    pred = cs.prediction(ctx, next(c for c in cs.cases(ctx) if c.name == name), delay)
-    need = runs.stability(ctx, "pybullet", name, delay)
+    name = sc.unstable_case(ctx)
+    delay = sc.unstable_delay(ctx, name)
+    pred = sc.prediction(ctx, next(c for c in cs.cases(ctx) if c.name == name), delay)
+    need = sc.stability(ctx, "pybullet", name, delay)
     saved = ctx.result(need)
     window = saved.t[-1] / 2
     slow = [
@@ -551,7 +549,7 @@ def test_growth_rate_fails_when_the_fit_lags_the_rightmost_root(ctx):
     assert slow, pred.roots
     mode = np.real(np.exp(slow[0] * saved.t))[:, None] * np.array([[1.0, 0.5, -0.3]])
     with overridden(ctx, need, dc_replace(saved, fine_force=1e-3 * mode)):
-        record = cs.growth_rate(ctx)
+        record = cgr.growth_rate(ctx)
         run = record.extra["runs"][f"{name} at {delay * 1e3:.0f} ms"]["pybullet"]
         assert run["judged"] and not run["keeps_pace"]
         assert record.status == "fail" and record.gate_failed()
@@ -562,14 +560,12 @@ def test_map_fails_when_a_spot_lands_on_the_other_side(ctx):
     (times e^(3 t)): the fitted dominant mode grows, the side differs from the map's."""
     from dataclasses import replace as dc_replace
 
-    from psm.validation import claims_stability as cs
-
-    assert cs.stability_map(ctx).agreement["status"] == "pass"
-    spot = next(s for s in cs.spots(ctx) if s.stable)
-    need = runs.map_spot(ctx, spot)
+    assert cmap.stability_map(ctx).agreement["status"] == "pass"
+    spot = next(s for s in cmap.spots(ctx) if s.stable)
+    need = cmap.map_spot(ctx, spot)
     h = ctx.result(need)
     with overridden(ctx, need, dc_replace(h, fine_force=h.fine_force * np.exp(3.0 * h.t)[:, None])):
-        record = cs.stability_map(ctx)
+        record = cmap.stability_map(ctx)
         assert record.agreement["status"] == "fail"
         assert record.agreement["deviation"]["pybullet"] == 1.0
 
@@ -580,15 +576,14 @@ def test_map_fails_when_its_margins_are_off(ctx, monkeypatch):
     bracket's width times the loci's phase slope, ~1e-3: beyond the 1e-7 tolerance
     against the per-point loci. The spot checks stay the ones chosen."""
     from psm import stability as st
-    from psm.validation import claims_stability as cs
 
-    assert cs.stability_map(ctx).agreement["deviation"]["exactness"] < 1e-7
+    assert cmap.stability_map(ctx).agreement["deviation"]["exactness"] < 1e-7
     original = st._regula_falsi
     with restored(ctx):
-        forget(ctx, cs.map_need(ctx))  # the map made again; its spots as memoized
+        forget(ctx, cmap.map_need(ctx))  # the map made again; its spots as memoized
         monkeypatch.setattr(st, "_regula_falsi", lambda g, a, b: original(g, a, b, iterations=0))
         try:
-            record = cs.stability_map(ctx)
+            record = cmap.stability_map(ctx)
             assert record.agreement["status"] == "fail"
             assert record.agreement["deviation"]["exactness"] > 1e-7
         finally:
@@ -600,14 +595,12 @@ def test_unmodeled_mode_fails_on_a_stretched_record(ctx):
     looks 0.40 Hz lower, far beyond the bound (1/window ~ 0.7 rad/s = 0.1 Hz)."""
     from dataclasses import replace as dc_replace
 
-    from psm.validation import claims_stability as cs
-
-    assert cs.unmodeled_mode(ctx).agreement["status"] == "pass"
-    ((name, delay, design),) = cs.mirror_runs(ctx)
-    need = runs.stability(ctx, "pybullet", name, delay, design)
+    assert cun.unmodeled_mode(ctx).agreement["status"] == "pass"
+    ((name, delay, design),) = cun.mirror_runs(ctx)
+    need = sc.stability(ctx, "pybullet", name, delay, design)
     h = ctx.result(need)
     with overridden(ctx, need, dc_replace(h, t=h.t * 1.1)):
-        record = cs.unmodeled_mode(ctx)
+        record = cun.unmodeled_mode(ctx)
         assert record.agreement["status"] == "fail"
         assert record.agreement["deviation"]["pybullet"] > 1.0
 
@@ -660,18 +653,17 @@ def _with_param(tmp_path, claim, name, value):
 def test_the_kick_is_read_from_gates_toml(ctx, tmp_path):
     """kick_n and kick_steps set the force pulse every kicked loop run is given (the job
     handed to PyBullet and the Pinocchio simulator alike)."""
-    from psm.validation import claims_stability as cs
 
     tau = ctx.design.control.loop_delay
-    spec = runs.stability_job(ctx, "LSM", tau).spec()
+    spec = sc.stability_job(ctx, "LSM", tau).spec()
     assert (spec.kick, spec.kick_steps) == ((1e-3, 0.0, 0.0), 10)
     shipped = ctx.gates
     try:
         ctx.gates = _with_param(tmp_path, "stability.cases", "kick_n", 2e-3)
-        assert runs.stability_job(ctx, "LSM", tau).spec().kick == (2e-3, 0.0, 0.0)
+        assert sc.stability_job(ctx, "LSM", tau).spec().kick == (2e-3, 0.0, 0.0)
         ctx.gates = _with_param(tmp_path, "stability.cases", "kick_steps", 25.0)
-        assert runs.stability_job(ctx, "LSM", tau).spec().kick_steps == 25
-        assert cs.kick(ctx) == ((1e-3, 0.0, 0.0), 25)
+        assert sc.stability_job(ctx, "LSM", tau).spec().kick_steps == 25
+        assert sc.kick(ctx) == ((1e-3, 0.0, 0.0), 25)
     finally:
         ctx.gates = shipped
 
@@ -682,15 +674,14 @@ def test_the_time_domain_verdict_is_read_from_gates_toml(ctx, tmp_path, name, va
     verdict_window with its first, after kick_steps: another window, or another part of
     the record skipped, gives the ratio of those slices of the record (recomputed here
     from the run's forces)."""
-    from psm.validation import claims_stability as cs
 
     tau = ctx.design.control.loop_delay
-    h = runs.stability_run(ctx, "pinocchio", "LSM", tau)
-    before = cs._time_verdict(ctx, h)["end_over_start"]
+    h = sc.stability_run(ctx, "pinocchio", "LSM", tau)
+    before = sc.time_verdict(ctx, h)["end_over_start"]
     shipped = ctx.gates
     try:
         ctx.gates = _with_param(tmp_path, "stability.cases", name, value)
-        got = cs._time_verdict(ctx, h)["end_over_start"]
+        got = sc.time_verdict(ctx, h)["end_over_start"]
     finally:
         ctx.gates = shipped
     skip = int(value) if name == "kick_steps" else 10
@@ -723,15 +714,14 @@ def test_the_unstable_delay_factor_is_read_from_gates_toml(ctx, tmp_path):
     """The growing run's delay: unstable_delay_factor times the LSM's margin (0.1107 s),
     rounded to 10 ms where that stays inside the unstable interval: 1.5 -> 0.17 s, 1.2 ->
     0.13 s."""
-    from psm.validation import claims_stability as cs
 
-    assert cs.unstable_delay(ctx) == 0.17
+    assert sc.unstable_delay(ctx) == 0.17
     shipped = ctx.gates
     with restored(ctx):
-        drop(ctx, cs._unstable_delay)
+        drop(ctx, sc._unstable_delay)
         try:
             ctx.gates = _with_param(tmp_path, "stability.growth_rate", "unstable_delay_factor", 1.2)
-            assert cs.unstable_delay(ctx) == 0.13
+            assert sc.unstable_delay(ctx) == 0.13
         finally:
             ctx.gates = shipped
 
@@ -743,20 +733,18 @@ def test_the_record_caps_are_read_from_gates_toml(ctx, tmp_path):
     mode decaying at 0.01 1/s would need 200 s)."""
     from types import SimpleNamespace
 
-    from psm.validation import claims_stability as cs
-
-    delay = cs.unstable_delay(ctx)
+    delay = sc.unstable_delay(ctx)
     slow = complex(-0.01, 2 * np.pi * 4.5)
-    assert cs.map_seconds(ctx, slow) == 8.0  # the shipped max_seconds_quick
+    assert cmap.map_seconds(ctx, slow) == 8.0  # the shipped max_seconds_quick
     full = SimpleNamespace(quick=False, gates=ctx.gates)
-    assert cs.map_seconds(full, slow) == 40.0  # max_seconds
+    assert cmap.map_seconds(full, slow) == 40.0  # max_seconds
     shipped = ctx.gates
     try:
         ctx.gates = _with_param(tmp_path, "stability.growth_rate", "max_seconds_quick", 1.0)
-        assert cs.unstable_seconds(ctx, "LSM", delay) == 1.0
-        assert cs.map_seconds(ctx, slow) == runs.MAP_SECONDS
+        assert sc.unstable_seconds(ctx, "LSM", delay) == 1.0
+        assert cmap.map_seconds(ctx, slow) == cmap.MAP_SECONDS
         gates = _with_param(tmp_path, "stability.growth_rate", "max_seconds", 20.0)
-        assert cs.map_seconds(SimpleNamespace(quick=False, gates=gates), slow) == 20.0
+        assert cmap.map_seconds(SimpleNamespace(quick=False, gates=gates), slow) == 20.0
     finally:
         ctx.gates = shipped
 
@@ -769,11 +757,11 @@ def test_the_growth_fit_thresholds_are_read_from_gates_toml(ctx, tmp_path, name,
     fail)."""
     from psm.validation import claims_stability as cs
 
-    assert cs.growth_rate(ctx).status == "pass"
+    assert cgr.growth_rate(ctx).status == "pass"
     shipped = ctx.gates
     try:
         ctx.gates = _with_param(tmp_path, "stability.growth_rate", name, value)
-        record = cs.growth_rate(ctx)
+        record = cgr.growth_rate(ctx)
     finally:
         ctx.gates = shipped
     assert record.status == "not judged" and not record.gate_failed()
@@ -786,16 +774,15 @@ def test_the_pade_diagnostic_is_shaped_by_gates_toml(ctx, tmp_path):
     judged), over the roots where |s| tau < pade_reach and Re s > seen: no root there
     with a reach of 1e-9 rad (0); with seen at -1e-9 1/s only growing roots (those of the
     run beyond the margin; none of the decaying runs'), a different number."""
-    from psm.validation import claims_stability as cs
 
-    shipped_value = cs.growth_rate(ctx).extra["pade_newton"]
+    shipped_value = cgr.growth_rate(ctx).extra["pade_newton"]
     assert shipped_value > 0.0
     shipped = ctx.gates
     try:
         ctx.gates = _with_param(tmp_path, "stability.growth_rate", "pade_reach", 1e-9)
-        assert cs.growth_rate(ctx).extra["pade_newton"] == 0.0
+        assert cgr.growth_rate(ctx).extra["pade_newton"] == 0.0
         ctx.gates = _with_param(tmp_path, "stability.growth_rate", "seen", -1e-9)
-        seen = cs.growth_rate(ctx).extra["pade_newton"]
+        seen = cgr.growth_rate(ctx).extra["pade_newton"]
     finally:
         ctx.gates = shipped
     assert 0.0 < seen != shipped_value
@@ -807,14 +794,14 @@ def test_the_leftmost_pole_is_read_from_gates_toml(ctx, tmp_path):
     from psm.validation import claims_stability as cs
 
     lsm = next(c for c in cs.cases(ctx) if c.name == "LSM")
-    delay = cs.unstable_delay(ctx)
-    before = cs.prediction(ctx, lsm, delay)
+    delay = sc.unstable_delay(ctx)
+    before = sc.prediction(ctx, lsm, delay)
     shipped = ctx.gates
     with restored(ctx):
-        drop(ctx, cs.prediction)
+        drop(ctx, sc.prediction)
         try:
             ctx.gates = _with_param(tmp_path, "stability.growth_rate", "leftmost", -1.0)
-            pred = cs.prediction(ctx, lsm, delay)
+            pred = sc.prediction(ctx, lsm, delay)
         finally:
             ctx.gates = shipped
     assert np.all(pred.pade.real > -1.0) and np.any(before.pade.real <= -1.0)
@@ -827,18 +814,16 @@ def test_the_spot_count_is_read_from_gates_toml(ctx, tmp_path):
     boundary (the reference row has them), spot_count likewise in a full run."""
     from types import SimpleNamespace
 
-    from psm.validation import claims_stability as cs
-
-    one = cs.spots(ctx)
+    one = cmap.spots(ctx)
     assert sorted(s.stable for s in one) == [False, True]
     shipped = ctx.gates
     with restored(ctx):
-        drop(ctx, cs.spots)
+        drop(ctx, cmap.spots)
         try:
             ctx.gates = _with_param(tmp_path, "stability.map", "spot_count_quick", 2.0)
-            two = cs.spots(ctx)
+            two = cmap.spots(ctx)
             gates = _with_param(tmp_path, "stability.map", "spot_count", 5.0)
-            assert cs.spot_count(SimpleNamespace(quick=False, gates=gates)) == 5
+            assert cmap.spot_count(SimpleNamespace(quick=False, gates=gates)) == 5
         finally:
             ctx.gates = shipped
     assert sorted(s.stable for s in two) == [False, False, True, True]
@@ -900,8 +885,8 @@ def test_delay_margin_fails_on_a_margin_of_another_kind(ctx, pinocchio_margin):
     lsm = next(c for c in cs.cases(ctx) if c.name == "LSM")
     cs.analysis(ctx, lsm, "pinocchio")
     args = (lsm, "pinocchio", ctx.design.control.loop_delay)
-    saved = result(ctx, cs._analysis, args)
-    with perturbed(ctx, cs._analysis, args, dc_replace(saved, delay_margin=pinocchio_margin)):
+    saved = result(ctx, sc._analysis, args)
+    with perturbed(ctx, sc._analysis, args, dc_replace(saved, delay_margin=pinocchio_margin)):
         record = cs.delay_margin(ctx)
     assert record.agreement["status"] == "fail"
     assert record.agreement["deviation"]["pinocchio"] == np.inf
@@ -921,7 +906,7 @@ def test_delay_margin_not_judged_without_a_finite_margin(ctx, monkeypatch):
         for s in cs.SOURCES:
             cs.analysis(ctx, c, s)
     with restored(ctx):
-        for k in memo_keys(ctx, cs._analysis):
+        for k in memo_keys(ctx, sc._analysis):
             ctx.memo[k] = dc_replace(ctx.memo[k], delay_margin=np.inf)
         record = cs.delay_margin(ctx)
     assert record.extra["nyquist_check"] == {}
@@ -974,11 +959,10 @@ def test_map_not_judged_without_a_decisive_spot_on_each_side(ctx, kept):
     """The map's PyBullet part with no decisive spot on one side (only the stable one
     kept) or on either (none): not judged, its deviation None, the exactness part still
     judged; the record does not fail."""
-    from psm.validation import claims_stability as cs
 
-    spots = cs.spots(ctx)
-    with perturbed(ctx, cs.spots, (), [s for s in spots if s.stable] if kept == "stable" else []):
-        record = cs.stability_map(ctx)
+    spots = cmap.spots(ctx)
+    with perturbed(ctx, cmap.spots, (), [s for s in spots if s.stable] if kept == "stable" else []):
+        record = cmap.stability_map(ctx)
     part = record.agreement
     assert part["status"] == "not judged" and not record.gate_failed()
     assert part["deviation"]["pybullet"] is None and part["deviation"]["exactness"] < 1e-7
@@ -992,7 +976,7 @@ def test_growth_rate_not_judged_without_a_growing_run(ctx, monkeypatch):
     from psm.validation import claims_stability as cs
 
     monkeypatch.setattr(cs, "unstable_case", lambda c: None)
-    record = cs.growth_rate(ctx)
+    record = cgr.growth_rate(ctx)
     assert record.status == "not judged" and not record.gate_failed()
     assert "No case has a finite delay margin" in record.detail
     assert list(record.extra["runs"]) == [f"{s} at 20 ms" for s in ("OSM", "LSM", "LDOSM", "LDLSM")]
@@ -1006,16 +990,14 @@ def test_growth_rate_fails_when_one_engine_alone_judges_the_growing_run(ctx):
     the gate fails (with neither, it would say not judged)."""
     from dataclasses import replace as dc_replace
 
-    from psm.validation import claims_stability as cs
-
-    assert cs.growth_rate(ctx).status == "pass"  # (its runs made and kept)
-    name = cs.unstable_case(ctx)
-    delay = cs.unstable_delay(ctx, name)
-    need = runs.stability(ctx, "pybullet", name, delay)
+    assert cgr.growth_rate(ctx).status == "pass"  # (its runs made and kept)
+    name = sc.unstable_case(ctx)
+    delay = sc.unstable_delay(ctx, name)
+    need = sc.stability(ctx, "pybullet", name, delay)
     h = ctx.result(need)
     noise = np.random.default_rng(5).standard_normal(h.fine_force.shape)
     with overridden(ctx, need, dc_replace(h, fine_force=np.abs(h.fine_force).max() * noise)):
-        record = cs.growth_rate(ctx)
+        record = cgr.growth_rate(ctx)
     run = record.extra["runs"][f"{name} at {delay * 1e3:.0f} ms"]
     assert run["pinocchio"]["judged"] and not run["pybullet"]["resolved"]
     assert record.status == "fail" and record.gate_failed()

@@ -27,6 +27,7 @@ from psm.rotations import exp_so3, rotation_base_from_platform, rpy_from_rotatio
 from psm.validation import claims_adjustment as ca
 from psm.validation import claims_dynamics as cd
 from psm.validation import claims_feedforward as cf
+from psm.validation import claims_feedforward_time as cft
 from psm.validation import claims_harness as ch
 from psm.validation import claims_kinematics as ck
 from psm.validation import claims_transmissibility as ct
@@ -471,7 +472,7 @@ def test_variant_agreement_fails_when_a_run_parts_from_the_model(ctx, kind, runs
     reads them moves by ~1e-2 against a bound of 2e-5..3e-4 (quick run), 30 to 500 times
     its bound, and fails (tolerance 1); unperturbed, every part is below 0.05 of its
     bound."""
-    claim = cf.exact_gains if kind == "exact" else cf.engine_floor
+    claim = cft.exact_gains if kind == "exact" else cft.engine_floor
     before = claim(ctx)
     assert before.agreement["status"] == "pass" and not before.gate_failed()
     rpy = ct.pybullet_orientations(ctx)[0]
@@ -485,7 +486,7 @@ def test_variant_agreement_fails_when_a_run_parts_from_the_model(ctx, kind, runs
         for n in needs:
             h = ctx.result(n)
             ctx.override(n, replace(h, platform=1.01 * h.platform))
-        drop(ctx, cf.table2)
+        drop(ctx, cft.table2)
         record = claim(ctx)
         assert record.agreement["status"] == "fail" and record.gate_failed()
         assert record.agreement["deviation"][part] > 10.0

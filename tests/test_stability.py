@@ -14,6 +14,8 @@ from psm import stability as st
 from psm import transmissibility as tr
 from psm.dynamics import appendix_a_model
 from psm.errors import ParameterError
+from psm.validation import claims_map as cmap
+from psm.validation import stability_cases as sc
 
 F = np.logspace(-1, 3, 200)
 
@@ -296,8 +298,6 @@ def test_a_loop_that_comes_back_against_a_nyquist_sweep():
     the next branch. A farther end than the gate's factor finds no end (infinite)."""
     from types import SimpleNamespace
 
-    from psm.validation import claims_stability as cs
-
     at, poles = _delayed_resonance(*RES)
     w, phase = _res_crossovers()
     start = (2 * np.pi + phase[1]) / w[1]
@@ -310,23 +310,22 @@ def test_a_loop_that_comes_back_against_a_nyquist_sweep():
     margin = st.delay_margin(m0.gain_crossovers, stable_at_zero=ny0.stable)
     assert margin == pytest.approx(start, rel=1e-9)
     ctx = SimpleNamespace(quick=True)
-    back = cs.unstable_until(ctx, at, m0.gain_crossovers, margin, 3.0 * margin, poles)
+    back = sc.unstable_until(ctx, at, m0.gain_crossovers, margin, 3.0 * margin, poles)
     assert back == pytest.approx(end, rel=1e-9)
-    assert cs.unstable_until(ctx, at, m0.gain_crossovers, margin, 0.9 * end, poles) == np.inf
+    assert sc.unstable_until(ctx, at, m0.gain_crossovers, margin, 0.9 * end, poles) == np.inf
     for lo, hi, stable in ((0.0, start, True), (start, end, False), (end, again, True),
                            (again, 1.2 * again, False)):  # fmt: skip
         for tau in np.linspace(lo, hi, 7)[1:-1]:
             assert st.nyquist(at(float(tau)), 1e-4, 1e4, poles=poles).stable == stable, tau
     # the growth run's delay inside the interval: 1.5 margins (0.745 s) rounded to 10 ms
-    assert cs.inside(margin, back, min(1.5 * margin, np.sqrt(margin * back))) in (0.74, 0.75)
+    assert sc.inside(margin, back, min(1.5 * margin, np.sqrt(margin * back))) in (0.74, 0.75)
 
 
 def test_inside_rounds_where_it_stays_inside():
-    from psm.validation import claims_stability as cs
 
-    assert cs.inside(0.1, 0.2, 0.1234) == 0.12  # 10 ms
-    assert cs.inside(0.121, 0.125, 0.1234) == 0.123  # 0.12 is outside: 1 ms
-    assert cs.inside(0.12341, 0.12342, 0.123415) == 0.123415  # both outside: as it is
+    assert sc.inside(0.1, 0.2, 0.1234) == 0.12  # 10 ms
+    assert sc.inside(0.121, 0.125, 0.1234) == 0.123  # 0.12 is outside: 1 ms
+    assert sc.inside(0.12341, 0.12342, 0.123415) == 0.123415  # both outside: as it is
 
 
 def test_the_spot_delay_leaves_out_a_point_that_came_back(tmp_path, reference):
@@ -342,7 +341,6 @@ def test_the_spot_delay_leaves_out_a_point_that_came_back(tmp_path, reference):
     place of the design's (the map is a Need, the intervals are memoized)."""
     from types import SimpleNamespace
 
-    from psm.validation import claims_stability as cs
     from psm.validation.context import Context
     from psm.validation.work import memo_key
 
@@ -352,26 +350,26 @@ def test_the_spot_delay_leaves_out_a_point_that_came_back(tmp_path, reference):
     m0 = st.margins(at(0.0), f, stable=ny0.stable, stable_paper=True, poles=poles)
     margin = st.delay_margin(m0.gain_crossovers, stable_at_zero=ny0.stable)
     ctx = Context(design=reference, out_dir=tmp_path, quick=True, verbose=False)
-    back = cs.unstable_until(ctx, at, m0.gain_crossovers, margin, 3.0 * margin, poles)
+    back = sc.unstable_until(ctx, at, m0.gain_crossovers, margin, 3.0 * margin, poles)
     row = [margin, 1.0, np.inf, np.inf]
     grid = SimpleNamespace(
         factors=np.array([0.5, 1.0]),
         dampings=np.arange(1.0, 5.0),
         delay_margin=np.array([[np.inf] * 4, row]),
     )
-    ctx.override(cs.map_need(ctx), cs.MapResult(grid=grid, body=np.eye(6), light=1.0))
-    ctx.memo[memo_key(cs.point_interval, (1, 0))] = (margin, back)
-    ctx.memo[memo_key(cs.point_interval, (1, 1))] = (1.0, np.inf)
-    assert cs.spot_row(ctx) == 1
+    ctx.override(cmap.map_need(ctx), cmap.MapResult(grid=grid, body=np.eye(6), light=1.0))
+    ctx.memo[memo_key(cmap.point_interval, (1, 0))] = (margin, back)
+    ctx.memo[memo_key(cmap.point_interval, (1, 1))] = (1.0, np.inf)
+    assert cmap.spot_row(ctx) == 1
     factor = ctx.gates["stability.growth_rate"].param("unstable_delay_factor")
     assert factor == 1.5  # the numbers above
-    assert cs.spot_delay(ctx) == cs.inside(
+    assert cmap.spot_delay(ctx) == sc.inside(
         margin, back, min(factor * margin, np.sqrt(margin * back))
     )
     # without its end (a loop that never comes back), point 0 counts at 1.5 s
-    ctx.memo[memo_key(cs.point_interval, (1, 0))] = (margin, np.inf)
-    del ctx.memo[memo_key(cs.spot_delay, ())]  # memoized: made again from the new interval
-    assert cs.spot_delay(ctx) == 1.5
+    ctx.memo[memo_key(cmap.point_interval, (1, 0))] = (margin, np.inf)
+    del ctx.memo[memo_key(cmap.spot_delay, ())]  # memoized: made again from the new interval
+    assert cmap.spot_delay(ctx) == 1.5
 
 
 def test_nyquist_refuses_a_grid_that_ends_too_early():
