@@ -393,13 +393,12 @@ def test_the_papers_limits_come_from_psm_paper(ctx, monkeypatch):
     """The 95 % of the time-domain claims is the paper's number in psm.paper, their one
     home (gates.toml keeps no copy): asked for 99.999 % instead, every engine's rejection
     (below 99.9 % on the reference design) falls short."""
-    from psm.validation import claims_feedforward as cf
 
     gates = load_gates()
     assert "reduction_pct" not in gates["feedforward.jitter_radius"].parameters
     for claim in (cft.rms_rejection, cft.jitter_radius):
         assert claim(ctx).status == "reproduced"
-    monkeypatch.setattr(cf, "FEEDFORWARD_REJECTION_PCT", 99.999)
+    monkeypatch.setattr(cft, "FEEDFORWARD_REJECTION_PCT", 99.999)
     for claim in (cft.rms_rejection, cft.jitter_radius):
         record = claim(ctx)
         assert record.status == "not reproduced", record.id
@@ -935,8 +934,9 @@ def test_lsm_margins_fail_when_pinocchio_turns_the_loop(ctx, monkeypatch):
 
     with restored(ctx):
         _drop_analyses(ctx)
-        monkeypatch.setattr(cs, "loop", turned(loop))
-        monkeypatch.setattr(cs, "loop_matrix", turned(loop_matrix))
+        for module in (cs, sc):  # the claim's own reads and the cases' analyses
+            monkeypatch.setattr(module, "loop", turned(loop))
+            monkeypatch.setattr(module, "loop_matrix", turned(loop_matrix))
         try:
             record = cs.lsm_margins(ctx)
         finally:
@@ -973,9 +973,8 @@ def test_map_not_judged_without_a_decisive_spot_on_each_side(ctx, kept):
 def test_growth_rate_not_judged_without_a_growing_run(ctx, monkeypatch):
     """Every case stable for any delay (no finite margin, so no run beyond one): the four
     runs at the design's delay decay, nothing can grow, the gate says not judged."""
-    from psm.validation import claims_stability as cs
-
-    monkeypatch.setattr(cs, "unstable_case", lambda c: None)
+    for module in (cgr, sc):  # the claim's own read and the runs it plans
+        monkeypatch.setattr(module, "unstable_case", lambda c: None)
     record = cgr.growth_rate(ctx)
     assert record.status == "not judged" and not record.gate_failed()
     assert "No case has a finite delay margin" in record.detail
