@@ -3,8 +3,12 @@
 - PyBullet: steps per second of ``pybullet_dynamics.run`` passive and with a trivial
   controller callback (zero forces: the measurement is still built every step), against
   bare ``stepSimulation`` calls on the same released model;
-- Pinocchio: the simulator's cost per step, passive and with the trivial controller,
-  against one bare ``constraintDynamics`` call at the same configuration.
+- Pinocchio: the simulator's cost per step, passive, with the trivial controller and with
+  the paper's controller (:class:`psm.feedforward.DiscreteFeedforward`, Appendix A gains,
+  Eq. 55 filters; alone as in the disturbance runs, and delayed and kicked as in the
+  stability runs), all without load, and passive and with the paper's controller under the
+  design's disturbance (:func:`psm.excitation.support_wrench`, stream 0), against one bare
+  ``constraintDynamics`` call at the same configuration.
 
 A run's cost per step is taken from two record lengths, ``(T(N2) - T(N1)) / (N2 - N1)``,
 so that settling and set-up drop out. Reference design at (0, 0, 0) deg, the design's
@@ -18,13 +22,16 @@ import argparse
 import sys
 import tempfile
 import time
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
 
 from _common import median_time, print_table
-from psm.design import reference_design
+from psm.design import Design, reference_design
 from psm.dynamics import appendix_a_model
+from psm.excitation import support_wrench
+from psm.feedforward import Delayed, DiscreteFeedforward, Kicked, gains
 from psm.urdf import write_urdf
 
 
@@ -70,8 +77,24 @@ def pybullet_rows(urdf: Path, coarse: np.ndarray, dt: float, repeats: int) -> li
     ]
 
 
+def paper_controller(design: Design, delayed: bool) -> Callable[[], object]:
+    """A fresh paper's controller per run: Appendix A gains at (0, 0, 0) deg, the digital
+    Eq. 55 filters at the design's step; ``delayed``: with the design's loop delay and a
+    kick of 10 steps on the first leg, as the stability runs have it."""
+    g = gains(appendix_a_model(design, np.zeros(3)).linear, "Appendix A")
+    dt = design.disturbance.time_step
+
+    def build() -> object:
+        ctrl = DiscreteFeedforward(g, design.control, dt)
+        if not delayed:
+            return ctrl
+        return Kicked(Delayed(ctrl, round(design.control.loop_delay / dt)), (1.0, 0.0, 0.0), 10)
+
+    return build
+
+
 def pinocchio_rows(
-    urdf: Path, coarse: np.ndarray, dt: float, repeats: int
+    design: Design, urdf: Path, coarse: np.ndarray, dt: float, repeats: int
 ) -> list[tuple[str, str]]:
     import pinocchio as pin
 
@@ -83,10 +106,19 @@ def pinocchio_rows(
     q = m.solve_closed_loop(np.r_[coarse, 0.0, 0.0, 0.0]).q
     sim = Simulator(m, q)
     n1, n2 = 2000, 12000
-    passive = per_step(lambda n: sim.run(np.zeros((n, 6)), dt=dt), n1, n2, repeats)
-    with_ctrl = per_step(
-        lambda n: sim.run(np.zeros((n, 6)), dt=dt, controller=zero_controller), n1, n2, repeats
-    )
+    noise = support_wrench(design.disturbance, stream=0, duration=n2 * dt, dt=dt).wrench
+
+    def case(loaded: bool, build: Callable[[], object] | None) -> float:
+        def one(n: int) -> None:
+            w = noise[:n] if loaded else np.zeros((n, 6))
+            sim.run(w, dt=dt, controller=None if build is None else build())  # type: ignore[arg-type]
+
+        return per_step(one, n1, n2, repeats)
+
+    passive = case(False, None)
+    with_ctrl = case(False, lambda: zero_controller)
+    paper = {d: case(False, paper_controller(design, d)) for d in (False, True)}
+    loaded = {c: case(True, paper_controller(design, False) if c else None) for c in (False, True)}
     lk = sim.locked
     model, data = lk.model, lk.model.createData()
     cds = pin.StdVec_RigidConstraintData()
@@ -112,12 +144,29 @@ def pinocchio_rows(
             "Pinocchio simulator, trivial controller callback, per step",
             f"{with_ctrl * 1e6:.1f} us ({with_ctrl / call:.2f}x)",
         ),
+        (
+            "Pinocchio simulator, the paper's controller, per step",
+            f"{paper[False] * 1e6:.1f} us ({paper[False] / call:.2f}x)",
+        ),
+        (
+            "Pinocchio simulator, the paper's controller delayed and kicked, per step",
+            f"{paper[True] * 1e6:.1f} us ({paper[True] / call:.2f}x)",
+        ),
+        (
+            "Pinocchio simulator, passive under the design's disturbance, per step",
+            f"{loaded[False] * 1e6:.1f} us ({loaded[False] / call:.2f}x)",
+        ),
+        (
+            "Pinocchio simulator, the paper's controller under the disturbance, per step",
+            f"{loaded[True] * 1e6:.1f} us ({loaded[True] / call:.2f}x)",
+        ),
     ]
 
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--repeats", type=int, default=3)
+    parser.add_argument("--pinocchio-only", action="store_true", help="skip PyBullet's rows")
     args = parser.parse_args(argv)
     design = reference_design()
     coarse = appendix_a_model(design, np.zeros(3)).coarse
@@ -125,8 +174,9 @@ def main(argv: list[str] | None = None) -> int:
     with tempfile.TemporaryDirectory() as tmp:
         urdf = write_urdf(design, Path(tmp) / "ref.urdf")
         t0 = time.perf_counter()
-        rows = pinocchio_rows(urdf, coarse, dt, args.repeats)
-        rows += pybullet_rows(urdf, coarse, dt, args.repeats)
+        rows = pinocchio_rows(design, urdf, coarse, dt, args.repeats)
+        if not args.pinocchio_only:
+            rows += pybullet_rows(urdf, coarse, dt, args.repeats)
     print_table(rows)
     print(f"\n({time.perf_counter() - t0:.0f} s in all, dt = {dt:g} s, median of {args.repeats})")
     return 0

@@ -192,6 +192,28 @@ def test_a_leg_out_of_stroke_ends_the_run(setup, reference):
     assert np.max(np.abs(h.fine[-1])) >= reference.actuators.fine_stroke[1] - 1e-9
 
 
+def test_the_record_ends_at_the_first_state_out_of_stroke(setup, reference):
+    """The stroke is checked after every step: the record ends at the first state at its
+    stroke end (the one before is inside), the controller is called once per step of the
+    record and never after it, and the error names that state's time."""
+    m, q = setup
+    sim = Simulator(m, q)
+    limit = reference.actuators.fine_stroke[1] - 1e-9  # less STROKE_TOLERANCE
+    calls = []
+
+    def push(t: float, meas: object) -> np.ndarray:
+        calls.append(t)
+        return np.array([100.0, 0.0, 0.0])
+
+    h = sim.run(np.zeros((3000, 6)), dt=DT, controller=push, stop_on_stroke=True)
+    assert h.ended is not None
+    assert np.max(np.abs(h.fine[-2])) < limit <= np.max(np.abs(h.fine[-1]))
+    assert h.samples % pinocchio_sim.CHECK_EVERY != 0  # between two periodic checks
+    assert len(calls) == h.samples == len(h.fine_force)
+    with pytest.raises(EngineError, match=rf"stroke end at t = {h.samples * DT:.4f} s"):
+        sim.run(np.zeros((3000, 6)), dt=DT, controller=push)
+
+
 @pytest.mark.parametrize(
     ("output", "match"),
     [(np.zeros(2), "shape"), (np.array([0.0, np.nan, 0.0]), "finite"), ("abc", "three numbers")],

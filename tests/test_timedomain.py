@@ -20,11 +20,13 @@ from psm.timedomain import (
     check_fine_forces,
     check_time_step,
     check_wrench,
+    fine_force_values,
     quat_conjugate,
     quat_log,
     quat_matrix,
     quat_product,
     rotate,
+    stroke_reached,
 )
 
 
@@ -221,6 +223,79 @@ def test_step_sensor_agrees_with_the_batched_path():
     )
 
 
+class CountingPose:
+    """A :class:`psm.timedomain.Pose` over the world quantities of ``random_world``, which
+    counts how often the measurement asks for them."""
+
+    def __init__(self, state):
+        self.s, self.poses, self.fines = state, 0, 0
+
+    def pose(self, k):
+        self.poses += 1
+        return (
+            self.s["p"][k].tolist(),
+            self.s["q_support"][k].tolist(),
+            self.s["q_platform"][k].tolist(),
+        )
+
+    def fine(self, k):
+        self.fines += 1
+        return np.array([k, 0.0, 0.0])
+
+
+def test_a_step_measurement_computes_the_pose_only_when_read():
+    # the lazy path (step) and the eager one (measure) take the same plain-float
+    # formulas in the same order: equal to the bit
+    rng = np.random.default_rng(10)
+    n, dt = 6, 1e-3
+    start, s, _ = random_world(rng, n)
+    v_start = rng.normal(size=6)
+    lazy, eager = StepSensor(start, v_start, dt), StepSensor(start, v_start, dt)
+    source = CountingPose(s)
+    for k in range(n):
+        vel = lazy.velocity(s["v"][k].tolist(), s["w"][k].tolist())
+        m = lazy.step(k * dt, vel, source, k)
+        e = eager.measure(k * dt, s["p"][k].tolist(), s["q_support"][k].tolist(),
+                          s["v"][k].tolist(), s["w"][k].tolist(), s["q_platform"][k].tolist(),
+                          np.array([k, 0.0, 0.0]))  # fmt: skip
+        np.testing.assert_array_equal(m.base_acceleration, e.base_acceleration)
+        np.testing.assert_array_equal(m.base_velocity, e.base_velocity)
+        before = (k + 1) // 2  # the even steps before this one were read
+        assert (source.poses, source.fines) == (before, before)
+        if k % 2 == 0:  # read the pose on every other step only, twice
+            for _ in range(2):
+                np.testing.assert_array_equal(m.platform, e.platform)
+                np.testing.assert_array_equal(m.base, e.base)
+                np.testing.assert_array_equal(m.fine, e.fine)
+            assert (source.poses, source.fines) == (before + 1, before + 1)
+    assert m.t == (n - 1) * dt
+
+
+def test_a_measurement_is_read_only():
+    m = Measurement(0.5, np.zeros(6), np.ones(6), np.zeros(6), np.zeros(3), np.zeros(3))
+    np.testing.assert_array_equal(m.base_velocity, 1.0)
+    with pytest.raises(AttributeError):
+        m.base = np.ones(6)  # type: ignore[misc]
+
+
+@pytest.mark.parametrize(
+    ("fine", "out"),
+    [
+        ((1.0e-3, -1.2e-3, 0.0), False),
+        ((0.0, -1.5e-3, 0.0), True),
+        ((0.0, 0.0, 1.5e-3 - 0.5e-9), True),  # within STROKE_TOLERANCE (1e-9 m) of the end
+        ((0.0, 0.0, 1.5e-3 - 2e-9), False),
+    ],
+)
+def test_stroke_reached_takes_an_array_or_plain_floats(fine, out):
+    limit = 1.5e-3
+    got = [stroke_reached(f, limit, 0.25, stop=True, engine="x") for f in (fine, np.array(fine))]
+    assert got[0] == got[1]
+    assert (got[0] is not None) == out
+    if out:
+        assert "stroke end at t = 0.2500 s" in got[0]
+
+
 def test_acceleration_is_the_velocity_difference():
     # a velocity linear in time, v = v0 + a t: each step difference over dt is a;
     # differences of O(1) values over dt = 1e-3 carry ~1e-16 / 1e-3 round-off
@@ -359,6 +434,20 @@ def test_check_fine_forces_refuses(forces, limit):
     with pytest.raises(ParameterError, match=re.escape(limit)) as info:
         check_fine_forces(forces, 0.0125)
     assert info.value.parameter == "controller output at t = 0.0125 s"
+
+
+@pytest.mark.parametrize("forces", [[1.0, np.nan, 0.0], [1.0, 2.0], "abc"])
+def test_fine_force_values_refuses_as_check_fine_forces(forces):
+    with pytest.raises(ParameterError) as expected:
+        check_fine_forces(forces, 0.5)
+    with pytest.raises(ParameterError) as got:
+        fine_force_values(forces, 0.5)
+    assert str(got.value) == str(expected.value)
+
+
+def test_fine_force_values_are_plain_floats():
+    f = fine_force_values(np.array([1, 2.5, -3]), 0.0)
+    assert f == [1.0, 2.5, -3.0] and all(type(x) is float for x in f)
 
 
 def test_check_fine_forces_accepts_three_numbers():

@@ -36,6 +36,7 @@ from __future__ import annotations
 import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
+from typing import Any, Protocol
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -51,16 +52,115 @@ ACCELERATION_LATENCY_STEPS = 1
 STROKE_TOLERANCE = 1e-9
 
 
-@dataclass(frozen=True)
 class Measurement:
-    """What the controller sees at time ``t`` [s] (module docstring)."""
+    """What the controller sees at time ``t`` [s] (module docstring), read-only.
 
-    t: float
-    base: Array  # (6,) [m, rad]
-    base_velocity: Array  # (6,) [m/s, rad/s]
-    base_acceleration: Array  # (6,) [m/s^2, rad/s^2]
-    platform: Array  # (3,) [rad]
-    fine: Array  # (3,) [m]
+    A run builds one every step (:meth:`StepSensor.step`), which computes a quantity only
+    when the controller reads it: the paper's controller reads the base acceleration
+    alone, so a step's pose and platform rotation are then never computed."""
+
+    __slots__ = ("_acceleration", "_base", "_fine", "_platform", "_source", "_t", "_velocity")
+
+    def __init__(
+        self,
+        t: float,
+        base: ArrayLike,  # (6,) [m, rad]
+        base_velocity: ArrayLike,  # (6,) [m/s, rad/s]
+        base_acceleration: ArrayLike,  # (6,) [m/s^2, rad/s^2]
+        platform: ArrayLike,  # (3,) [rad]
+        fine: ArrayLike,  # (3,) [m]
+    ) -> None:
+        self._t = t
+        self._base: Array | None = np.asarray(base, dtype=float)
+        self._velocity: Array | list[float] = np.asarray(base_velocity, dtype=float)
+        self._acceleration: Array | list[float] = np.asarray(base_acceleration, dtype=float)
+        self._platform: Array | None = np.asarray(platform, dtype=float)
+        self._fine: Array | None = np.asarray(fine, dtype=float)
+        self._source: tuple[StepSensor, Pose, Any] | None = None
+
+    @classmethod
+    def of_step(
+        cls,
+        t: float,
+        velocity: list[float],
+        acceleration: list[float],
+        source: tuple[StepSensor, Pose, Any],
+    ) -> Measurement:
+        """A step's measurement from its velocity and acceleration (plain floats); the pose,
+        platform rotation and fine displacements come from ``source`` (the sensor, a
+        :class:`Pose` and the engine's state of the step) when read."""
+        m = cls.__new__(cls)
+        m._t, m._velocity, m._acceleration, m._source = t, velocity, acceleration, source
+        m._base = m._platform = m._fine = None
+        return m
+
+    @property
+    def t(self) -> float:
+        return self._t
+
+    @property
+    def base(self) -> Array:
+        """Base displacement and rotation vector (6,) [m, rad]."""
+        if self._base is None:
+            self._base, self._platform = self._relative()
+        return self._base
+
+    @property
+    def base_velocity(self) -> Array:
+        """Base velocity and angular velocity (6,) [m/s, rad/s]."""
+        if isinstance(self._velocity, list):
+            self._velocity = np.array(self._velocity)
+        return self._velocity
+
+    @property
+    def base_acceleration(self) -> Array:
+        """Base acceleration, the velocity change over the last step (6,) [m/s^2, rad/s^2]."""
+        if isinstance(self._acceleration, list):
+            self._acceleration = np.array(self._acceleration)
+        return self._acceleration
+
+    @property
+    def platform(self) -> Array:
+        """Platform rotation vector (3,) [rad]."""
+        if self._platform is None:
+            self._base, self._platform = self._relative()
+        return self._platform
+
+    @property
+    def fine(self) -> Array:
+        """Fine displacements (3,) [m]."""
+        if self._fine is None:
+            _, pose, state = self._step_source()
+            self._fine = pose.fine(state)
+        return self._fine
+
+    def _step_source(self) -> tuple[StepSensor, Pose, Any]:
+        if self._source is None:  # only of_step leaves a quantity to compute
+            raise RuntimeError("a measurement without its quantities has no source")
+        return self._source
+
+    def _relative(self) -> tuple[Array, Array]:
+        sensor, pose, state = self._step_source()
+        base, plat = sensor.relative(*pose.pose(state))
+        return np.array(base), np.array(plat)
+
+    def __repr__(self) -> str:
+        return (
+            f"Measurement(t={self.t!r}, base={self.base!r}, base_velocity="
+            f"{self.base_velocity!r}, base_acceleration={self.base_acceleration!r}, "
+            f"platform={self.platform!r}, fine={self.fine!r})"
+        )
+
+
+class Pose(Protocol):
+    """Where a step's measurement gets what it computes only when read: ``pose(state)``
+    gives the world quantities of :meth:`StepSensor.relative` (base-origin position,
+    support-module orientation, platform orientation) and ``fine(state)`` the fine
+    displacements [m], of the engine's ``state`` of that step."""
+
+    def pose(self, state: Any) -> tuple[Sequence[float], Sequence[float], Sequence[float]]: ...
+
+    def fine(self, state: Any) -> Array: ...
 
 
 #: ``controller(t, measurement) -> fine forces`` (3 values [N]) acting over the next step.
@@ -115,11 +215,15 @@ class TimeHistory:
         )
 
 
-def stroke_reached(fine: Array, limit: float, t: float, *, stop: bool, engine: str) -> str | None:
-    """``None`` while every fine displacement [m] is inside the stroke ``limit`` [m] less
-    :data:`STROKE_TOLERANCE`; otherwise why the run ends, raised as an
-    :class:`~psm.errors.EngineError` unless ``stop`` (the caller then ends the record)."""
-    a, b, c = fine.tolist()  # plain floats: this runs every step
+def stroke_reached(
+    fine: Array | Sequence[float], limit: float, t: float, *, stop: bool, engine: str
+) -> str | None:
+    """``None`` while every fine displacement [m] (three, an array or plain floats) is
+    inside the stroke ``limit`` [m] less :data:`STROKE_TOLERANCE`; otherwise why the run
+    ends, raised as an :class:`~psm.errors.EngineError` unless ``stop`` (the caller then
+    ends the record)."""
+    # plain floats: this runs every step
+    a, b, c = fine.tolist() if isinstance(fine, np.ndarray) else fine
     excess = max(abs(a), abs(b), abs(c))
     if excess < limit - STROKE_TOLERANCE:
         return None
@@ -156,6 +260,26 @@ def check_wrench(wrench: ArrayLike) -> Array:
 
 def check_fine_forces(forces: ArrayLike, t: float) -> Array:
     """A controller's output as three finite forces [N], else a ParameterError."""
+    f = _forces_array(forces, t)
+    _finite_forces(f.tolist(), t)
+    return f
+
+
+def fine_force_values(forces: ArrayLike, t: float) -> list[float]:
+    """:func:`check_fine_forces` as three plain floats [N] (the per-step path)."""
+    values: list[float] = _forces_array(forces, t).tolist()
+    return _finite_forces(values, t)
+
+
+def _finite_forces(values: list[float], t: float) -> list[float]:
+    if not all(map(math.isfinite, values)):
+        raise ParameterError(
+            f"controller output at t = {t:.6g} s", values, "fine forces must be finite [N]"
+        )
+    return values
+
+
+def _forces_array(forces: ArrayLike, t: float) -> Array:
     try:
         f = np.asarray(forces, dtype=float)
     except (TypeError, ValueError):
@@ -167,10 +291,6 @@ def check_fine_forces(forces: ArrayLike, t: float) -> Array:
             f"controller output at t = {t:.6g} s",
             np.shape(forces),
             "expected shape (3,): one force per fine actuator [N]",
-        )
-    if not all(map(math.isfinite, f.tolist())):
-        raise ParameterError(
-            f"controller output at t = {t:.6g} s", f.tolist(), "fine forces must be finite [N]"
         )
     return f
 
@@ -285,7 +405,10 @@ def _log_relative(q: Sequence[float], q0: Sequence[float]) -> tuple[float, float
 class StepSensor:
     """The measurement of one step in plain floats, from the same world quantities as
     :meth:`StartFrame.base_and_platform` (which it equals to round-off): the path a
-    controlled run takes every step, where numpy's per-call overhead would dominate."""
+    controlled run takes every step, where numpy's per-call overhead would dominate.
+
+    Every step needs the velocity (the acceleration is its change); the pose and the
+    platform rotation are computed only when the controller reads them (:meth:`step`)."""
 
     def __init__(self, start: StartFrame, v_start: Array, dt: float) -> None:
         self.start = start
@@ -301,6 +424,29 @@ class StepSensor:
         return [a * v[0] + b * v[1] + c * v[2], d * v[0] + e * v[1] + f * v[2],
                 g * v[0] + h * v[1] + i * v[2]]  # fmt: skip
 
+    def velocity(self, v: Sequence[float], w: Sequence[float]) -> list[float]:
+        """``base_velocity`` (6) from the world base-origin velocity ``v`` [m/s] and angular
+        velocity ``w`` [rad/s]."""
+        return self._axes(v) + self._axes(w)
+
+    def relative(
+        self, p: Sequence[float], q_support: Sequence[float], q_platform: Sequence[float]
+    ) -> tuple[list[float], list[float]]:
+        """``(base (6), platform (3))`` from the world base-origin position ``p`` [m] and the
+        support-module and platform orientations."""
+        dp = (p[0] - self.p0[0], p[1] - self.p0[1], p[2] - self.p0[2])
+        base = self._axes(dp) + self._axes(_log_relative(q_support, self.qs0))
+        return base, self._axes(_log_relative(q_platform, self.qp0))
+
+    def step(self, t: float, velocity: list[float], source: Pose, state: Any) -> Measurement:
+        """The measurement at ``t`` from its :meth:`velocity`; the acceleration is the
+        velocity change since the previous call over ``dt``; the rest comes from
+        ``source`` and the engine's ``state`` when read."""
+        dt = self.dt
+        acc = [(x - y) / dt for x, y in zip(velocity, self.v_prev, strict=True)]
+        self.v_prev = velocity
+        return Measurement.of_step(t, velocity, acc, (self, source, state))
+
     def measure(
         self,
         t: float,
@@ -312,16 +458,21 @@ class StepSensor:
         fine: Array,
     ) -> Measurement:
         """The measurement at ``t`` from world quantities as in
-        :meth:`StartFrame.base_and_platform`; the acceleration is the velocity change
-        since the previous call over ``dt``."""
-        dp = (p[0] - self.p0[0], p[1] - self.p0[1], p[2] - self.p0[2])
-        base = self._axes(dp) + self._axes(_log_relative(q_support, self.qs0))
-        vel = self._axes(v) + self._axes(w)
-        dt = self.dt
-        acc = [(x - y) / dt for x, y in zip(vel, self.v_prev, strict=True)]
-        self.v_prev = vel
-        plat = self._axes(_log_relative(q_platform, self.qp0))
-        return Measurement(t, np.array(base), np.array(vel), np.array(acc), np.array(plat), fine)
+        :meth:`StartFrame.base_and_platform` (:meth:`step` with them as its state)."""
+        return self.step(t, self.velocity(v, w), _GIVEN, (p, q_support, q_platform, fine))
+
+
+class _Given:
+    """The :class:`Pose` of a state that is the world quantities themselves."""
+
+    def pose(self, state: Any) -> tuple[Sequence[float], Sequence[float], Sequence[float]]:
+        return state[0], state[1], state[2]
+
+    def fine(self, state: Any) -> Array:
+        return np.asarray(state[3], dtype=float)
+
+
+_GIVEN = _Given()
 
 
 def acceleration(velocity: Array, v_start: Array, dt: float) -> Array:

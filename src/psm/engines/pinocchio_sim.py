@@ -31,11 +31,19 @@ the step's own drift, about ``dt^2 v^2 / l`` for joint-point speeds ``v`` on leg
 ``l``. The correction acts only on the constraint-violating directions, not on the
 mechanism's own motions. The closure error is checked every :data:`CHECK_EVERY` steps
 against :data:`CLOSURE_BOUND`.
+
+Speed: a step costs one ``constraintDynamics`` call and, around it, what Python cannot
+avoid: the state in plain floats (springs, dampers and the support wrench's rotation are
+a few dozen float operations, cheaper than the numpy calls that would vectorize them),
+the velocity update and ``pin.integrate``. With a controller the measurement computes
+every step only the base velocity (its acceleration is the velocity's change); pose and
+platform rotation only when the controller reads them (:class:`~psm.timedomain.Measurement`).
 """
 
 from __future__ import annotations
 
 from collections.abc import Sequence
+from typing import Any, NamedTuple
 
 import numpy as np
 import pinocchio as pin
@@ -50,9 +58,9 @@ from psm.timedomain import (
     StepSensor,
     TimeHistory,
     acceleration,
-    check_fine_forces,
     check_time_step,
     check_wrench,
+    fine_force_values,
     quat_matrix,
     quat_product,
     rotate,
@@ -61,7 +69,7 @@ from psm.timedomain import (
 
 Array = NDArray[np.float64]
 
-#: Closure, finiteness and stroke are checked every this many steps.
+#: Closure and finiteness are checked every this many steps (the stroke every step).
 CHECK_EVERY = 500
 #: Baumgarte gains in units of the step: ``Kp = BAUMGARTE_KP / dt^2``, ``Kd = BAUMGARTE_KD
 #: / dt`` (deadbeat, module docstring).
@@ -95,6 +103,16 @@ def _multiply(a: Sequence[float], b: Sequence[float]) -> tuple[float, float, flo
     )
 
 
+class _Loads(NamedTuple):
+    """A run's support wrench per step in plain floats: world-axes force [N] and torque
+    [N*m], whether the step has any, and the force's point (root frame) [m]."""
+
+    force: list[list[float]]
+    torque: list[list[float]]
+    loaded: list[bool]
+    lever: tuple[float, ...]
+
+
 class Simulator:
     """Time-domain runs from the closed configuration ``q`` of the unlocked model ``m``
     (coarse slides locked there, everything at rest). ``damping`` overrides the URDF
@@ -114,6 +132,17 @@ class Simulator:
         c = {j: float(model.damping[lk.v_index(j)]) for j in names}
         c.update(damping or {})
         self.damping = np.array([c[j] for j in names])
+        #: Per spring: q index, v index, -stiffness, reference, damping (plain floats).
+        self._springs = list(
+            zip(
+                self.spring_q.tolist(),
+                self.spring_v.tolist(),
+                (-self.stiffness).tolist(),
+                self.reference.tolist(),
+                self.damping.tolist(),
+                strict=True,
+            )
+        )
         fine = [f"{n}_slide" for n in lk.leg_names[3:]]
         self.fine_v = np.array([lk.v_index(j) for j in fine], dtype=int)
         self.fine_q = np.array([lk.q_index(j) for j in fine], dtype=int)
@@ -249,69 +278,107 @@ class Simulator:
         q = self.q0.copy()
         v = np.zeros(model.nv) if v0 is None else np.asarray(v0, dtype=float).copy()
         n = len(w)
-        qs = np.empty((n + 1, model.nq))
-        vs = np.empty((n + 1, model.nv))
-        qs[0], vs[0] = q, v
         p0, qr0, v_start_w, w_start, qp0 = self._world(q, v)
         r0 = quat_matrix(np.asarray(_multiply(qr0, self.q_mount), dtype=float))
         start = StartFrame(np.array(p0), r0, np.array(qr0), np.array(qp0))
         v_start = np.concatenate([r0.T @ v_start_w, r0.T @ w_start])
-        step = StepSensor(start, v_start, dt)
-        force_w = w[:, :3] @ r0.T
-        torque_w = w[:, 3:] @ r0.T
-        fine_force = np.zeros((n, 3))
-        tau = np.zeros(model.nv)
-        worst, ended, done = self.closure_error(q), None, n
+        sensor = None if controller is None else StepSensor(start, v_start, dt)
+        loads = _Loads(
+            (w[:, :3] @ r0.T).tolist(),
+            (w[:, 3:] @ r0.T).tolist(),
+            np.any(w != 0.0, axis=1).tolist(),
+            lever,
+        )
+        qs, vs, forces, worst, ended = self._steps(
+            q, v, n, dt, (model, data, cds), loads, controller, sensor, stop_on_stroke
+        )
+        fine_force = np.array(forces) if forces else np.zeros((len(qs) - 1, 3))
+        return np.array(qs), np.array(vs), fine_force, worst, ended, start, v_start
+
+    def _steps(
+        self,
+        q: Array,
+        v: Array,
+        n: int,
+        dt: float,
+        engine: tuple[Any, Any, Any],
+        loads: _Loads,
+        controller: Controller | None,
+        sensor: StepSensor | None,
+        stop_on_stroke: bool,
+    ) -> tuple[list[Array], list[Array], list[list[float]], float, str | None]:
+        """``n`` steps from the state ``(q, v)``: every state (the first included), each
+        step's controller forces, the worst closure error and why the run ended early
+        (``None``: it did not). The per-step path, in plain floats where numpy's per-call
+        overhead would dominate."""
+        model, data, cds = engine
+        cms, settings = self.locked.constraint_models, self.settings
+        force_w, torque_w, loaded, (r0, r1, r2) = loads
+        springs, zero, (f0, f1, f2) = self._springs, [0.0] * model.nv, self.fine_v.tolist()
+        i0, i1, i2 = self.fine_q.tolist()
+        limit = self.fine_limit
+        m0, m1, m2 = self.mount
+        qs, vs, forces = [q], [v], []
+        worst, ended = self.closure_error(q), None
+        ql, vl = q.tolist(), v.tolist()
         for k in range(n):
-            if controller is not None:
-                p, qr, vo, om, qp = self._world(q, v)
-                m = step.measure(k * dt, p, qr, vo, om, qp, q[self.fine_q])
-                fine_force[k] = check_fine_forces(controller(k * dt, m), k * dt)
-            tau[:] = 0.0
-            stretch = q[self.spring_q] - self.reference
-            tau[self.spring_v] = -self.stiffness * stretch - self.damping * v[self.spring_v]
-            tau[self.fine_v] += fine_force[k]
-            tau[:6] += self._root_force(q, force_w[k], torque_w[k], lever)
+            x, y, z, qw = ql[3:7]
+            tau = zero.copy()
+            for iq, iv, neg_k, ref, c in springs:  # -k (q - q0) - c qd
+                tau[iv] = neg_k * (ql[iq] - ref) - c * vl[iv]
+            if sensor is not None and controller is not None:
+                # base-origin velocity (LOCAL v + omega x mount) and angular velocity,
+                # rotated to world axes, then to the starting base axes
+                a0, a1, a2, w0, w1, w2 = vl[:6]
+                local = (a0 + w1 * m2 - w2 * m1, a1 + w2 * m0 - w0 * m2, a2 + w0 * m1 - w1 * m0)
+                qr = (x, y, z, qw)
+                vel = sensor.velocity(rotate(qr, local), rotate(qr, (w0, w1, w2)))
+                m = sensor.step(k * dt, vel, self, q)
+                fa, fb, fc = ff = fine_force_values(controller(k * dt, m), k * dt)
+                forces.append(ff)
+                tau[f0] += fa
+                tau[f1] += fb
+                tau[f2] += fc
+            if loaded[k]:  # the support wrench on the root: [R^T F; R^T tau + r x R^T F]
+                inv = (-x, -y, -z, qw)
+                fx, fy, fz = rotate(inv, force_w[k])
+                tx, ty, tz = rotate(inv, torque_w[k])
+                tau[0] += fx
+                tau[1] += fy
+                tau[2] += fz
+                tau[3] += tx + r1 * fz - r2 * fy
+                tau[4] += ty + r2 * fx - r0 * fz
+                tau[5] += tz + r0 * fy - r1 * fx
             try:
-                a = pin.constraintDynamics(
-                    model, data, q, v, tau, lk.constraint_models, cds, self.settings
-                )
+                a = pin.constraintDynamics(model, data, q, v, np.array(tau), cms, cds, settings)
             except (RuntimeError, ValueError) as exc:
                 raise EngineError(
                     ENGINE, f"constraintDynamics at t = {k * dt:.4f} s: {exc}"
                 ) from None
             v = v + dt * a
             q = pin.integrate(model, q, dt * v)
-            qs[k + 1], vs[k + 1] = q, v
+            qs.append(q)
+            vs.append(v)
+            ql, vl = q.tolist(), v.tolist()
             if (k + 1) % CHECK_EVERY == 0 or k == n - 1:
                 worst = max(worst, self._check(q, v, (k + 1) * dt))
             ended = stroke_reached(
-                q[self.fine_q], self.fine_limit, (k + 1) * dt, stop=stop_on_stroke, engine=ENGINE
+                (ql[i0], ql[i1], ql[i2]), limit, (k + 1) * dt, stop=stop_on_stroke, engine=ENGINE
             )
             if ended is not None:
                 worst = max(worst, self._check(q, v, (k + 1) * dt))
-                done = k + 1
                 break
-        return qs[: done + 1], vs[: done + 1], fine_force[:done], worst, ended, start, v_start
+        return qs, vs, forces, worst, ended
 
-    def _root_force(self, q: Array, force: Array, torque: Array, lever: Sequence[float]) -> Array:
-        """Generalized force on the root free-flyer (LOCAL ``[v; omega]`` at the support
-        module's origin) of a world-axes force at the point ``lever`` (root frame) and a
-        torque: ``[R^T F; R^T tau + r x R^T F]``."""
-        inv = (-float(q[3]), -float(q[4]), -float(q[5]), float(q[6]))
-        f = rotate(inv, (force[0], force[1], force[2]))
-        t = rotate(inv, (torque[0], torque[1], torque[2]))
-        r = lever
-        return np.array(
-            [
-                f[0],
-                f[1],
-                f[2],
-                t[0] + r[1] * f[2] - r[2] * f[1],
-                t[1] + r[2] * f[0] - r[0] * f[2],
-                t[2] + r[0] * f[1] - r[1] * f[0],
-            ]
-        )
+    # -- a step's measurement, computed when the controller reads it (timedomain.Pose) --
+    def pose(self, q: Array) -> tuple[Sequence[float], Sequence[float], Sequence[float]]:
+        """Base-origin position, support orientation and platform orientation of ``q``."""
+        p, qr, _, _, qp = self._world(q, np.zeros(6))
+        return p, qr, qp
+
+    def fine(self, q: Array) -> Array:
+        """Fine displacements [m] of ``q``."""
+        return np.asarray(q[self.fine_q])
 
     def _check(self, q: Array, v: Array, t: float) -> float:
         if not (np.all(np.isfinite(q)) and np.all(np.isfinite(v))):
