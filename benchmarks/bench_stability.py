@@ -1,4 +1,4 @@
-"""Timing of the stability map (``psm.stability.stability_map``): the paper's controller
+"""Timing of the stability map (``psm.stability_map.stability_map``): the paper's controller
 on the exact-structure loop over bus masses x fine dampings, against in the same run
 
 - its floor: the batched linear algebra the map cannot avoid for the same grid, with the
@@ -23,6 +23,7 @@ import numpy as np
 from _common import median_time, print_table
 from psm import feedforward as ff
 from psm import stability as st
+from psm import stability_map as smap
 from psm import transmissibility as tr
 from psm.design import reference_design
 from psm.dynamics import appendix_a_model
@@ -53,8 +54,8 @@ def main(argv: list[str] | None = None) -> int:
 
     g_all = {float(c): gains(float(c)) for c in cs}
 
-    def run_map() -> st.StabilityMap:
-        return st.stability_map(model, body, fac, cs, g_all.__getitem__, filt, f)
+    def run_map() -> smap.StabilityMap:
+        return smap.stability_map(model, body, fac, cs, g_all.__getitem__, filt, f)
 
     s = tr.laplace(f)
     base = tr.blocks_at(model, s)

@@ -614,13 +614,13 @@ def test_map_fails_when_its_margins_are_off(ctx, monkeypatch):
     at its bracket's lower end, a grid or resonance point) move its margins by the
     bracket's width times the loci's phase slope, ~1e-3: beyond the 1e-7 tolerance
     against the per-point loci. The spot checks stay the ones chosen."""
-    from psm import stability as st
+    from psm import stability_map as smap
     from psm.validation import claims_stability as cs
 
     assert cs.stability_map(ctx).agreement["deviation"]["exactness"] < 1e-7
     saved = ctx.cache.pop("stability_map")
-    original = st._regula_falsi
-    monkeypatch.setattr(st, "_regula_falsi", lambda g, a, b: original(g, a, b, iterations=0))
+    original = smap._regula_falsi
+    monkeypatch.setattr(smap, "_regula_falsi", lambda g, a, b: original(g, a, b, iterations=0))
     try:
         record = cs.stability_map(ctx)
         assert record.agreement["status"] == "fail"

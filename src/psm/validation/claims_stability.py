@@ -26,6 +26,7 @@ from numpy.typing import NDArray
 
 from psm import feedforward as ff
 from psm import stability as st
+from psm import stability_map as smap
 from psm import transmissibility as tr
 from psm.dynamics import LinearModel
 from psm.errors import ParameterError
@@ -1065,14 +1066,14 @@ def _time_figure(ctx: Context, path: Any) -> None:
 #: beyond, where the boundary lies on this design).
 MAP_DELAYS = (0.0, 0.02, 0.05, 0.10, 0.12, 0.15)
 #: The map's frequency grid [Hz]: its ends must lie where the loop gain is below one
-#: (:func:`psm.stability.stability_map` refuses it otherwise); crossings are refined on
+#: (:func:`psm.stability_map.stability_map` refuses it otherwise); crossings are refined on
 #: the exact loop, windings the grid cannot count go to the adaptive Nyquist test.
 MAP_FREQ_HZ = (1e-2, 1e4, 1000)
 
 
 @dataclass(frozen=True)
 class MapResult:
-    grid: st.StabilityMap
+    grid: smap.StabilityMap
     body: Array  # the design's bus, spatial inertia about the base origin
     light: float  # the lighter module's bus mass over the design's
 
@@ -1106,7 +1107,7 @@ def stability_map_result(ctx: Context) -> MapResult:
     osm = cases(ctx)[0]
     body = bus_inertia(ctx)
     ctx.progress(f"stability map: {nm} bus masses x {nc} fine dampings")
-    grid = st.stability_map(
+    grid = smap.stability_map(
         osm.exact, body, fac, dampings, map_gains(ctx), filters(ctx), np.geomspace(*MAP_FREQ_HZ)
     )
     out = MapResult(grid=grid, body=body, light=light)
@@ -1152,7 +1153,7 @@ def point_interval(ctx: Context, i: int, j: int) -> tuple[float, float]:
     res = stability_map_result(ctx)
     m = res.grid
     c_f = float(m.dampings[j])
-    plant = st.with_bus_mass(cases(ctx)[0].exact.with_damping(c_f), res.body, float(m.factors[i]))
+    plant = smap.with_bus_mass(cases(ctx)[0].exact.with_damping(c_f), res.body, float(m.factors[i]))
     g = map_gains(ctx)(c_f)
     filt = filters(ctx)
     fn0 = st.on_axis(st.loop_fn(plant, g, filt, 0.0))
@@ -1245,7 +1246,7 @@ def spots(ctx: Context) -> list[Spot]:
         if past:
             continue
         c_f = float(m.dampings[j])
-        plant = st.with_bus_mass(osm.exact.with_damping(c_f), res.body, fac)
+        plant = smap.with_bus_mass(osm.exact.with_damping(c_f), res.body, fac)
         fn = st.loop_fn(plant, map_gains(ctx)(c_f), filt, tau)
         try:
             root = st.rightmost_root(fn, 2j * np.pi * float(m.peak_freq[i, j]))
@@ -1450,7 +1451,7 @@ def stability_map(ctx: Context) -> Record:
     )
 
 
-def _margin_grows(m: st.StabilityMap) -> bool:
+def _margin_grows(m: smap.StabilityMap) -> bool:
     """Whether the delay margin never falls as the bus mass or the fine damping grows
     (infinite margins compare as the largest)."""
     dm = np.where(np.isfinite(m.delay_margin), m.delay_margin, np.finfo(float).max)
