@@ -190,7 +190,7 @@ def test_margins_find_a_peak_between_two_samples():
     assert st.margins(fn, f, stable=True, stable_paper=True).gain_crossovers == ()
     m = st.margins(fn, f, stable=True, stable_paper=True, poles=poles)
     got = [c.freq for c in m.gain_crossovers if c.locus == 0]
-    np.testing.assert_allclose(got, want, rtol=1e-9)  # bisection to 1e-10
+    np.testing.assert_allclose(got, want, rtol=1e-9)  # brentq to 1e-10 in log f
     # a peak sampled just below one on either side (no sign change) is searched
     f2 = np.r_[f, want[0] * (1 - 1e-4), want[1] * (1 + 1e-4)]
     assert np.all(np.abs(fn(np.sort(f2))[:, 0, 0]) < 1.0)
@@ -348,3 +348,20 @@ def test_winding_counts_the_closed_form():
         det = np.linalg.det(np.eye(3) - _diag_loop(k)(f))
         assert st.winding(det) == want
     assert st.winding(np.exp(1j * np.array([0.0, 1.0, 2.5]))) is None
+
+
+def test_zeros_refines_each_bracket_to_its_tolerance():
+    """Known zeros f0 of ``f^2 - f0^2`` in brackets around them: brentq on log frequency to
+    ZERO_XTOL = 1e-10 puts each within 1e-10 relative (a width in log f is a relative
+    width in f). A bracket whose ends' fresh evaluation shows no sign change (a sample at
+    a zero to round-off) gives its end nearer zero; no bracket, no zero."""
+    f0 = np.array([0.37, 5.42, 812.0])
+
+    def g(f):
+        return f**2 - f0[np.argmin(np.abs(np.log(f[:, None] / f0[None])), axis=1)] ** 2
+
+    got = st._zeros(g, f0 / 1.3, f0 * 1.1)
+    np.testing.assert_allclose(got, f0, rtol=st.ZERO_XTOL, atol=0)
+    # both ends above the zero at 5.42 Hz: the lower end, nearer it
+    np.testing.assert_array_equal(st._zeros(g, [5.5], [6.0]), [5.5])
+    assert st._zeros(g, [], []).shape == (0,)

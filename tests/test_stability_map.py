@@ -53,10 +53,10 @@ def test_with_bus_mass_is_the_scaled_support_module(reference, osm):
 
 def test_stability_map_against_the_per_point_loci(reference, osm):
     """Every point of a small map against the analysis of that one plant: the Nyquist
-    verdict without delay and the delay margin from the bisected crossovers on its own
+    verdict without delay and the delay margin from the refined crossovers on its own
     grid with the resonance points of its poles (margins + delay_margin). Both refine
-    the crossings (regula falsi to 1e-12 in log
-    frequency, bisection to 1e-10 relative), so the margins agree to ~1e-9: 1e-7 leaves
+    the crossings (regula falsi to 1e-12 in log frequency, brentq to 1e-10 in log
+    frequency), so the margins agree to ~1e-9: 1e-7 leaves
     room for the phase slope near the lightly damped suspension (~50 rad per unit log f)."""
     filt = ff.Filters.from_control(reference.control)
     la = appendix_a_model(reference, np.zeros(3)).linear

@@ -427,10 +427,11 @@ class Crossover:
 class Margins:
     """What the characteristic loci show: gain crossovers, the frequencies where the
     largest locus crosses the real axis on the side of ``+1`` (0 deg) and of ``-1``
-    (-180 deg, the paper's phase crossover) with modulus above one (bisected), the phase margin to
-    ``+1`` (the smallest angle between a locus at a gain crossover and ``+1``, negative
-    if the loop is unstable) and, for the paper's reading, to ``-1`` (negative if that
-    reading's Nyquist test fails); the largest locus modulus and where."""
+    (-180 deg, the paper's phase crossover) with modulus above one (refined by
+    :func:`_zeros`), the phase margin to ``+1`` (the smallest angle between a locus at a
+    gain crossover and ``+1``, negative if the loop is unstable) and, for the paper's
+    reading, to ``-1`` (negative if that reading's Nyquist test fails); the largest locus
+    modulus and where."""
 
     gain_crossovers: tuple[Crossover, ...]
     phase_crossovers_0: tuple[float, ...]
@@ -450,24 +451,31 @@ class Margins:
 EXTREMUM_REACH = 2.0
 
 
-def _bisect(g: Callable[[Array], Array], a: ArrayLike, b: ArrayLike, tol: float = 1e-10) -> Array:
-    """Zeros of ``g`` (vectorized over its brackets) bracketed by the frequencies ``a <
-    b`` [Hz], by bisection in log frequency, each until ``b / a - 1 < tol``."""
-    a, b = np.array(a, dtype=float), np.array(b, dtype=float)
-    if not a.size:
-        return a
-    ga = g(a)
-    for _ in range(200):
-        live = b / a - 1.0 >= tol
-        if not live.any():
-            break
-        m = np.sqrt(a * b)
-        gm = g(m)
-        left = live & ((gm > 0) == (ga > 0))
-        right = live & ~left
-        a, ga = np.where(left, m, a), np.where(left, gm, ga)
-        b = np.where(right, m, b)
-    return np.asarray(np.sqrt(a * b))
+#: A bracketed zero is refined to this width in log frequency [-] (``xtol`` of
+#: ``scipy.optimize.brentq``; about the relative width in frequency).
+ZERO_XTOL = 1e-10
+
+
+def _zeros(g: Callable[[Array], Array], a: ArrayLike, b: ArrayLike) -> Array:
+    """Zeros of ``g`` (vectorized, called here one frequency at a time) bracketed by the
+    frequencies ``a < b`` [Hz]: ``scipy.optimize.brentq`` on log frequency, to
+    :data:`ZERO_XTOL`. The brackets are sign changes of ``g``'s samples; should a fresh
+    evaluation at an end not see the change (a sample at a zero, within round-off), the
+    zero is that end."""
+    from scipy.optimize import brentq
+
+    def h(x: float) -> float:
+        return float(g(np.exp(np.array([x])))[0])
+
+    out = []
+    for lo, hi in zip(np.log(np.asarray(a, dtype=float)).tolist(),
+                      np.log(np.asarray(b, dtype=float)).tolist(), strict=True):  # fmt: skip
+        h_lo, h_hi = h(lo), h(hi)
+        if h_lo * h_hi > 0.0:
+            out.append(lo if abs(h_lo) <= abs(h_hi) else hi)
+        else:
+            out.append(float(brentq(h, lo, hi, xtol=ZERO_XTOL)))
+    return np.exp(np.array(out, dtype=float))
 
 
 def extremum(g: Callable[[Array], Array], a: Array, b: Array, sign: Array) -> Array:
@@ -493,13 +501,14 @@ def extremum(g: Callable[[Array], Array], a: Array, b: Array, sign: Array) -> Ar
 
 def unit_crossings(g: Callable[[Array], Array], f: Array, values: Array) -> Array:
     """The frequencies [Hz] where ``g`` (vectorized: a locus modulus minus one, sampled
-    as ``values`` on ``f``) is zero: each sign change of the samples bisected; and each
-    local extremum of the samples on the far side from zero (a maximum below it, a minimum
-    above it, within :data:`EXTREMUM_REACH` of one) searched between its neighbours, and
-    where the search crosses zero, the two crossings either side bisected: a peak or dip
-    between two samples crosses one twice and shows no sign change."""
+    as ``values`` on ``f``) is zero: each sign change of the samples refined
+    (:func:`_zeros`); and each local extremum of the samples on the far side from zero (a
+    maximum below it, a minimum above it, within :data:`EXTREMUM_REACH` of one) searched
+    between its neighbours, and where the search crosses zero, the two crossings either
+    side refined: a peak or dip between two samples crosses one twice and shows no sign
+    change."""
     i = np.flatnonzero(np.diff(np.sign(values)) != 0)
-    out = [_bisect(g, f[i], f[i + 1])]
+    out = [_zeros(g, f[i], f[i + 1])]
     v = values[1:-1]
     near = (v + 1.0 > 1.0 / EXTREMUM_REACH) & (v + 1.0 < EXTREMUM_REACH)
     peak = (v >= values[:-2]) & (v >= values[2:]) & (v < 0) & near
@@ -509,7 +518,7 @@ def unit_crossings(g: Callable[[Array], Array], f: Array, values: Array) -> Arra
         sign = np.where(peak[k - 1], 1.0, -1.0)
         x = extremum(g, f[k - 1], f[k + 1], sign)
         hit = sign * g(x) > 0
-        out += [_bisect(g, f[k - 1][hit], x[hit]), _bisect(g, x[hit], f[k + 1][hit])]
+        out += [_zeros(g, f[k - 1][hit], x[hit]), _zeros(g, x[hit], f[k + 1][hit])]
     return np.sort(np.concatenate(out))
 
 
@@ -525,7 +534,7 @@ def margins(
     """:class:`Margins` of the loop ``fn`` (on the imaginary axis) from the grid ``f``
     and, with ``poles`` (the loop's own, :func:`open_loop_poles`), the points of
     :func:`resonance_grid` inside it: every crossing of modulus one of each locus (sorted
-    by modulus), found by :func:`unit_crossings` and bisected; or ``gain_crossovers``
+    by modulus), found and refined by :func:`unit_crossings`; or ``gain_crossovers``
     given (the same loop's with another delay, :func:`delayed`: a delay turns the loci
     without changing their modulus). ``stable`` and ``stable_paper`` are the Nyquist
     verdicts against ``+1`` and ``-1`` (:func:`nyquist`): a margin is negative where its
@@ -555,7 +564,7 @@ def margins(
     def imag(x: Array) -> Array:
         return np.asarray(loci(fn, x)[:, 0].imag)
 
-    at = _bisect(imag, f[cross], f[cross + 1])
+    at = _zeros(imag, f[cross], f[cross + 1])
     zero = tuple(float(x) for x, i in zip(at, cross, strict=True) if top[i].real > 0)
     half = tuple(float(x) for x, i in zip(at, cross, strict=True) if top[i].real < 0)
     pm = min((abs(c.phase_deg) for c in gains), default=np.inf)
