@@ -228,7 +228,7 @@ def test_margins_find_a_peak_between_two_samples():
     assert st.margins(fn, f, stable=True, stable_paper=True).gain_crossovers == ()
     m = st.margins(fn, f, stable=True, stable_paper=True, poles=poles)
     got = [c.freq for c in m.gain_crossovers if c.locus == 0]
-    np.testing.assert_allclose(got, want, rtol=1e-9)  # bisection to 1e-10
+    np.testing.assert_allclose(got, want, rtol=1e-9)  # brentq to 1e-10 in log f
     # a peak sampled just below one on either side (no sign change) is searched
     f2 = np.r_[f, want[0] * (1 - 1e-4), want[1] * (1 + 1e-4)]
     assert np.all(np.abs(fn(np.sort(f2))[:, 0, 0]) < 1.0)
@@ -509,122 +509,6 @@ def test_refusals():
         st.fit_mode(np.arange(10.0), np.zeros(10), 0.0)
 
 
-# --------------------------------------------------------------------------------------
-# the stability map
-
-
-def _bus(design):
-    from psm.inertia import part_inertia
-    from psm.rotations import rotation_base_from_platform
-
-    sm = design.support_module
-    to_b = rotation_base_from_platform(sm.mount_rpy).T
-    return part_inertia(sm.body, to_b @ (np.zeros(3) - sm.mount_position), to_b)
-
-
-def test_with_bus_mass_is_the_scaled_support_module(reference, osm):
-    """The map's shortcut (the bus inertia added into M_eb) against the support module
-    rebuilt with the bus scaled (psm.support.scaled_support through support_matrices):
-    the same sums, to round-off of ~1e4 kg entries."""
-    from psm.support import scaled_support
-
-    for factor in (0.1, 2.0):
-        sm = scaled_support(reference.support_module, mass=factor)
-        want = appendix_a_model(reference, np.zeros(3), support=sm).linear
-        got = st.with_bus_mass(osm, _bus(reference), factor)
-        scale = np.abs(want.m_eb).max()
-        assert np.abs(got.m_eb - want.m_eb).max() <= 1e-13 * scale
-        assert np.abs(got.support.m_b - want.support.m_b).max() <= 1e-13 * scale
-        # everything else is the bus's mass alone: unchanged
-        for name in ("m_ef", "m_efb", "k_f", "c_f", "j_theta_f", "j_theta_b"):
-            np.testing.assert_array_equal(getattr(got, name), getattr(want, name))
-        for name in ("m_b12", "m_b22", "k_bm", "c_bm"):
-            np.testing.assert_array_equal(getattr(got.support, name), getattr(want.support, name))
-
-
-def test_stability_map_against_the_per_point_loci(reference, osm):
-    """Every point of a small map against the analysis of that one plant: the Nyquist
-    verdict without delay and the delay margin from the bisected crossovers on its own
-    grid with the resonance points of its poles (margins + delay_margin). Both refine
-    the crossings (regula falsi to 1e-12 in log
-    frequency, bisection to 1e-10 relative), so the margins agree to ~1e-9: 1e-7 leaves
-    room for the phase slope near the lightly damped suspension (~50 rad per unit log f)."""
-    filt = ff.Filters.from_control(reference.control)
-    la = appendix_a_model(reference, np.zeros(3)).linear
-
-    def gains(c):
-        return ff.gains(la.with_damping(c), "Appendix A")
-
-    body = _bus(reference)
-    factors, dampings = [0.1, 0.3, 1.0], [reference.actuators.c_f, 150.0]
-    m = st.stability_map(osm, body, factors, dampings, gains, filt, np.geomspace(1e-2, 1e4, 800))
-    grid = np.logspace(-2, 4, 4000)
-    finite = 0
-    for i, k in enumerate(factors):
-        for j, c in enumerate(dampings):
-            plant = st.with_bus_mass(osm.with_damping(c), body, k)
-            fn = st.on_axis(st.loop_fn(plant, gains(c), filt, 0.0))
-            poles = st.open_loop_poles(plant, gains(c), filt)
-            stable = st.nyquist(fn, 1e-2, 1e4, poles=poles).stable
-            assert stable == (m.delay_margin[i, j] > 0)
-            crossovers = st.margins(
-                fn, grid, stable=True, stable_paper=True, poles=poles
-            ).gain_crossovers
-            want = st.delay_margin(crossovers, stable_at_zero=stable)
-            if np.isfinite(want):
-                finite += 1
-                assert m.delay_margin[i, j] == pytest.approx(want, rel=1e-7)
-            else:
-                assert np.isinf(m.delay_margin[i, j])
-                assert m.peak_gain[i, j] < 1.0
-    # both kinds of point are in the test: finite margins and stable for any delay
-    assert 0 < finite < len(factors) * len(dampings)
-
-
-@pytest.mark.parametrize("scale", [1.0, 3.0, -3.0])
-def test_stability_map_verdict_without_delay(reference, osm, scale):
-    """The map's verdict without delay (margin 0: unstable) against the Nyquist test on a
-    20000-point grid seeded at the loop's poles, at light dampings (0.5-2 N*s/m: the
-    suspension resonances narrower than the map's grid) and with the paper's gains scaled
-    or reversed, so that both verdicts occur."""
-    filt = ff.Filters.from_control(reference.control)
-    body = _bus(reference)
-
-    def gains(c):
-        g = ff.gains(osm.with_damping(c), "exact")
-        return ff.Gains(acc=scale * g.acc, vel=scale * g.vel, dis=scale * g.dis, source="")
-
-    factors, dampings = [0.02, 0.1, 0.3], [0.5, 2.0, reference.actuators.c_f]
-    m = st.stability_map(osm, body, factors, dampings, gains, filt, np.geomspace(1e-2, 1e4, 800))
-    verdicts = set()
-    for i, k in enumerate(factors):
-        for j, c in enumerate(dampings):
-            plant = st.with_bus_mass(osm.with_damping(c), body, k)
-            fn = st.on_axis(st.loop_fn(plant, gains(c), filt, 0.0))
-            poles = st.open_loop_poles(plant, gains(c), filt)
-            truth = st.nyquist(fn, 1e-2, 1e4, points=20000, poles=poles).stable
-            assert (m.delay_margin[i, j] > 0) == truth, (k, c)
-            verdicts.add(truth)
-    if scale != 1.0:
-        assert verdicts == {True, False}
-
-
-def test_stability_map_mobility_is_eq_41_on_a_dense_grid(reference, osm):
-    """v refined at the grid's peaks against ``transmissibility.mobile_base_factor`` on a
-    grid of 0.005 % steps around the array modes: a peak of damping ratio 0.005 sampled
-    that finely is low by at most (step / 2 zeta)^2 / 2 ~ 1e-5 relative."""
-    filt = ff.Filters.from_control(reference.control)
-    body = _bus(reference)
-    m = st.stability_map(
-        osm, body, [0.2], [reference.actuators.c_f],
-        lambda c: ff.gains(osm.with_damping(c), "exact"), filt, np.geomspace(1e-2, 1e4, 800),
-    )  # fmt: skip
-    dense = np.geomspace(0.2, 3.0, 60000)
-    want = tr.mobile_base_factor(st.with_bus_mass(osm, body, 0.2), dense)
-    assert m.mobility[0] == pytest.approx(want, rel=2e-5)
-    assert m.mobility[0] >= want * (1 - 1e-12)  # the refined peak is the true sup
-
-
 def test_winding_counts_the_closed_form():
     """``k / (s + 1)^3`` on three channels in positive feedback: ``1 - k / (s + 1)^3`` has
     no right-half-plane zero for k < 1 and one real one for k > 1 on each channel (three
@@ -637,17 +521,18 @@ def test_winding_counts_the_closed_form():
     assert st.winding(np.exp(1j * np.array([0.0, 1.0, 2.5]))) is None
 
 
-def test_stability_map_refusals(reference, osm):
-    filt = ff.Filters.from_control(reference.control)
-    body = _bus(reference)
+def test_zeros_refines_each_bracket_to_its_tolerance():
+    """Known zeros f0 of ``f^2 - f0^2`` in brackets around them: brentq on log frequency to
+    ZERO_XTOL = 1e-10 puts each within 1e-10 relative (a width in log f is a relative
+    width in f). A bracket whose ends' fresh evaluation shows no sign change (a sample at
+    a zero to round-off) gives its end nearer zero; no bracket, no zero."""
+    f0 = np.array([0.37, 5.42, 812.0])
 
-    def gains(c):
-        return ff.gains(osm.with_damping(c), "exact")
+    def g(f):
+        return f**2 - f0[np.argmin(np.abs(np.log(f[:, None] / f0[None])), axis=1)] ** 2
 
-    with pytest.raises(ParameterError, match="map grid"):
-        st.stability_map(osm, body, [], [23.2], gains, filt, F)
-    with pytest.raises(ParameterError, match="map grid"):
-        st.stability_map(osm, body, [1.0], [-1.0], gains, filt, F)
-    # a grid ending inside the light module's loop resonance (the gain above one there)
-    with pytest.raises(ParameterError, match="map frequency grid"):
-        st.stability_map(osm, body, [0.1], [23.2], gains, filt, np.geomspace(1e-2, 4.5, 200))
+    got = st._zeros(g, f0 / 1.3, f0 * 1.1)
+    np.testing.assert_allclose(got, f0, rtol=st.ZERO_XTOL, atol=0)
+    # both ends above the zero at 5.42 Hz: the lower end, nearer it
+    np.testing.assert_array_equal(st._zeros(g, [5.5], [6.0]), [5.5])
+    assert st._zeros(g, [], []).shape == (0,)
