@@ -161,11 +161,13 @@ def _run_graph(
     """Submit every claim with its Needs (each Need once, by its key) and wait for them:
     a claim's output, or the error that stopped it (its own, a Need's, or its plan's)."""
 
-    def submit(need: Need) -> Ref:
-        deps = tuple(submit(d) for d in need.deps)
-        return s.submit(Task(need.kind, need_task, (plan.config, need, *deps), need.label))
+    def submit(need: Need, urgent: bool = False) -> Ref:
+        deps = tuple(submit(d, urgent) for d in need.deps)
+        task = Task(need.kind, need_task, (plan.config, need, *deps), need.label)
+        return s.submit(task, urgent=urgent)
 
-    plan.planner = lambda need: s.value(submit(need))
+    # a plan that reads a result waits for it: it goes before what is queued
+    plan.planner = lambda need: s.value(submit(need, urgent=True))
     pending: list[Ref | Exception] = []
     for claim in chosen:
         try:

@@ -38,6 +38,8 @@ from psm.errors import PsmError
 #: How often a task is retried after its worker died [-]: Dask reschedules the tasks of a
 #: lost worker; a task that raises is not retried (it would raise again).
 RETRIES = 2
+#: Dask priority of a task the client waits for (higher runs first; the default is 0).
+URGENT = 10
 
 
 @dataclass(frozen=True)
@@ -226,9 +228,11 @@ class Scheduler:
         self._client = self._cluster = None
 
     # ------------------------------------------------------------------ graph
-    def submit(self, task: Task) -> Ref:
+    def submit(self, task: Task, *, urgent: bool = False) -> Ref:
         """Add ``task`` (once per key) and start it where a cluster runs; its dependencies
-        must have been submitted before it."""
+        must have been submitted before it. ``urgent``: the client waits for it (a plan
+        that reads a result), so the cluster runs it before the tasks queued so far
+        (Dask's ``priority``; order only, never a result)."""
         key = task.key
         if key in self.tasks:
             return Ref(key)
@@ -242,7 +246,13 @@ class Scheduler:
         else:
             args = [self._futures[a.key] if isinstance(a, Ref) else a for a in task.args]
             future = self._client.submit(
-                _one_blas_thread, task.fn, *args, key=key, pure=True, retries=RETRIES
+                _one_blas_thread,
+                task.fn,
+                *args,
+                key=key,
+                pure=True,
+                retries=RETRIES,
+                priority=URGENT if urgent else 0,
             )
             future.add_done_callback(lambda f, t=task: self._done(t, f))
             self._futures[key] = future
