@@ -113,12 +113,12 @@ def error_max(ctx: Context) -> Record:
     path, rel = ctx.figure_path("adjustment.png")
     figures.adjustment(
         [
-            {
-                "name": r.trajectory.name,
-                "target_deg": np.degrees(r.trajectory.rpy),
-                "reached_deg": {s: np.degrees(rpy_from_rotation(m)) for s, m in r.reached.items()},
-                "error_deg": {s: e.max(axis=1) for s, e in r.errors_deg.items()},
-            }
+            figures.AdjustmentPath(
+                name=r.trajectory.name,
+                target_deg=np.degrees(r.trajectory.rpy),
+                reached_deg={s: np.degrees(rpy_from_rotation(m)) for s, m in r.reached.items()},
+                error_deg={s: e.max(axis=1) for s, e in r.errors_deg.items()},
+            )
             for r in runs
         ],
         bound,

@@ -30,7 +30,7 @@ from psm.paper import (
     FEEDFORWARD_MAX_ATTENUATION_DB,
     TEST_ORIENTATIONS_DEG,
 )
-from psm.validation import figures, runs
+from psm.validation import figures_frequency, runs
 from psm.validation.claims_feedforward_time import (
     model_agreement,
     table2_needs,
@@ -300,22 +300,22 @@ def _figure(ctx: Context, path: Any) -> None:
         att = attenuation(ctx, rpy)
         lp = loop(ctx, rpy)
         panels.append(
-            {
-                "title": f"{rpy} deg",
-                "freq": att.freq,
-                "passive": tr.singular_values(lp.passive["exact"])[:, 0],
-                "active": {
+            figures_frequency.FeedforwardPanel(
+                title=f"{rpy} deg",
+                freq_hz=att.freq,
+                passive=tr.singular_values(lp.passive["exact"])[:, 0],
+                active={
                     "analytic": tr.singular_values(lp.active["paper model"])[:, 0],
                     "exact": tr.singular_values(lp.active["paper controller"])[:, 0],
                     "pinocchio": tr.singular_values(lp.active["pinocchio paper"])[:, 0],
                     "exact gains": tr.singular_values(lp.active["exact gains"])[:, 0],
                 },
-                "attenuation": att.curves,
-                "pybullet_freq": att.pybullet_freq,
-                "pybullet": att.pybullet,
-            }
+                attenuation_db=att.curves,
+                pybullet_freq_hz=att.pybullet_freq,
+                pybullet_db=att.pybullet,
+            )
         )
-    figures.feedforward(
+    figures_frequency.feedforward(
         panels,
         -FEEDFORWARD_MAX_ATTENUATION_DB,
         FEEDFORWARD_AMPLIFICATION_DB,

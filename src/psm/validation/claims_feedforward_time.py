@@ -25,7 +25,7 @@ from psm.paper import (
 from psm.rotations import skew
 from psm.support import body_com_in_base
 from psm.timedomain import TimeHistory
-from psm.validation import figures, runs
+from psm.validation import figures_time, runs
 from psm.validation.claims_transmissibility import (
     pybullet_orientations,
     sigmas,
@@ -178,11 +178,7 @@ def rms_rejection(ctx: Context) -> Record:
     agreement = model_agreement(ctx, "paper")
     pred = predictions(ctx)
     path, figure = ctx.figure_path("table2.png")
-    figures.table2(
-        rows,
-        {kind: {str(o): (p.rms, p.spread()) for o, p in pk.items()} for kind, pk in pred.items()},
-        path,
-    )
+    figures_time.table2([_table2_row(tab, pred, o) for o in tab.active["pinocchio"]], path)
     o0 = next(iter(tab.active["pinocchio"]))
     per_channel = _per_channel(tab, pred)
     return paper_record(
@@ -415,14 +411,36 @@ def rms_prediction(ctx: Context) -> Record:
     )  # fmt: skip
 
 
+def _table2_row(
+    tab: Table2, pred: dict[str, dict[Rpy, jitter.RmsPrediction]], o: Rpy
+) -> figures_time.Table2Row:
+    """One orientation of the Table 2 figure: the paper's RMS, each engine's and the
+    Parseval prediction [rad]."""
+
+    def measured(e: str) -> figures_time.ChannelRms:
+        return figures_time.ChannelRms(tab.passive[e][o], tab.active[e][o])
+
+    def parseval(kind: str) -> figures_time.Parseval:
+        return figures_time.Parseval(pred[kind][o].rms, pred[kind][o].spread())
+
+    paper = TABLE2[o]
+    return figures_time.Table2Row(
+        orientation=str(o),
+        paper=figures_time.ChannelRms(np.asarray(paper.passive), np.asarray(paper.active)),
+        pinocchio=measured("pinocchio"),
+        pybullet=measured("pybullet"),
+        parseval_passive=parseval("passive"),
+        parseval_active=parseval("active"),
+    )
+
+
 def jitter_radius(ctx: Context) -> Record:
     gate = ctx.gates["feedforward.jitter_radius"]
     focal = ctx.design.optics.focal_length
-    clouds: dict[str, dict[str, Any]] = {}
+    clouds: list[figures_time.JitterCloud] = []
     stats: dict[str, dict[str, dict[str, float]]] = {e: {} for e in ENGINES}
     for rpy in pybullet_orientations(ctx):
         o = str(rpy)
-        clouds[o] = {}
         for e in ENGINES:
             active = runs.controlled_run(ctx, e, rpy, "paper")
             passive = runs.passive_run(ctx, e, rpy)
@@ -435,7 +453,8 @@ def jitter_radius(ctx: Context) -> Record:
             sc = {k: jitter.scatter(v) for k, v in pts.items()}
             stats[e][o] = {f"{k}_radius_std_m": s.radius_std for k, s in sc.items()}
             stats[e][o].update({f"{k}_hull_area_m2": s.area for k, s in sc.items()})
-            clouds[o][e] = {"points": pts, "hulls": {k: s.hull for k, s in sc.items()}}
+            image = {k: figures_time.ImageCloud(pts[k], sc[k].hull) for k in pts}
+            clouds.append(figures_time.JitterCloud(o, e, image["passive"], image["active"]))
     reduction = {
         e: min(
             100.0 * (1.0 - s["active_radius_std_m"] / s["passive_radius_std_m"])
@@ -445,8 +464,8 @@ def jitter_radius(ctx: Context) -> Record:
     }
     limit = FEEDFORWARD_REJECTION_PCT
     path, figure = ctx.figure_path("jitter.png")
-    figures.jitter(clouds, path)
-    o0 = next(iter(clouds))
+    figures_time.jitter(clouds, path)
+    o0 = clouds[0].orientation
     s0 = stats["pinocchio"][o0]
     return paper_record(
         gate,

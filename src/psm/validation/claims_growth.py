@@ -14,7 +14,7 @@ from numpy.typing import NDArray
 
 from psm import stability as st
 from psm.timedomain import TimeHistory
-from psm.validation import figures
+from psm.validation import figures_stability
 from psm.validation.context import Context
 from psm.validation.gates import (
     Record,
@@ -227,10 +227,10 @@ def _time_figure(ctx: Context, path: Any) -> None:
             h = stability_run(ctx, e, name, delay)
             series[e] = (h.t, np.linalg.norm(h.fine_force, axis=1))
         panels.append(
-            {
-                "title": f"{name}, delay {delay * 1e3:.0f} ms",
-                "series": series,
-                "rate": float(pred.roots[0].real),
-            }
+            figures_stability.StabilityTimePanel(
+                title=f"{name}, delay {delay * 1e3:.0f} ms",
+                series=series,
+                rate_per_s=float(pred.roots[0].real),
+            )
         )
-    figures.stability_time(panels, path)
+    figures_stability.stability_time(panels, path)

@@ -17,7 +17,7 @@ from psm import feedforward as ff
 from psm import stability as st
 from psm.errors import ParameterError
 from psm.timedomain import TimeHistory
-from psm.validation import figures
+from psm.validation import figures_stability
 from psm.validation.context import Context
 from psm.validation.durations import (
     MAP_SECONDS,
@@ -497,18 +497,17 @@ def _map_figure(
     m = res.grid
     mass = m.factors * d.support_module.body.mass
     cases_ = [
-        {
-            "name": s.name,
-            "mass": (d.support_module_light if s.light else d.support_module).body.mass,
-            "c_f": d.actuators.c_f_large if s.large_damping else d.actuators.c_f,
-        }
+        figures_stability.MapCase(
+            name=s.name,
+            bus_mass_kg=(d.support_module_light if s.light else d.support_module).body.mass,
+            c_f=d.actuators.c_f_large if s.large_damping else d.actuators.c_f,
+        )
         for s in SUPPORT_CASES
     ]
     spots_ = [
-        {"mass": r["bus_mass_kg"], "c_f": r["c_f"], "map": r["map"], "pybullet": r["pybullet"]}
-        for r in rows
+        figures_stability.MapSpot(r["bus_mass_kg"], r["c_f"], r["map"], r["pybullet"]) for r in rows
     ]
-    figures.stability_map(
+    figures_stability.stability_map(
         mass, m.dampings, m.delay_margin, m.peak_gain, m.mobility, MAP_DELAYS, cases_, spots_,
         checks[0].delay if checks else None, path,
     )  # fmt: skip

@@ -23,7 +23,7 @@ from psm.paper import (
     LSM_PHASE_MARGIN_DEG,
     SUPPORT_CASES,
 )
-from psm.validation import figures
+from psm.validation import figures_stability
 from psm.validation.claims_growth import _time_figure_path
 from psm.validation.context import Context
 from psm.validation.feedforward_loops import pinocchio_closed_loop
@@ -480,20 +480,20 @@ def _loci_figure(ctx: Context, path: Any) -> None:
         ea = element_analysis(ctx, c, "exact")
         a = analysis(ctx, c, "exact")
         panels.append(
-            {
-                "title": f"{c.name}\n(1, 1) element: {verdict(ea.nyquist_paper.stable)} read "
+            figures_stability.LociPanel(
+                title=f"{c.name}\n(1, 1) element: {verdict(ea.nyquist_paper.stable)} read "
                 f"against -1,\n{verdict(ea.nyquist.stable)} against +1; loci: "
                 f"{verdict(a.nyquist.stable)} against +1",
-                "freq": grid,
-                "loci": curves,
-                "element": elements,
-                "crossovers": [x.freq for x in ea.margins.gain_crossovers],
-                "paper_hz": (
+                freq_hz=grid,
+                loci=curves,
+                element=elements,
+                crossovers_hz=[x.freq for x in ea.margins.gain_crossovers],
+                paper_hz=(
                     (*LSM_GAIN_CROSSOVERS_HZ, LSM_PHASE_CROSSOVER_HZ) if c.name == "LSM" else ()
                 ),
-            }
+            )
         )
-    figures.stability_loci(panels, path)
+    figures_stability.stability_loci(panels, path)
 
 
 def _transmissibility_figure(ctx: Context, path: Any) -> None:
@@ -510,23 +510,21 @@ def _transmissibility_figure(ctx: Context, path: Any) -> None:
     for c in cases(ctx):
         k = ff.k_we(c.gains, filt, f)
         h = c.ss.frequency_response(f)
-        curves: dict[str, dict[str, Array]] = {}
+        curves: dict[str, figures_stability.ActiveCurves] = {}
         for name, plant in (("analytic", c.appendix_a), ("exact", c.exact)):
-            curves[name] = {
-                "passive": tr.singular_values(tr.g_p(plant, f))[:, 0],
-                "active, no delay": tr.singular_values(ff.active_transmissibility(plant, k, f))[
-                    :, 0
-                ],
-                "active": tr.singular_values(
+            curves[name] = figures_stability.ActiveCurves(
+                passive=tr.singular_values(tr.g_p(plant, f))[:, 0],
+                active_no_delay=tr.singular_values(ff.active_transmissibility(plant, k, f))[:, 0],
+                active=tr.singular_values(
                     ff.active_transmissibility(plant, np.exp(-s * tau) * k, f)
                 )[:, 0],
-            }
-        curves["pinocchio"] = {
-            "passive": tr.singular_values(pd.transmissibility(c.ss, f))[:, 0],
-            "active, no delay": tr.singular_values(pinocchio_closed_loop(c.ss, h, k / s**2))[:, 0],
-            "active": tr.singular_values(
-                pinocchio_closed_loop(c.ss, h, np.exp(-s * tau) * k / s**2)
-            )[:, 0],
-        }
-        panels.append({"title": c.name, "freq": f, "curves": curves})
-    figures.stability_transmissibility(panels, tau, path)
+            )
+        curves["pinocchio"] = figures_stability.ActiveCurves(
+            passive=tr.singular_values(pd.transmissibility(c.ss, f))[:, 0],
+            active_no_delay=tr.singular_values(pinocchio_closed_loop(c.ss, h, k / s**2))[:, 0],
+            active=tr.singular_values(pinocchio_closed_loop(c.ss, h, np.exp(-s * tau) * k / s**2))[
+                :, 0
+            ],
+        )
+        panels.append(figures_stability.ActiveTransmissibilityPanel(c.name, f, curves))
+    figures_stability.stability_transmissibility(panels, tau, path)

@@ -41,7 +41,7 @@ from scipy import signal
 
 from psm.paper import TEST_ORIENTATIONS_DEG
 from psm.timedomain import TimeHistory
-from psm.validation import figures, runs
+from psm.validation import figures, figures_time, runs
 from psm.validation.context import Context
 from psm.validation.gates import Record, agreement_record
 from psm.validation.work import Need
@@ -122,7 +122,7 @@ def compare(ctx: Context, rpy_deg: tuple[float, float, float]) -> dict[str, dict
     return out
 
 
-def _figure_row(ctx: Context, rpy_deg: tuple[float, float, float]) -> dict[str, Any]:
+def _figure_row(ctx: Context, rpy_deg: tuple[float, float, float]) -> figures_time.TimeResponseRow:
     ref = runs.linear_run(ctx, rpy_deg, "zoh")
     euler = runs.linear_run(ctx, rpy_deg, "semi-implicit euler")
     p, b = runs.pinocchio_run(ctx, rpy_deg), runs.pybullet_run(ctx, rpy_deg)
@@ -146,32 +146,35 @@ def _figure_row(ctx: Context, rpy_deg: tuple[float, float, float]) -> dict[str, 
     )
     pin_c, pyb_c = figures.STYLE["pinocchio"]["color"], figures.STYLE["pybullet"]["color"]
     euler_rel = euler.relative_platform[:, 0]
-    series = {
-        "reference signal": (asd(rel["analytic"]), {"color": "0.2", "linewidth": 2.0}),
-        "Pinocchio - reference": (asd(rel["pinocchio"] - rel["analytic"]), {"color": pin_c}),
-        "PyBullet - reference": (
-            asd(rel["pybullet"] - rel["analytic"]),
-            {"color": pyb_c, "linestyle": "--"},
-        ),
-        "D: integrator (semi-implicit Euler - exact)": (
+    spectrum = figures_time.Spectrum
+    spectra = (
+        spectrum("reference signal", asd(rel["analytic"]), "0.2", linewidth=2.0),
+        spectrum("Pinocchio - reference", asd(rel["pinocchio"] - rel["analytic"]), pin_c),
+        spectrum("PyBullet - reference", asd(rel["pybullet"] - rel["analytic"]), pyb_c, "--"),
+        spectrum(
+            "D: integrator (semi-implicit Euler - exact)",
             asd(euler_rel - rel["analytic"]),
-            {"color": "#9467bd", "linestyle": ":"},
+            "#9467bd",
+            ":",
         ),
-        "N: amplitude-dependent part": (asd(nonlinear), {"color": "#8c564b", "linestyle": "-."}),
-        "PyBullet - Pinocchio": (
+        spectrum("N: amplitude-dependent part", asd(nonlinear), "#8c564b", "-."),
+        spectrum(
+            "PyBullet - Pinocchio",
             asd(rel["pybullet"] - rel["pinocchio"]),
-            {"color": "#d62728", "linewidth": 0.8},
+            "#d62728",
+            linewidth=0.8,
         ),
-    }
+    )
     mid = n // 2
-    return {
-        "title": f"{rpy_deg} deg",
-        "t": p.t,
-        "window": slice(mid, min(n, mid + round(0.5 * fs))),
-        "relative": rel,
-        "base": base,
-        "asd": {"freq": freq, "series": series},
-    }
+    return figures_time.TimeResponseRow(
+        title=f"{rpy_deg} deg",
+        t_s=p.t,
+        window=slice(mid, min(n, mid + round(0.5 * fs))),
+        relative_rad=rel,
+        base_m=base,
+        asd_freq_hz=freq,
+        spectra=spectra,
+    )
 
 
 def _floors(ctx: Context) -> dict[str, dict[str, float]]:
@@ -200,7 +203,7 @@ def time_response_engines(ctx: Context) -> Record:
     )
     floors = _floors(ctx)
     path, figure = ctx.figure_path("time_response.png")
-    figures.time_response([_figure_row(ctx, rpy) for rpy in orientations(ctx)], path)
+    figures_time.time_response([_figure_row(ctx, rpy) for rpy in orientations(ctx)], path)
     h = runs.pybullet_run(ctx, orientations(ctx)[0])
     p = runs.pinocchio_run(ctx, orientations(ctx)[0])
     g = per[str(orientations(ctx)[0])]

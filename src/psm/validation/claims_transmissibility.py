@@ -16,7 +16,7 @@ from psm.paper import TEST_ORIENTATIONS_DEG
 from psm.statespace import StateSpace
 from psm.support import scaled_support
 from psm.timedomain import TimeHistory
-from psm.validation import figures, runs
+from psm.validation import figures_frequency, runs
 from psm.validation.context import Context
 from psm.validation.durations import DIFFERENCES, segment_seconds
 from psm.validation.dynamics_cases import pose_case, state_space
@@ -253,7 +253,7 @@ def engines_db(ctx: Context) -> Record:
     status = ("not judged" if nothing else "pass") if ok else "fail"
     segments = min(c.pybullet.averages for c in with_b if c.pybullet is not None)
     path, figure = ctx.figure_path("transmissibility.png")
-    figures.transmissibility([_panel(c, coherence) for c in cs], coherence, path)
+    figures_frequency.transmissibility([_panel(c, coherence) for c in cs], coherence, path)
     return Record(
         id=gate.id,
         kind="agreement",
@@ -292,22 +292,20 @@ def engines_db(ctx: Context) -> Record:
     )
 
 
-def _panel(c: Curves, coherence: float) -> dict[str, object]:
-    """The plain arrays of one orientation's panel of the transmissibility figure."""
-    panel: dict[str, object] = {
-        "title": f"G_P singular values, orientation {c.rpy_deg} deg",
-        "freq": c.freq,
-        "appendix_a": c.appendix_a,
-        "exact": c.exact,
-        "pinocchio": c.pinocchio,
-    }
-    if c.pybullet is not None:
-        judged, _ = pybullet_bound_db(c, coherence)
-        if c.pybullet_sv is None:
-            raise ValueError(f"{c.rpy_deg} deg: no PyBullet singular values")
-        panel["pybullet_freq"] = c.pybullet.freq[judged]
-        panel["pybullet"] = c.pybullet_sv[judged]
-    return panel
+def _panel(c: Curves, coherence: float) -> figures_frequency.TransmissibilityPanel:
+    """One orientation's panel of the transmissibility figure."""
+    title = f"G_P singular values, orientation {c.rpy_deg} deg"
+    if c.pybullet is None:
+        return figures_frequency.TransmissibilityPanel(
+            title, c.freq, c.appendix_a, c.exact, c.pinocchio
+        )
+    judged, _ = pybullet_bound_db(c, coherence)
+    if c.pybullet_sv is None:
+        raise ValueError(f"{c.rpy_deg} deg: no PyBullet singular values")
+    return figures_frequency.TransmissibilityPanel(
+        title, c.freq, c.appendix_a, c.exact, c.pinocchio,
+        pybullet_freq_hz=c.pybullet.freq[judged], pybullet=c.pybullet_sv[judged],
+    )  # fmt: skip
 
 
 def support_variants(ctx: Context) -> dict[str, SupportModule | None]:
@@ -445,7 +443,7 @@ def cases_figure(ctx: Context) -> str:
             tr.singular_values(pd.transmissibility(state_space(ctx, case, c_f=c_f), f))[:, 0],
         )
     path, rel = ctx.figure_path("transmissibility_cases.png")
-    figures.transmissibility_cases(f, series, path)
+    figures_frequency.transmissibility_cases(f, series, path)
     return rel
 
 
@@ -471,23 +469,23 @@ def plant_engines(ctx: Context) -> Record:
         appendix["A"] = max(appendix["A"], _relative_2norm(a_a, a_p))
         appendix["C"] = max(appendix["C"], _relative_2norm(c_a, c_p))
         panels.append(
-            {
-                "title": f"{rpy} deg",
-                "A": {
-                    "exact": tr.singular_values(a_e)[:, 0],
-                    "pinocchio": tr.singular_values(a_p)[:, 0],
-                    "appendix_a": tr.singular_values(a_a)[:, 0],
-                    "fixed_base": tr.singular_values(tr.plant_fixed_base(case.exact, f))[:, 0],
-                },
-                "C": {
-                    "exact": tr.singular_values(c_e)[:, 0],
-                    "pinocchio": tr.singular_values(c_p)[:, 0],
-                    "appendix_a": tr.singular_values(c_a)[:, 0],
-                },
-            }
+            figures_frequency.PlantPanel(
+                title=f"{rpy} deg",
+                a=figures_frequency.PlantCurves(
+                    exact=tr.singular_values(a_e)[:, 0],
+                    appendix_a=tr.singular_values(a_a)[:, 0],
+                    pinocchio=tr.singular_values(a_p)[:, 0],
+                    fixed_base=tr.singular_values(tr.plant_fixed_base(case.exact, f))[:, 0],
+                ),
+                c=figures_frequency.PlantCurves(
+                    exact=tr.singular_values(c_e)[:, 0],
+                    appendix_a=tr.singular_values(c_a)[:, 0],
+                    pinocchio=tr.singular_values(c_p)[:, 0],
+                ),
+            )
         )
     path, figure = ctx.figure_path("plant.png")
-    figures.plant(f, panels, path)
+    figures_frequency.plant(f, panels, path)
     worst = max(dev.values())
     return agreement_record(
         gate,

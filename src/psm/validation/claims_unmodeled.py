@@ -17,7 +17,7 @@ from psm import transmissibility as tr
 from psm.paper import (
     SUPPORT_CASES,
 )
-from psm.validation import figures
+from psm.validation import figures_stability
 from psm.validation.context import Context
 from psm.validation.durations import stability_dt
 from psm.validation.feedforward_loops import pinocchio_closed_loop
@@ -129,18 +129,18 @@ def unmodeled_mode(ctx: Context) -> Record:
     f = np.linspace(lo, hi, 6001)  # 0.1 Hz: a tenth of the 1 % mode's half-power width
     s2 = tr.laplace(f) ** 2
     amp: dict[str, dict[str, Any]] = {}
-    curves: dict[str, dict[str, Array]] = {}
+    curves: dict[str, figures_stability.ModeCurves] = {}
     at = int(np.argmin(np.abs(f - mode.imag / (2 * np.pi))))
     for label, c in (("rigid", case(ctx, SUPPORT_CASES[0])), ("mode", osm)):
         hf = c.ss.frequency_response(f)
         active = pinocchio_closed_loop(c.ss, hf, ff.k_we(c.gains, filters(ctx), f) / s2)
         passive = pd.transmissibility(c.ss, f)
         att = ff.attenuation_db(active, passive)
-        curves[label] = {
-            "passive": tr.singular_values(passive)[:, 0],
-            "active": tr.singular_values(active)[:, 0],
-            "ratio_db": att,
-        }
+        curves[label] = figures_stability.ModeCurves(
+            passive=tr.singular_values(passive)[:, 0],
+            active=tr.singular_values(active)[:, 0],
+            ratio_db=att,
+        )
         j = int(np.argmax(att))
         amp[label] = {
             "db": float(att[j]),
@@ -167,8 +167,13 @@ def unmodeled_mode(ctx: Context) -> Record:
         ctx, case(ctx, next(sp for sp in SUPPORT_CASES if sp.name == name)), delay
     ).roots[0]
     path, fig = ctx.figure_path("stability_unmodeled_mode.png")
-    figures.unmodeled_mode(
-        f, curves, float(mode.imag / (2 * np.pi)), FEEDFORWARD_AMPLIFICATION_DB, path
+    figures_stability.unmodeled_mode(
+        f,
+        curves["rigid"],
+        curves["mode"],
+        float(mode.imag / (2 * np.pi)),
+        FEEDFORWARD_AMPLIFICATION_DB,
+        path,
     )
     am, ar = amp["mode"]["at_mode"], amp["rigid"]["at_mode"]
     dm = rows["LSM"]["delay_margin_s"]
