@@ -16,12 +16,12 @@ import time
 import numpy as np
 
 from _common import median_time, print_table
-from psm.adjustment import adjust
 from psm.design import reference_design
-from psm.kinematics import Geometry, forward_kinematics
+from psm.model.adjustment import adjust
+from psm.model.kinematics import Geometry, forward_kinematics
+from psm.model.trajectories import paper_trajectories
+from psm.model.workspace import traverse_workspace
 from psm.paper import ADJUSTMENT_EPS
-from psm.trajectories import paper_trajectories
-from psm.workspace import traverse_workspace
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -1,4 +1,4 @@
-"""Timing of the stability map (``psm.stability_map.stability_map``): the paper's controller
+"""Timing of the stability map (``psm.model.stability_map.stability_map``): the paper's controller
 on the exact-structure loop over bus masses x fine dampings, against in the same run
 
 - its floor: the batched linear algebra the map cannot avoid for the same grid, with the
@@ -21,14 +21,14 @@ from dataclasses import replace
 import numpy as np
 
 from _common import median_time, print_table
-from psm import feedforward as ff
-from psm import stability as st
-from psm import stability_map as smap
-from psm import transmissibility as tr
+from psm.control import feedforward as ff
 from psm.design import reference_design
-from psm.dynamics import appendix_a_model
-from psm.inertia import part_inertia
-from psm.rotations import rotation_base_from_platform
+from psm.model import stability as st
+from psm.model import stability_map as smap
+from psm.model import transmissibility as tr
+from psm.model.dynamics import appendix_a_model
+from psm.model.inertia import part_inertia
+from psm.model.rotations import rotation_base_from_platform
 
 
 def main(argv: list[str] | None = None) -> int:

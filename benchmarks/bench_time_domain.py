@@ -4,10 +4,10 @@
   controller callback (zero forces: the measurement is still built every step), against
   bare ``stepSimulation`` calls on the same released model;
 - Pinocchio: the simulator's cost per step, passive, with the trivial controller and with
-  the paper's controller (:class:`psm.feedforward.DiscreteFeedforward`, Appendix A gains,
+  the paper's controller (:class:`psm.control.feedforward.DiscreteFeedforward`, Appendix A gains,
   Eq. 55 filters; alone as in the disturbance runs, and delayed and kicked as in the
   stability runs), all without load, and passive and with the paper's controller under the
-  design's disturbance (:func:`psm.excitation.support_wrench`, stream 0), against one bare
+  design's disturbance (:func:`psm.signals.excitation.support_wrench`, stream 0), against one bare
   ``constraintDynamics`` call at the same configuration.
 
 A run's cost per step is taken from two record lengths, ``(T(N2) - T(N1)) / (N2 - N1)``,
@@ -28,10 +28,10 @@ from pathlib import Path
 import numpy as np
 
 from _common import median_time, print_table
+from psm.control.feedforward import Delayed, DiscreteFeedforward, Kicked, gains
 from psm.design import Design, reference_design
-from psm.dynamics import appendix_a_model
-from psm.excitation import support_wrench
-from psm.feedforward import Delayed, DiscreteFeedforward, Kicked, gains
+from psm.model.dynamics import appendix_a_model
+from psm.signals.excitation import support_wrench
 from psm.urdf import write_urdf
 
 

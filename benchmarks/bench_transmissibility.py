@@ -23,10 +23,10 @@ import sys
 import numpy as np
 
 from _common import median_time, print_table
-from psm import feedforward as ff
-from psm import transmissibility as tr
+from psm.control import feedforward as ff
 from psm.design import reference_design
-from psm.dynamics import LinearModel, appendix_a_model
+from psm.model import transmissibility as tr
+from psm.model.dynamics import LinearModel, appendix_a_model
 from psm.paper import TEST_ORIENTATIONS_DEG
 
 

@@ -12,7 +12,7 @@ import pytest
 from hypothesis import HealthCheck, settings
 
 from psm.design import Design, ideal_design, reference_design, shipped_design_text
-from psm.kinematics import Geometry
+from psm.model.kinematics import Geometry
 
 settings.register_profile(
     "psm",

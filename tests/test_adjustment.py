@@ -7,11 +7,11 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from psm.adjustment import adjust, adjust_path, default_step
 from psm.errors import ConvergenceError, FineStrokeError, WorkspaceError
-from psm.kinematics import FINE, Geometry, displacements, forward_kinematics, jacobians
+from psm.model.adjustment import adjust, adjust_path, default_step
+from psm.model.kinematics import FINE, Geometry, displacements, forward_kinematics, jacobians
+from psm.model.rotations import rotation_base_from_platform
 from psm.paper import ADJUSTMENT_EPS
-from psm.rotations import rotation_base_from_platform
 
 # +-0.1 rad (5.7 deg) per angle: the solver's range, past the stroke in some corners, so
 # the stroke check is off where the solver alone is tested
@@ -79,7 +79,7 @@ def test_the_gradient_step_is_taken_at_the_target(generated_0_text):
     descent with the home step does not converge there in 1000 steps, while the step
     taken at the target does (the paper's gradient method, 141 steps)."""
     from psm.design import loads_design
-    from psm.trajectories import paper_trajectories
+    from psm.model.trajectories import paper_trajectories
 
     g = Geometry.from_design(loads_design(generated_0_text))
     home = default_step(g)

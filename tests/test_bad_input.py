@@ -16,8 +16,8 @@ import numpy as np
 import pytest
 from scipy import signal
 
-from psm import feedforward as ff
 from psm.cli import main
+from psm.control import feedforward as ff
 from psm.design import content_hash, design_from_dict, reference_design, shipped_design_text
 from psm.design.checks import (
     MAX_ATTENUATION_DB,
@@ -26,10 +26,10 @@ from psm.design.checks import (
     MIN_ATTENUATION_DB,
 )
 from psm.errors import DesignError, ParameterError
+from psm.model.workspace import MAX_BOUNDARY_POINTS, coarse_boundary_grid, stroke_samples
 from psm.urdf import write_urdf
 from psm.validation.context import Context
 from psm.validation.identification import h1
-from psm.workspace import MAX_BOUNDARY_POINTS, coarse_boundary_grid, stroke_samples
 
 
 def _refused(tables: dict[str, Any], field: str, value: Any, *words: str) -> str:
@@ -223,7 +223,7 @@ def test_a_bug_is_not_hidden(monkeypatch):
     def broken(*args: Any, **kwargs: Any) -> None:
         raise ValueError("a bug of psm")
 
-    monkeypatch.setattr(psm.workspace, "traverse_workspace", broken)
+    monkeypatch.setattr(psm.model.workspace, "traverse_workspace", broken)
     with pytest.raises(ValueError, match="a bug of psm"):
         psm.cli.main(["workspace"])
 
@@ -297,7 +297,7 @@ SOS_RTOL = 1e-11
     ("kind", "edges_hz"), [("low", (10.0, 100.0, 1000.0, 4990.0)), ("high", (1e-4, 1.0, 10.0))]
 )
 def test_filter_realization_is_its_design_at_every_order(kind, edges_hz, analog):
-    """psm.feedforward.filter_realization (second-order sections, as the controller and
+    """psm.control.feedforward.filter_realization (second-order sections, as the controller and
     the design check use it) evaluated as ``C (x I - A)^-1 B + D`` against the design's
     own response from its zeros, poles and gain by scipy (``freqs_zpk``, ``freqz_zpk``:
     products of root distances, no state space), every order 1 to MAX_FILTER_ORDER,
@@ -354,7 +354,7 @@ def test_the_digital_high_pass_poles_are_where_the_design_puts_them(reference):
 
 
 def _run(zpk: tuple[np.ndarray, np.ndarray, float], u: np.ndarray) -> np.ndarray:
-    """The realized digital filter (psm.feedforward's state space) stepped over ``u``."""
+    """The realized digital filter (psm.control.feedforward's state space) stepped over ``u``."""
     a, b, c, d = ff.filter_realization(zpk, analog=False)
     x = np.zeros(a.shape[0])
     y = np.empty_like(u)

@@ -6,13 +6,13 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from psm.appendix_a import coarse_leg, fine_leg, leg_matrices
-from psm.dynamics import appendix_a_model, platform_mass
 from psm.engines import pinocchio_dynamics as pd
 from psm.engines.pinocchio import PinocchioModel
 from psm.errors import DesignError
-from psm.kinematics import Geometry
-from psm.support import scaled_support, support_matrices
+from psm.model.appendix_a import coarse_leg, fine_leg, leg_matrices
+from psm.model.dynamics import appendix_a_model, platform_mass
+from psm.model.kinematics import Geometry
+from psm.model.support import scaled_support, support_matrices
 from psm.urdf import write_urdf
 
 RPY = np.radians([5.0, -3.0, 8.0])
@@ -161,7 +161,7 @@ def test_scaled_support_refuses_non_positive_modes(reference):
 
 
 def test_idealize_gives_the_shipped_ideal_variant(reference, ideal):
-    from psm.appendix_a import idealize
+    from psm.model.appendix_a import idealize
 
     made = idealize(reference).parts
     for field in made.__dataclass_fields__:
@@ -189,7 +189,7 @@ def test_exact_linear_model_on_the_ideal_variant_is_appendix_a(pin_ideal, ideal)
     one built from the design: masses to round-off (1e-12 of the entries, the 34x34
     null-space solve), kinematic Jacobians to round-off, springs and damping exactly as
     written (the URDF's numbers read back)."""
-    from psm.support import array_damping, array_stiffness
+    from psm.model.support import array_damping, array_stiffness
 
     pm, q = _closed(pin_ideal, ideal)
     ex, an = pd.exact_linear_model(pin_ideal, q), pm.linear
@@ -238,7 +238,7 @@ def test_plant_from_the_state_space_is_eq_43_44(pin_ref, reference):
     """A(s), C(s) from Pinocchio's state space against the analytic block elimination on
     Pinocchio's exact matrices (the two paths of transmissibility.plant_engines; ~1e-9,
     round-off amplified by the resonances)."""
-    from psm import transmissibility as tr
+    from psm.model import transmissibility as tr
 
     _, q = _closed(pin_ref, reference)
     f = np.logspace(-1, 3, 60)

@@ -11,8 +11,8 @@ import pytest
 from psm.engines import pinocchio as pin_engine
 from psm.engines import pybullet as pb_engine
 from psm.errors import EngineError
-from psm.kinematics import forward_kinematics
-from psm.rotations import exp_so3, rotation_angle_between
+from psm.model.kinematics import forward_kinematics
+from psm.model.rotations import exp_so3, rotation_angle_between
 from psm.urdf import split_floating, write_urdf
 
 
@@ -143,9 +143,9 @@ def test_pybullet_free_run_refuses_a_torn_closure(urdf, geometry, monkeypatch):
     """A wrench far beyond anything the joints can carry tears the closures open: the
     run ends in an EngineError, not in a response (the stroke check, which would stop it
     first, is out of the way so that the closure check is what fires)."""
-    from psm.adjustment import adjust
     from psm.engines import pybullet_dynamics
     from psm.engines.pybullet_dynamics import run
+    from psm.model.adjustment import adjust
 
     coarse = adjust(geometry, np.zeros(3)).coarse
     wrench = np.zeros((600, 6))
@@ -166,7 +166,7 @@ def test_pybullet_free_run_refuses_a_torn_closure(urdf, geometry, monkeypatch):
 
 @pytest.fixture(scope="module")
 def coarse_home(geometry):
-    from psm.adjustment import adjust
+    from psm.model.adjustment import adjust
 
     return adjust(geometry, np.zeros(3)).coarse
 
@@ -182,7 +182,7 @@ def test_pybullet_controller_sees_what_is_recorded(urdf, coarse_home, reference)
     """The per-step measurement given to the controller (plain floats) is the record's
     previous sample (computed afterwards in numpy), its acceleration the velocity
     difference over the step; a zero controller changes nothing."""
-    from psm.excitation import support_wrench
+    from psm.signals.excitation import support_wrench
 
     w = support_wrench(reference.disturbance, stream=4, duration=0.02).wrench
     seen = []
@@ -212,7 +212,7 @@ def test_pybullet_force_at_a_point_is_force_and_torque_at_the_origin(urdf, coars
     """A force at a point of the support module equals the same force at the base origin
     plus the torque point x force, to first order: the body-fixed lever turns with the
     support module, so the runs differ by its rotation since the start (relative)."""
-    from psm.excitation import at_base_origin, support_wrench
+    from psm.signals.excitation import at_base_origin, support_wrench
 
     w = support_wrench(reference.disturbance, stream=5, duration=0.05).wrench
     point = np.array([0.3, 0.5, -1.2])
@@ -234,7 +234,7 @@ def test_pybullet_and_pinocchio_run_the_same_history(urdf, coarse_home, referenc
     of dynamics.time_response_engines for the engines against each other."""
     from psm.engines.pinocchio_sim import CLOSURE_BOUND as PINOCCHIO_CLOSURE
     from psm.engines.pinocchio_sim import Simulator
-    from psm.excitation import support_wrench
+    from psm.signals.excitation import support_wrench
 
     w = support_wrench(reference.disturbance, stream=6, duration=0.2).wrench
     b = _run(urdf, coarse_home, w)

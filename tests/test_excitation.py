@@ -13,7 +13,7 @@ from scipy import signal, stats
 from scipy.integrate import simpson
 
 from psm.errors import ParameterError
-from psm.excitation import (
+from psm.signals.excitation import (
     BAND_ORDER,
     at_base_origin,
     band_filter,

@@ -7,14 +7,14 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from psm import feedforward as ff
-from psm import transmissibility as tr
-from psm.dynamics import appendix_a_model
+from psm.control import feedforward as ff
 from psm.errors import ParameterError, SingularConfigurationError
-from psm.kinematics import COARSE, FINE
-from psm.rotations import exp_so3
-from psm.statespace import StateSpace
-from psm.timedomain import Measurement
+from psm.model import transmissibility as tr
+from psm.model.dynamics import appendix_a_model
+from psm.model.kinematics import COARSE, FINE
+from psm.model.rotations import exp_so3
+from psm.signals.statespace import StateSpace
+from psm.signals.timedomain import Measurement
 
 F = np.logspace(-1, 3, 300)
 

@@ -176,7 +176,7 @@ def test_time_response_record_states_how_it_was_made(ctx):
 def test_ideal_exact_fails_on_inconsistent_gains(ctx, monkeypatch):
     """K_wop cancels G_P only with the gains of the model it acts on: a mass gain off by
     1e-6 leaves ~1e-6 of the feedthrough, far above the 1e-9 tolerance."""
-    from psm import feedforward as ff
+    from psm.control import feedforward as ff
     from psm.validation import claims_feedforward as cf
 
     assert cf.ideal_exact(ctx).status == "pass"
@@ -312,7 +312,7 @@ def _gates_with(tmp_path, old, new):
 def test_the_settle_fraction_is_read_from_gates_toml(ctx, tmp_path):
     """settle_fraction 0.5 instead of 0.25: Table 2's RMS is taken over the last half of
     each record, as the detail says; the RMS is recomputed here from the runs."""
-    from psm import jitter
+    from psm.signals import jitter
 
     rpy = TEST_ORIENTATIONS_DEG[0]
     shipped = ctx.gates
@@ -450,7 +450,7 @@ def test_nominal_poles_fail_on_a_perturbed_linearization(ctx):
 
 def test_small_gain_bound_fails_when_eq_63_is_off(ctx, monkeypatch):
     """A closed form of T 1e-6 off its definition fails the 1e-9 tolerance."""
-    from psm import stability as st
+    from psm.model import stability as st
     from psm.validation import claims_stability as cs
 
     assert cs.small_gain_bound(ctx).status == "pass"
@@ -476,7 +476,7 @@ def test_margins_and_delay_margin_fail_on_a_perturbed_linearization(ctx):
 def test_delay_margin_fails_when_it_is_not_the_smallest(ctx, monkeypatch):
     """A delay margin reported 20 % long (as if a crossover had been missed): the Nyquist
     test at 1 - e of it already says unstable, and the agreement fails."""
-    from psm import stability as st
+    from psm.model import stability as st
     from psm.validation import claims_stability as cs
 
     assert cs.delay_margin(ctx).agreement["deviation"]["nyquist"] == 0.0
@@ -574,7 +574,7 @@ def test_map_fails_when_its_margins_are_off(ctx, monkeypatch):
     at its bracket's lower end, a grid or resonance point) move its margins by the
     bracket's width times the loci's phase slope, ~1e-3: beyond the 1e-7 tolerance
     against the per-point loci. The spot checks stay the ones chosen."""
-    from psm import stability_map as smap
+    from psm.model import stability_map as smap
 
     assert cmap.stability_map(ctx).agreement["deviation"]["exactness"] < 1e-7
     original = smap._regula_falsi
@@ -851,7 +851,7 @@ def test_delay_margin_fails_when_it_is_too_short(ctx, monkeypatch):
     """A delay margin reported at 0.8 of the true one (as if a crossover's branch were
     misplaced): half of it and 1 - e of it are stable, but 1 + e of it too (0.81 of the
     true margin), where the test asks unstable: the Nyquist part fails."""
-    from psm import stability as st
+    from psm.model import stability as st
     from psm.validation import claims_stability as cs
 
     original = st.delay_margin

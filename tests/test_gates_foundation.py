@@ -20,10 +20,10 @@ import numpy as np
 import pytest
 
 from perturb import drop, memo_keys, overridden, perturbed, restored, result
-from psm.appendix_a import idealize
 from psm.engines.pybullet import PyBulletModel
+from psm.model.appendix_a import idealize
+from psm.model.rotations import exp_so3, rotation_base_from_platform, rpy_from_rotation
 from psm.paper import TEST_ORIENTATIONS_DEG
-from psm.rotations import exp_so3, rotation_base_from_platform, rpy_from_rotation
 from psm.validation import claims_adjustment as ca
 from psm.validation import claims_dynamics as cd
 from psm.validation import claims_feedforward as cf
@@ -78,7 +78,7 @@ def test_schur_identity_fails_on_a_perturbed_inverse(ctx, monkeypatch):
     the Schur complements (built from J_lp) untouched: J_theta = S^-1 is off by 1e-9,
     against the 1e-11 tolerance (unperturbed ~1e-15); the determinant identities, which
     do not use the inverse, stay at round-off."""
-    from psm.kinematics import Partition
+    from psm.model.kinematics import Partition
 
     assert ck.schur_identity(ctx).status == "pass"
     real = ck.partition
@@ -240,7 +240,7 @@ def test_fine_residual_is_the_mechanisms_not_the_stopping_test(ctx, monkeypatch)
     """The analytic inverse kinematics 1e-9 m off on every fine leg: the gradient method
     then stops on a residual the mechanism does not have. Pinocchio, which solves the
     URDF's closure, differs from it by 1e-9 m, beyond the 1e-12 m tolerance."""
-    import psm.adjustment as adjustment
+    import psm.model.adjustment as adjustment
 
     real = adjustment.displacements
 

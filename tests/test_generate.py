@@ -10,8 +10,6 @@ import numpy as np
 import pytest
 from scipy.optimize import fsolve
 
-from psm.adjustment import NEWTON_EPS, adjust
-from psm.calibration import MIN_STROKE_MARGIN, rigid_suspension_frequencies, stroke_margins
 from psm.design import loads_design, shipped_design_text
 from psm.design.generate import (
     ALUMINIUM,
@@ -24,7 +22,9 @@ from psm.design.generate import (
     toml_text,
 )
 from psm.errors import DesignError
-from psm.kinematics import (
+from psm.model.adjustment import NEWTON_EPS, adjust
+from psm.model.calibration import MIN_STROKE_MARGIN, rigid_suspension_frequencies, stroke_margins
+from psm.model.kinematics import (
     FINE,
     FK_TOLERANCE,
     Geometry,
@@ -33,9 +33,9 @@ from psm.kinematics import (
     jacobians,
     leg_vectors,
 )
+from psm.model.rotations import rotation_base_from_platform
+from psm.model.workspace import traverse_workspace
 from psm.paper import TEST_ORIENTATIONS_DEG
-from psm.rotations import rotation_base_from_platform
-from psm.workspace import traverse_workspace
 
 SEEDS = (2, 3)
 EPS = float(np.finfo(float).eps)
@@ -220,7 +220,7 @@ def test_the_test_orientations_are_reached_by_forward_kinematics(generated):
     adjustment's coarse displacements (fine legs at zero) put back through the forward
     kinematics (Newton on the six leg lengths) reach each test orientation; (2) the
     coarse legs' margins to their stroke ends, with the platform origin solved by
-    MINPACK instead of psm's Newton, are psm.calibration.stroke_margins' and at least
+    MINPACK instead of psm's Newton, are psm.model.calibration.stroke_margins' and at least
     MIN_STROKE_MARGIN."""
     g = Geometry.from_design(generated.design)
     lo, hi = g.coarse_stroke

@@ -5,9 +5,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from psm import jitter
 from psm.errors import ParameterError
-from psm.rotations import exp_so3
+from psm.model.rotations import exp_so3
+from psm.signals import jitter
 
 
 def test_flat_band_rms_and_spread_are_the_closed_forms():

@@ -8,7 +8,7 @@ from hypothesis import given
 from hypothesis import strategies as st
 
 from psm.errors import ConvergenceError, FineStrokeError, SingularConfigurationError, WorkspaceError
-from psm.kinematics import (
+from psm.model.kinematics import (
     FINE,
     Geometry,
     Pose,
@@ -19,7 +19,7 @@ from psm.kinematics import (
     jacobians,
     partition,
 )
-from psm.rotations import exp_so3, rotation_base_from_platform
+from psm.model.rotations import exp_so3, rotation_base_from_platform
 
 # poses of the working range: +-15 mm about home, +-12 deg in each angle
 offsets = st.lists(st.floats(-0.015, 0.015), min_size=3, max_size=3)

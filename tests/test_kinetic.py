@@ -1,4 +1,4 @@
-"""The exact kinetic energy from the design alone (psm.kinetic) against Pinocchio reading
+"""The exact kinetic energy from the design alone (psm.model.kinetic) against Pinocchio reading
 the generated URDF: leg blocks of Eq. 21, the linear model's mass blocks, the open tree's
 mass matrix; and a perturbed URDF to show the comparison is not vacuous.
 
@@ -26,14 +26,14 @@ import numpy as np
 import pytest
 from lxml import etree
 
-from psm.appendix_a import LegMatrices
 from psm.design import Design, SupportModule, ideal_design, mirror_design, reference_design
-from psm.dynamics import appendix_a_model, effective, pose_for
 from psm.engines import pinocchio_dynamics as pd
 from psm.engines.pinocchio import PinocchioModel
 from psm.errors import ParameterError, WorkspaceError
-from psm.kinematics import Geometry, Pose, leg_vectors
-from psm.kinetic import (
+from psm.model.appendix_a import LegMatrices
+from psm.model.dynamics import appendix_a_model, effective, pose_for
+from psm.model.kinematics import Geometry, Pose, leg_vectors
+from psm.model.kinetic import (
     TreeConfiguration,
     closed_leg_motion,
     exact_leg_matrices,

@@ -88,7 +88,7 @@ def test_every_link_carries_a_part(reference):
 def test_every_variant_passes(ctx):
     """The claim's variants, each against its own URDF, and the tilt reaches Pinocchio
     (its base turned at the mount as the design says)."""
-    from psm.rotations import rotation_base_from_platform
+    from psm.model.rotations import rotation_base_from_platform
 
     names = []
     for v in ck.variants(ctx):
@@ -101,7 +101,7 @@ def test_every_variant_passes(ctx):
     tilted = next(v for v in ck.variants(ctx) if v.name == "tilted mount")
     m = ctx.pinocchio_for(tilted.design, tilted.support, tilted.tag)
     m.platform_pose(m.solve_closed_loop(np.zeros(6)).q)  # runs the frame kinematics
-    # B's axes in S (psm.support: rotation_base_from_platform(mount_rpy) maps B -> S)
+    # B's axes in S (psm.model.support: rotation_base_from_platform(mount_rpy) maps B -> S)
     got = m.data.oMi[1].rotation.T @ m.data.oMf[m.base_frame].rotation
     want = rotation_base_from_platform(ck.TILT_RPY)
     np.testing.assert_allclose(got, want, atol=1e-12)

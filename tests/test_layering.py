@@ -11,6 +11,15 @@ from pathlib import Path
 
 SRC = Path(__file__).resolve().parents[1] / "src" / "psm"
 ENGINES = {"pinocchio", "pybullet", "pybullet_data"}
+#: The folders of the analytic core (with the top-level modules): no engine, no validation.
+CORE = ("design", "model", "control", "signals")
+
+
+def _core_modules() -> list[Path]:
+    found = [p for p in SRC.glob("*.py") if p.name != "cli.py"]
+    for folder in CORE:
+        found += sorted((SRC / folder).glob("*.py"))
+    return found
 
 
 def _imports(path: Path) -> set[str]:
@@ -25,14 +34,15 @@ def _imports(path: Path) -> set[str]:
 
 
 def test_core_modules_import_no_engine():
-    for path in SRC.glob("*.py"):
+    modules = _core_modules()
+    # every layer folder is read (a folder renamed away would leave nothing to check)
+    assert {p.parent.name for p in modules} >= set(CORE), sorted({p.parent.name for p in modules})
+    for path in modules:
         found = {n.split(".")[0] for n in _imports(path)} & ENGINES
-        assert not found, f"{path.name} imports {found}"
-        assert not any(
-            n.startswith(("psm.engines", "psm.validation"))
-            for n in _imports(path)
-            if path.name != "cli.py"
-        ), path.name
+        assert not found, f"{path} imports {found}"
+        assert not any(n.startswith(("psm.engines", "psm.validation")) for n in _imports(path)), (
+            path
+        )
 
 
 def test_each_adapter_imports_only_its_engine():
@@ -49,7 +59,7 @@ def test_each_adapter_imports_only_its_engine():
 
 def test_importing_the_package_loads_no_engine():
     code = (
-        "import sys, psm, psm.dynamics, psm.transmissibility, psm.calibration; "
+        "import sys, psm, psm.model.dynamics, psm.model.transmissibility, psm.model.calibration; "
         "print(sorted(m for m in ('pinocchio', 'pybullet') if m in sys.modules))"
     )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)

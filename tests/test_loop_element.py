@@ -1,5 +1,5 @@
 """The paper's open-loop transfer function matrix (``e^(-s tau) C K``, 6 x 6) and one of
-its elements as a scalar loop (psm.stability.loop_matrix_fn, loop_element): against the
+its elements as a scalar loop (psm.model.stability.loop_matrix_fn, loop_element): against the
 3 x 3 loop ``K C`` by Sylvester's determinant identity, its (1, 1) element against a
 direct solve of Eq. 25 and the controller's state space, and the scalar tests on a loop whose
 answers are known in closed form."""
@@ -9,10 +9,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from psm import feedforward as ff
-from psm import stability as st
-from psm import transmissibility as tr
-from psm.dynamics import appendix_a_model
+from psm.control import feedforward as ff
+from psm.model import stability as st
+from psm.model import transmissibility as tr
+from psm.model.dynamics import appendix_a_model
 
 F = np.logspace(-1, 3, 300)
 
@@ -27,7 +27,7 @@ def lsm_loop(reference):
 
 def test_det_of_the_6x6_loop_is_that_of_the_3x3(lsm_loop):
     """det(E6 - C K) = det(E3 - K C) (Sylvester): the 6 x 6 loop has the closed-loop poles
-    of psm.stability.loop_fn. Both sides are a few 3 x 3 and 6 x 6 solves of the same
+    of psm.model.stability.loop_fn. Both sides are a few 3 x 3 and 6 x 6 solves of the same
     blocks; near the 0.6 %-damped suspension the loop gain reaches ~5 and the solves'
     conditioning ~1e2, so round-off stays below ~1e-13 (measured 9e-16); 1e-10 leaves three
     orders."""
@@ -68,10 +68,10 @@ def _fine_force_to_base(model, s):
 
 
 def test_element_11_against_a_direct_solve(lsm_loop):
-    """The (1, 1) element of ``e^(-s tau) C K`` (psm.stability.loop_matrix_fn: C from the
+    """The (1, 1) element of ``e^(-s tau) C K`` (psm.model.stability.loop_matrix_fn: C from the
     blocks of Eq. 30 by Eq. 43, K from the filters' zeros and poles) against C by a direct
     solve of Eq. 25 for the fine-force input (:func:`_fine_force_to_base`) and K from the
-    controller's state-space realization (psm.feedforward.controller_state_space:
+    controller's state-space realization (psm.control.feedforward.controller_state_space:
     second-order sections and integrators, per unit acceleration, times s^2). Round-off:
     the direct solve loses eps cond(s^2 M + s C + K), cond at most 4.5e4 (checked below;
     measured 3.7e4 near the 0.6 %-damped suspension), so 2.2e-16 * 4.5e4 = 1e-11; the

@@ -24,16 +24,16 @@ from psm.design import (
     mirror_design,
     shipped_design_text,
 )
-from psm.dynamics import appendix_a_model
 from psm.engines import pinocchio_dynamics as pd
 from psm.engines import pybullet as pb_engine
 from psm.engines import pybullet_dynamics as pb_dynamics
 from psm.engines.pinocchio import PinocchioModel
 from psm.engines.pinocchio_sim import Simulator
 from psm.errors import DesignError, EngineError
-from psm.excitation import support_wrench
-from psm.inertia import platform_inertia, spatial_inertia
-from psm.statespace import StateSpace
+from psm.model.dynamics import appendix_a_model
+from psm.model.inertia import platform_inertia, spatial_inertia
+from psm.signals.excitation import support_wrench
+from psm.signals.statespace import StateSpace
 from psm.urdf import read_springs, write_urdf
 
 DT = 1e-4
@@ -183,7 +183,7 @@ def _poles(ss: StateSpace) -> tuple[np.ndarray, np.ndarray]:
 def free_free_frequencies(design: Design) -> np.ndarray:
     """The mode's frequencies [Hz] with the rest of the payload, the platform and the
     sockets a free rigid body (no legs): the recoil raises them above the declared
-    (rest-held) frequency. From the design alone (psm.inertia, numpy)."""
+    (rest-held) frequency. From the design alone (psm.model.inertia, numpy)."""
     mode = design.payload_mode
     whole = platform_inertia(design)  # about the platform origin, P axes
     part = spatial_inertia(mode.part.mass, mode.part.com, mode.part.inertia)

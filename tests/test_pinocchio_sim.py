@@ -7,13 +7,13 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from psm.dynamics import appendix_a_model
 from psm.engines import pinocchio_dynamics as pd
 from psm.engines import pinocchio_sim
 from psm.engines.pinocchio import PinocchioModel
 from psm.engines.pinocchio_sim import Simulator
 from psm.errors import EngineError, ParameterError
-from psm.excitation import at_base_origin, support_wrench
+from psm.model.dynamics import appendix_a_model
+from psm.signals.excitation import at_base_origin, support_wrench
 from psm.urdf import write_urdf
 
 DT = 1e-4

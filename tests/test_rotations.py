@@ -6,7 +6,7 @@ import numpy as np
 from hypothesis import given
 from hypothesis import strategies as st
 
-from psm.rotations import (
+from psm.model.rotations import (
     exp_so3,
     log_so3,
     rotation_angle_between,

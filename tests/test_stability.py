@@ -1,4 +1,4 @@
-"""The stability analysis (Eq. 56-64, psm.stability): the state-space realization of Eq.
+"""The stability analysis (Eq. 56-64, psm.model.stability): the state-space realization of Eq.
 25 against the frequency-domain formulas, the nominal poles, T two ways, the Nyquist
 test, margins, delay margin and roots on loops whose answers are known in closed form,
 the stepped loop's pole against a full eigen-decomposition, the mode fit, the delay
@@ -9,11 +9,11 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from psm import feedforward as ff
-from psm import stability as st
-from psm import transmissibility as tr
-from psm.dynamics import appendix_a_model
+from psm.control import feedforward as ff
 from psm.errors import ParameterError
+from psm.model import stability as st
+from psm.model import transmissibility as tr
+from psm.model.dynamics import appendix_a_model
 from psm.validation import claims_map as cmap
 from psm.validation import stability_cases as sc
 
@@ -264,7 +264,7 @@ def _res_crossovers() -> tuple[np.ndarray, np.ndarray]:
 
 
 def test_delayed_turns_the_crossovers_as_the_delayed_loop_shows():
-    """psm.stability.delayed (the crossovers of a loop without delay, turned by -w tau)
+    """psm.model.stability.delayed (the crossovers of a loop without delay, turned by -w tau)
     against margins run on the delayed loop itself: the same frequencies (the delay
     leaves the modulus) and phases. Each side's crossing is bisected to 1e-10 relative,
     which moves the phase there by 1e-10 w |d arg L / dw| <= 1e-10 (w tau + 1 / zeta)

@@ -1,18 +1,18 @@
-"""The stability map (psm.stability_map): its bus-mass shortcut against the support
+"""The stability map (psm.model.stability_map): its bus-mass shortcut against the support
 module rebuilt, every point's verdict and delay margin against the per-point loop
-analysis of psm.stability, its ``v`` (Eq. 41) against a dense grid, and refusals."""
+analysis of psm.model.stability, its ``v`` (Eq. 41) against a dense grid, and refusals."""
 
 from __future__ import annotations
 
 import numpy as np
 import pytest
 
-from psm import feedforward as ff
-from psm import stability as st
-from psm import stability_map as smap
-from psm import transmissibility as tr
-from psm.dynamics import appendix_a_model
+from psm.control import feedforward as ff
 from psm.errors import ParameterError
+from psm.model import stability as st
+from psm.model import stability_map as smap
+from psm.model import transmissibility as tr
+from psm.model.dynamics import appendix_a_model
 
 F = np.logspace(-1, 3, 200)
 
@@ -23,8 +23,8 @@ def osm(reference):
 
 
 def _bus(design):
-    from psm.inertia import part_inertia
-    from psm.rotations import rotation_base_from_platform
+    from psm.model.inertia import part_inertia
+    from psm.model.rotations import rotation_base_from_platform
 
     sm = design.support_module
     to_b = rotation_base_from_platform(sm.mount_rpy).T
@@ -33,9 +33,9 @@ def _bus(design):
 
 def test_with_bus_mass_is_the_scaled_support_module(reference, osm):
     """The map's shortcut (the bus inertia added into M_eb) against the support module
-    rebuilt with the bus scaled (psm.support.scaled_support through support_matrices):
+    rebuilt with the bus scaled (psm.model.support.scaled_support through support_matrices):
     the same sums, to round-off of ~1e4 kg entries."""
-    from psm.support import scaled_support
+    from psm.model.support import scaled_support
 
     for factor in (0.1, 2.0):
         sm = scaled_support(reference.support_module, mass=factor)

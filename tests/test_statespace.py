@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from psm.errors import FrequencyGridError, ParameterError
-from psm.statespace import StateSpace
+from psm.signals.statespace import StateSpace
 
 EPS = np.finfo(float).eps
 

@@ -1,4 +1,4 @@
-"""What a run measures: the quaternion helpers against psm.rotations (exp_so3, log_so3),
+"""What a run measures: the quaternion helpers against psm.model.rotations (exp_so3, log_so3),
 the batched and the per-step sensor against each other and against rotation matrices,
 the record's derived quantities, and the refusals of its inputs."""
 
@@ -10,8 +10,8 @@ import numpy as np
 import pytest
 
 from psm.errors import ParameterError
-from psm.rotations import exp_so3, log_so3, rotation_base_from_platform
-from psm.timedomain import (
+from psm.model.rotations import exp_so3, log_so3, rotation_base_from_platform
+from psm.signals.timedomain import (
     Measurement,
     StartFrame,
     StepSensor,
@@ -224,7 +224,7 @@ def test_step_sensor_agrees_with_the_batched_path():
 
 
 class CountingPose:
-    """A :class:`psm.timedomain.Pose` over the world quantities of ``random_world``, which
+    """A :class:`psm.signals.timedomain.Pose` over the world quantities of ``random_world``, which
     counts how often the measurement asks for them."""
 
     def __init__(self, state):
@@ -337,10 +337,10 @@ def test_time_history_timing_and_latency_against_a_simulated_run(reference, tmp_
     is the lag from a measured base acceleration to the force it produces: a controller
     returning a fixed multiple of the measured acceleration shows up in the recorded
     force that many steps later (one, as the module docstring says)."""
-    from psm.dynamics import appendix_a_model
     from psm.engines.pinocchio import PinocchioModel
     from psm.engines.pinocchio_sim import Simulator
-    from psm.excitation import support_wrench
+    from psm.model.dynamics import appendix_a_model
+    from psm.signals.excitation import support_wrench
     from psm.urdf import write_urdf
 
     m = PinocchioModel(write_urdf(reference, tmp_path / "ref.urdf"))

@@ -8,9 +8,9 @@ import numpy as np
 import pytest
 from scipy import signal
 
-from psm import transmissibility as tr
-from psm.dynamics import appendix_a_model
 from psm.errors import FrequencyGridError
+from psm.model import transmissibility as tr
+from psm.model.dynamics import appendix_a_model
 from psm.validation.identification import h1
 
 

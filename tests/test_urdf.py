@@ -12,7 +12,7 @@ from lxml import etree
 from psm.cli import SHIPPED_URDFS
 from psm.design import loads_design, shipped_design_text
 from psm.errors import UrdfError
-from psm.support import array_stiffness
+from psm.model.support import array_stiffness
 from psm.urdf import build_urdf, read_closures, read_springs, split_floating
 from psm.urdf_compare import urdf_differences
 

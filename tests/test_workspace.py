@@ -5,10 +5,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from psm.adjustment import adjust
 from psm.errors import ParameterError, StrokeError
-from psm.trajectories import PLANES, paper_trajectories, quadrilateral, random_walk
-from psm.workspace import coarse_boundary_grid, stroke_samples, traverse_workspace
+from psm.model.adjustment import adjust
+from psm.model.trajectories import PLANES, paper_trajectories, quadrilateral, random_walk
+from psm.model.workspace import coarse_boundary_grid, stroke_samples, traverse_workspace
 
 
 def test_boundary_grid_covers_the_faces_once():
@@ -37,7 +37,7 @@ def test_traversal_limits_and_interior(geometry):
     # exceeds them (local diffeomorphism away from singularities)
     s = stroke_samples(geometry.coarse_stroke, 4e-3)[1:-1]
     inner = np.stack(np.meshgrid(s, s, s, indexing="ij"), -1).reshape(-1, 3)
-    from psm.kinematics import forward_kinematics
+    from psm.model.kinematics import forward_kinematics
 
     rpy = np.degrees(
         forward_kinematics(geometry, np.hstack([inner, np.zeros_like(inner)])).pose.rpy

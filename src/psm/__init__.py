@@ -14,10 +14,7 @@ Engines live in :mod:`psm.engines.pinocchio` and :mod:`psm.engines.pybullet`; th
 validation suite in :mod:`psm.validation` (``psm validate``).
 """
 
-from psm.adjustment import Adjustment, adjust, adjust_path
-from psm.appendix_a import idealize, leg_matrices
 from psm.design import Design, design_from_dict, ideal_design, load_design, reference_design
-from psm.dynamics import LinearModel, appendix_a_model
 from psm.errors import (
     ConvergenceError,
     DesignError,
@@ -31,8 +28,10 @@ from psm.errors import (
     UrdfError,
     WorkspaceError,
 )
-from psm.excitation import SupportWrench, support_wrench
-from psm.kinematics import (
+from psm.model.adjustment import Adjustment, adjust, adjust_path
+from psm.model.appendix_a import idealize, leg_matrices
+from psm.model.dynamics import LinearModel, appendix_a_model
+from psm.model.kinematics import (
     Geometry,
     Partition,
     Pose,
@@ -44,12 +43,13 @@ from psm.kinematics import (
     jacobians,
     partition,
 )
-from psm.rotations import rotation_base_from_platform, rpy_from_rotation
-from psm.statespace import StateSpace
-from psm.timedomain import Measurement, TimeHistory
-from psm.trajectories import paper_trajectories
+from psm.model.rotations import rotation_base_from_platform, rpy_from_rotation
+from psm.model.trajectories import paper_trajectories
+from psm.model.workspace import traverse_workspace
+from psm.signals.excitation import SupportWrench, support_wrench
+from psm.signals.statespace import StateSpace
+from psm.signals.timedomain import Measurement, TimeHistory
 from psm.urdf import build_urdf, read_closures, write_urdf
-from psm.workspace import traverse_workspace
 
 __version__ = "0.1.0"
 

@@ -84,8 +84,8 @@ def cmd_urdf(args: argparse.Namespace) -> int:
 def cmd_adjust(args: argparse.Namespace) -> int:
     import numpy as np
 
-    from psm.adjustment import adjust
-    from psm.kinematics import Geometry
+    from psm.model.adjustment import adjust
+    from psm.model.kinematics import Geometry
 
     design = _design(args.design)
     rpy = np.array(args.rpy, dtype=float)
@@ -105,9 +105,9 @@ def cmd_adjust(args: argparse.Namespace) -> int:
 
 
 def cmd_workspace(args: argparse.Namespace) -> int:
-    from psm.kinematics import Geometry
+    from psm.model.kinematics import Geometry
+    from psm.model.workspace import check_step, traverse_workspace
     from psm.paper import TABLE1_DEG
-    from psm.workspace import check_step, traverse_workspace
 
     design = _design(args.design)
     g = Geometry.from_design(design)
@@ -127,10 +127,10 @@ def cmd_workspace(args: argparse.Namespace) -> int:
 
 
 def cmd_calibrate(args: argparse.Namespace) -> int:
-    from psm.calibration import calibrate
+    from psm.model.calibration import calibrate
 
     result = calibrate()
-    print("calibrated layout (psm.calibration):")
+    print("calibrated layout (psm.model.calibration):")
     for key, value in vars(result.parameters).items():
         print(f"  {key} = {value}")
     names = ("roll min", "roll max", "pitch min", "pitch max", "yaw min", "yaw max")

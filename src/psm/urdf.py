@@ -54,8 +54,8 @@ from psm.design import (
     SupportModule,
 )
 from psm.errors import ParameterError, UrdfError
-from psm.rotations import rpy_from_rotation
-from psm.support import array_damping, array_stiffness
+from psm.model.rotations import rpy_from_rotation
+from psm.model.support import array_damping, array_stiffness
 
 #: Range written for the passive U joints [rad]; far beyond any pose of the workspace.
 U_JOINT_LIMIT = np.pi / 2

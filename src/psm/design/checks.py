@@ -37,7 +37,7 @@ NAME_PATTERN = re.compile(r"[A-Za-z][A-Za-z0-9_]*")
 #: Longest name [characters]: ``psm_<name>_<tag>_<12 hex>.urdf`` stays far below the
 #: 255-byte file-name limit of common file systems.
 MAX_NAME_LENGTH = 64
-#: Highest filter order [-]: the orders over which psm.feedforward.filter_realization was
+#: Highest filter order [-]: the orders over which psm.control.feedforward.filter_realization was
 #: measured to reproduce its design (second-order sections: within 6e-13 of the peak
 #: response for orders 1-40, Chebyshev II stop bands 10 Hz to Nyquist and Butterworth
 #: corners 1e-4 to 10 Hz, continuous and digital at 1e-4 and 2e-4 s, on four OpenBLAS
@@ -197,7 +197,7 @@ def check_filters(
     :data:`MAX_FILTER_ORDER`, the low-pass attenuation between :data:`MIN_ATTENUATION_DB`
     and :data:`MAX_ATTENUATION_DB`, the high-pass corner below the low-pass stop band, the
     stop band below Nyquist at ``dt``, and each filter, designed continuous and digitally
-    at ``dt`` (psm.feedforward's ``Filters`` and ``discrete_filters``), finite with its
+    at ``dt`` (psm.control.feedforward's ``Filters`` and ``discrete_filters``), finite with its
     poles strictly stable (``Re s < 0``, ``|z| < 1``). Their state-space realization
     (second-order sections from the designed roots) reproduces any such design to
     round-off (measured: :data:`MAX_FILTER_ORDER`), so it is no condition on the design.
@@ -266,7 +266,7 @@ def check_filters(
 
 def _designs(control: Control, dt: float) -> list[tuple[str, float | None, tuple[Any, Any, float]]]:
     """The four designed filters: (high-pass or low-pass, ``None`` or the step, zpk)."""
-    from psm import feedforward as ff
+    from psm.control import feedforward as ff
 
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", RuntimeWarning)  # a NaN gain is refused, not warned

@@ -2,7 +2,7 @@
 
 The agreement gates check psm's code, so they must hold on every valid design, not only
 on the shipped ones. :func:`generate_design_text` draws one from a seed: a triangulated
-6-6 layout (:class:`psm.calibration.LayoutParameters`, each joint then moved a little
+6-6 layout (:class:`psm.model.calibration.LayoutParameters`, each joint then moved a little
 off its circle so that no symmetry is left), coarse and fine strokes, the fine spring
 ``k_f`` (from a suspension frequency), and every part (cylinders of drawn size and mass,
 their centres of mass off axis, their principal axes turned a little). The support
@@ -13,13 +13,13 @@ A candidate is kept when it passes psm's own design checks (:func:`psm.design.lo
 and these, else the next one is drawn from the same generator:
 
 - every test orientation of the paper (Sec. 4.2) is reachable by the adjustment
-  (:func:`psm.calibration.stroke_margins`) with :data:`MIN_STROKE_MARGIN` to spare;
+  (:func:`psm.model.calibration.stroke_margins`) with :data:`MIN_STROKE_MARGIN` to spare;
 - leg axes at least :data:`MIN_LEG_CLEARANCE` apart at home (room for the actuators);
-- the workspace traversal (:func:`psm.workspace.traverse_workspace`) converges, and over
+- the workspace traversal (:func:`psm.model.workspace.traverse_workspace`) converges, and over
   it no leg turns more than :data:`MAX_JOINT_ANGLE_DEG` from its home direction, in the
   base (the U joint) or in the platform (the S joint): the cone a Cardan or ball joint
   allows;
-- the paper's test paths (:func:`psm.trajectories.paper_trajectories`, quick and full)
+- the paper's test paths (:func:`psm.model.trajectories.paper_trajectories`, quick and full)
   can be drawn in its workspace (their edges are checked reachable point by point).
 
 The text written is what is checked (numbers rounded to a drawing's precision first), so
@@ -33,7 +33,10 @@ from typing import Any
 
 import numpy as np
 
-from psm.calibration import (
+from psm.design.reader import loads_design, shipped_design_text
+from psm.design.schema import Design
+from psm.errors import DesignError, PsmError
+from psm.model.calibration import (
     MIN_LEG_CLEARANCE,
     MIN_STROKE_MARGIN,
     LayoutParameters,
@@ -41,12 +44,9 @@ from psm.calibration import (
     rigid_suspension_frequencies,
     stroke_margins,
 )
-from psm.design.reader import loads_design, shipped_design_text
-from psm.design.schema import Design
-from psm.errors import DesignError, PsmError
-from psm.kinematics import Geometry
-from psm.trajectories import paper_trajectories
-from psm.workspace import WorkspaceResult, traverse_workspace
+from psm.model.kinematics import Geometry
+from psm.model.trajectories import paper_trajectories
+from psm.model.workspace import WorkspaceResult, traverse_workspace
 
 #: The ranges every generated design is drawn from (uniformly; units in the names).
 #: Geometry spans a hexapod a little smaller than the reference to about twice its size;
@@ -289,7 +289,7 @@ def _tables(rng: np.random.Generator, seed: int, reference: dict[str, Any]) -> d
 
 def _k_f(tables: dict[str, Any], target_hz: float) -> float:
     """The fine spring [N/m] that puts the geometric mean of the rigid fine suspension
-    modes (:func:`psm.calibration.rigid_suspension_frequencies`) at ``target_hz``: the
+    modes (:func:`psm.model.calibration.rigid_suspension_frequencies`) at ``target_hz``: the
     modes go as ``sqrt(k_f)``."""
     design = loads_design(toml_text(tables))
     unit = rigid_suspension_frequencies(design, 1.0)

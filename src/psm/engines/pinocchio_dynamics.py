@@ -1,6 +1,6 @@
 """Exact mass matrices and the constrained linearization, from Pinocchio.
 
-Independent coordinates of the closed loop, in psm's conventions (:mod:`psm.dynamics`):
+Independent coordinates of the closed loop, in psm's conventions (:mod:`psm.model.dynamics`):
 
 - ``"platform"``: ``(q_p, q_b, x_m)``, every actuator free: platform twist (platform
   origin velocity and angular velocity, base axes), base twist (base origin, base axes),
@@ -39,12 +39,12 @@ import numpy as np
 import pinocchio as pin
 from numpy.typing import NDArray
 
-from psm.appendix_a import LegMatrices
-from psm.dynamics import LinearModel
 from psm.engines.pinocchio import ENGINE, PinocchioModel
 from psm.errors import EngineError
-from psm.statespace import StateSpace
-from psm.support import SupportMatrices
+from psm.model.appendix_a import LegMatrices
+from psm.model.dynamics import LinearModel
+from psm.model.support import SupportMatrices
+from psm.signals.statespace import StateSpace
 
 Array = NDArray[np.float64]
 Coordinates = Literal["platform", "fine"]

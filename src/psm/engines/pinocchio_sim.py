@@ -9,7 +9,7 @@ qd``, the URDF's ``<spring>`` and ``<dynamics damping>``, or a damping given per
 act as joint torques evaluated from the state at the start of each step, the
 controller's forces act on the fine slides, and the support wrench acts on the support
 module along the starting base axes, its force at a given point fixed to the support
-module (:mod:`psm.excitation`). A payload mode's joints (:class:`~psm.design.PayloadMode`)
+module (:mod:`psm.signals.excitation`). A payload mode's joints (:class:`~psm.design.PayloadMode`)
 are free joints of the tree carried by the platform, sprung like the others; a run
 records their angles (``TimeHistory.payload_mode``).
 
@@ -37,7 +37,8 @@ avoid: the state in plain floats (springs, dampers and the support wrench's rota
 a few dozen float operations, cheaper than the numpy calls that would vectorize them),
 the velocity update and ``pin.integrate``. With a controller the measurement computes
 every step only the base velocity (its acceleration is the velocity's change); pose and
-platform rotation only when the controller reads them (:class:`~psm.timedomain.Measurement`).
+platform rotation only when the controller reads them
+(:class:`~psm.signals.timedomain.Measurement`).
 """
 
 from __future__ import annotations
@@ -52,7 +53,7 @@ from numpy.typing import ArrayLike, NDArray
 from psm.engines.pinocchio import ENGINE, PinocchioModel
 from psm.engines.pinocchio_dynamics import PROXIMAL, array_joints
 from psm.errors import EngineError
-from psm.timedomain import (
+from psm.signals.timedomain import (
     Controller,
     StartFrame,
     StepSensor,

@@ -42,7 +42,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from psm.errors import EngineError, UrdfError
-from psm.rotations import rotation_base_from_platform, skew
+from psm.model.rotations import rotation_base_from_platform, skew
 from psm.urdf import read_closures, read_springs, split_floating
 
 

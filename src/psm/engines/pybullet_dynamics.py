@@ -8,13 +8,13 @@ legs, the array joints and the payload joints carry their springs and dampers (`
 q - c qd``, explicit, evaluated from the state at the start of each step) plus the
 controller's forces on the fine legs, and the wrench history acts on the support module
 along the starting base axes, its force at a given point fixed to the support module
-(:mod:`psm.excitation`). PyBullet integrates by semi-implicit Euler:
+(:mod:`psm.signals.excitation`). PyBullet integrates by semi-implicit Euler:
 its constraint solver finds the velocities at the end of the step (closures and coarse motors as
 velocity-level constraints, the Dantzig LCP solver, drift corrected with ``erp``), then
 the positions move with those velocities.
 
 Each step reads the support module's and the platform's exact centre-of-mass entries and
-the sprung joints; the measurement of :mod:`psm.timedomain` follows in numpy (PyBullet's
+the sprung joints; the measurement of :mod:`psm.signals.timedomain` follows in numpy (PyBullet's
 own transform helpers are single precision). The closure error, finiteness and the fine
 stroke are checked every :data:`CHECK_EVERY` steps: a run whose closures open beyond the
 adapter's bound or whose state stops being finite is refused; a fine leg leaving its
@@ -32,8 +32,8 @@ from numpy.typing import ArrayLike, NDArray
 
 from psm.engines.pybullet import CLOSURE_BOUND, ENGINE, PyBulletModel, engine_errors, pb
 from psm.errors import EngineError
-from psm.rotations import exp_so3, log_so3
-from psm.timedomain import (
+from psm.model.rotations import exp_so3, log_so3
+from psm.signals.timedomain import (
     Controller,
     StartFrame,
     StepSensor,
@@ -84,7 +84,7 @@ class _Reading:
 
 
 class _Sensor:
-    """The measurement of :mod:`psm.timedomain` from PyBullet's raw state; the start is
+    """The measurement of :mod:`psm.signals.timedomain` from PyBullet's raw state; the start is
     reading 0 of ``r``."""
 
     def __init__(self, model: PyBulletModel, r: _Reading, fine_columns: list[int]) -> None:

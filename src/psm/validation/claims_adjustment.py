@@ -7,11 +7,15 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from psm.adjustment import Adjustment, adjust, adjust_path
-from psm.kinematics import FINE, forward_kinematics, jacobians
+from psm.model.adjustment import Adjustment, adjust, adjust_path
+from psm.model.kinematics import FINE, forward_kinematics, jacobians
+from psm.model.rotations import (
+    rotation_angle_between,
+    rotation_base_from_platform,
+    rpy_from_rotation,
+)
+from psm.model.trajectories import Trajectory
 from psm.paper import ADJUSTMENT_EPS, ADJUSTMENT_ERROR_DEG
-from psm.rotations import rotation_angle_between, rotation_base_from_platform, rpy_from_rotation
-from psm.trajectories import Trajectory
 from psm.validation import figures
 from psm.validation.context import Context
 from psm.validation.gates import Record, agreement_part, agreement_record, paper_record

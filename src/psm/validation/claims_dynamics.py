@@ -7,10 +7,10 @@ from dataclasses import replace
 import numpy as np
 from numpy.typing import NDArray
 
-from psm.appendix_a import LegMatrices, idealize, leg_matrices
 from psm.design import Design, Parts, RigidPart
 from psm.engines.pinocchio_dynamics import exact_leg_matrices
-from psm.kinematics import forward_kinematics
+from psm.model.appendix_a import LegMatrices, idealize, leg_matrices
+from psm.model.kinematics import forward_kinematics
 from psm.paper import TEST_ORIENTATIONS_DEG
 from psm.validation import figures
 from psm.validation.context import Context
@@ -74,7 +74,7 @@ def appendix_a_ideal(ctx: Context) -> Record:
 
 
 def assumption_variants(reference: Design) -> dict[str, Design]:
-    """The ideal variant of ``reference`` (:func:`psm.appendix_a.idealize`) with one of
+    """The ideal variant of ``reference`` (:func:`psm.model.appendix_a.idealize`) with one of
     the design's departures from Appendix A put back at a time."""
     ideal = idealize(reference)
     ip, rp = ideal.parts, reference.parts

@@ -21,9 +21,9 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from psm import feedforward as ff
-from psm import transmissibility as tr
-from psm.appendix_a import idealize
+from psm.control import feedforward as ff
+from psm.model import transmissibility as tr
+from psm.model.appendix_a import idealize
 from psm.paper import (
     FEEDFORWARD_AMPLIFICATION_BAND_HZ,
     FEEDFORWARD_AMPLIFICATION_DB,

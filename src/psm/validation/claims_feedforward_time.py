@@ -13,18 +13,18 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from psm import feedforward as ff
-from psm import jitter
-from psm import transmissibility as tr
-from psm.excitation import at_base_origin
+from psm.control import feedforward as ff
+from psm.model import transmissibility as tr
+from psm.model.rotations import skew
+from psm.model.support import body_com_in_base
 from psm.paper import (
     FEEDFORWARD_REJECTION_PCT,
     TABLE2,
     TEST_ORIENTATIONS_DEG,
 )
-from psm.rotations import skew
-from psm.support import body_com_in_base
-from psm.timedomain import TimeHistory
+from psm.signals import jitter
+from psm.signals.excitation import at_base_origin
+from psm.signals.timedomain import TimeHistory
 from psm.validation import figures_time, runs
 from psm.validation.claims_transmissibility import (
     pybullet_orientations,
@@ -242,7 +242,7 @@ def _linear_loop(ctx: Context, rpy: Rpy, kind: str) -> tuple[Array, Array]:
 
 def linear_loop_need(ctx: Context, rpy: Rpy, kind: str) -> Need:
     """Pinocchio's linearization closed with the discrete controller ``kind`` as the
-    engines step it (:func:`psm.feedforward.discrete_loop`), driven by the same wrench,
+    engines step it (:func:`psm.control.feedforward.discrete_loop`), driven by the same wrench,
     over the Pinocchio run's length: platform rotation and base motion after each step."""
     return Need(
         "analytic", _linear_loop, (rpy, kind), f"linear loop at {rpy} deg, {kind} feedforward",

@@ -12,8 +12,8 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from psm import stability as st
-from psm.timedomain import TimeHistory
+from psm.model import stability as st
+from psm.signals.timedomain import TimeHistory
 from psm.validation import figures_stability
 from psm.validation.context import Context
 from psm.validation.gates import (

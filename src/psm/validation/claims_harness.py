@@ -18,7 +18,7 @@ import numpy as np
 from psm.engines import pinocchio as pin_engine
 from psm.engines import pybullet as pb_engine
 from psm.errors import PsmError
-from psm.rotations import exp_so3
+from psm.model.rotations import exp_so3
 from psm.urdf import split_floating
 from psm.validation import figures
 from psm.validation.context import Context

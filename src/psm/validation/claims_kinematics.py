@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import NDArray
 
-from psm.kinematics import (
+from psm.model.kinematics import (
     Pose,
     displacements,
     forward_kinematics,
@@ -13,11 +13,11 @@ from psm.kinematics import (
     jacobians,
     partition,
 )
-from psm.rotations import exp_so3, rotation_angle_between
+from psm.model.rotations import exp_so3, rotation_angle_between
+from psm.model.workspace import stroke_samples
 from psm.validation import figures
 from psm.validation.context import Context
 from psm.validation.gates import Record, agreement_record, paper_record
-from psm.workspace import stroke_samples
 
 Array = NDArray[np.float64]
 

@@ -1,5 +1,5 @@
 """Claim ``dynamics.exact_kinetic_energy`` (issue 9): the exact mass matrices from the
-design alone (:mod:`psm.kinetic`, no URDF) against Pinocchio reading the generated URDF.
+design alone (:mod:`psm.model.kinetic`, no URDF) against Pinocchio reading the generated URDF.
 
 Two engines that read the same URDF agree with each other even where the URDF is wrong;
 this claim is the path to the truth that does not go through it. Compared, each block
@@ -20,11 +20,11 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from psm import kinetic
 from psm.design import Design, SupportModule, ideal_design, mirror_design
-from psm.dynamics import effective, pose_for
 from psm.engines import pinocchio_dynamics as pd
 from psm.errors import WorkspaceError
+from psm.model import kinetic
+from psm.model.dynamics import effective, pose_for
 from psm.paper import TEST_ORIENTATIONS_DEG
 from psm.validation.context import Context
 from psm.validation.gates import Record, agreement_record
@@ -74,7 +74,7 @@ def pinocchio_arm(m: Any, q: Array) -> Array:
 def closed_deviations(
     design: Design, support: SupportModule | None, m: Any, rpy_deg: tuple[float, float, float]
 ) -> dict[str, float]:
-    """Every closed-loop block of :mod:`psm.kinetic` against Pinocchio's at the
+    """Every closed-loop block of :mod:`psm.model.kinetic` against Pinocchio's at the
     adjustment of ``rpy_deg``. The analytic side is evaluated at the analytic pose (the
     adjustment, Newton to 1e-14 m): nothing of Pinocchio enters it."""
     pose, coarse = pose_for(design, np.radians(rpy_deg))
@@ -112,7 +112,7 @@ def random_joint_state(m: Any, rng: np.random.Generator) -> tuple[Array, Array]:
 def tree_state(m: Any, design: Design, support: SupportModule | None, q: Array) -> tuple[
     kinetic.TreeConfiguration, NDArray[np.intp]
 ]:  # fmt: skip
-    """:mod:`psm.kinetic`'s configuration for Pinocchio's ``q`` and the index in
+    """:mod:`psm.model.kinetic`'s configuration for Pinocchio's ``q`` and the index in
     Pinocchio's ``v`` of each of its velocity labels: the root free-flyer is the support
     module (LOCAL twist, S axes), ``platform_float`` the platform relative to the base
     (LOCAL twist, P axes; its pose read back with Pinocchio's kinematics), the 1-DOF
@@ -138,7 +138,7 @@ def tree_deviation(
     design: Design, support: SupportModule | None, m: Any, q: Array, v: Array
 ) -> tuple[float, float]:
     """The open tree's mass matrix (each entry relative to ``sqrt(M_ii M_jj)``) and its
-    kinetic energy ``v^T M v / 2`` at ``v`` (relative), :mod:`psm.kinetic` against
+    kinetic energy ``v^T M v / 2`` at ``v`` (relative), :mod:`psm.model.kinetic` against
     ``crba``."""
     config, index = tree_state(m, design, support, q)
     want = m.tree_mass_matrix(q)[np.ix_(index, index)]
@@ -225,7 +225,7 @@ def exact_kinetic_energy(ctx: Context) -> Record:
         values={"analytic": worst, "pinocchio": None},
         reference="pinocchio",
         deviation=worst,
-        detail="the kinetic energy of every part from the design file alone (psm.kinetic: "
+        detail="the kinetic energy of every part from the design file alone (psm.model.kinetic: "
         "rigid-body kinematics of the 6-UPS in the documented frames, full inertia tensors "
         "and off-axis centres of mass, the U cross turning about its first axis, the leg's "
         "spin about itself kept; no URDF read) against Pinocchio reading the generated "

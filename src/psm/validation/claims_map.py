@@ -13,11 +13,11 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from psm import feedforward as ff
-from psm import stability as st
-from psm import stability_map as smap
+from psm.control import feedforward as ff
 from psm.errors import ParameterError
-from psm.timedomain import TimeHistory
+from psm.model import stability as st
+from psm.model import stability_map as smap
+from psm.signals.timedomain import TimeHistory
 from psm.validation import figures_stability
 from psm.validation.context import Context
 from psm.validation.durations import (
@@ -54,7 +54,7 @@ MAP_DELAYS = (0.0, 0.02, 0.05, 0.10, 0.12, 0.15)
 
 
 #: The map's frequency grid [Hz]: its ends must lie where the loop gain is below one
-#: (:func:`psm.stability_map.stability_map` refuses it otherwise); crossings are refined on
+#: (:func:`psm.model.stability_map.stability_map` refuses it otherwise); crossings are refined on
 #: the exact loop, windings the grid cannot count go to the adaptive Nyquist test.
 MAP_FREQ_HZ = (1e-2, 1e4, 1000)
 
@@ -69,8 +69,8 @@ class MapResult:
 def bus_inertia(ctx: Context) -> Array:
     """The design's bus (support-module body) as a spatial inertia about the base origin
     in base axes: the part of ``M_eb`` a bus mass factor scales."""
-    from psm.inertia import part_inertia
-    from psm.rotations import rotation_base_from_platform
+    from psm.model.inertia import part_inertia
+    from psm.model.rotations import rotation_base_from_platform
 
     sm = ctx.design.support_module
     to_b = rotation_base_from_platform(sm.mount_rpy).T
@@ -173,7 +173,7 @@ def point_margin(ctx: Context, i: int, j: int) -> float:
     the stability cases (an independent check of the batched map): the exact plant with
     that bus and damping, the Nyquist test without delay, the per-point loci on the
     Nyquist range with the resonance points of the loop's poles, every crossover
-    bisected (:func:`psm.stability.delay_margin`)."""
+    bisected (:func:`psm.model.stability.delay_margin`)."""
     return point_interval(ctx, i, j)[0]
 
 
@@ -286,7 +286,7 @@ def map_spot_job(ctx: Context, spot: Any) -> PyBulletJob:
     """A spot check of the stability map (:class:`Spot`): the design with
     its bus ``spot.factor`` times as heavy, the paper's controller for ``spot.c_f`` and
     ``spot.delay`` in the loop, from rest after the kick of :func:`stability_job`."""
-    from psm.support import scaled_support
+    from psm.model.support import scaled_support
 
     d = ctx.design
     dt = stability_dt(d)

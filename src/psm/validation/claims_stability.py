@@ -1,7 +1,7 @@
 """Claims ``stability.*`` of the loop in the frequency domain and the time-domain
 verdicts: the nominal poles, the small-gain bound, the four cases' stability, the LSM's
 margins (paper Fig. 10) and the delay margin (paper Sec. 3.2.2 and 4.2, Eq. 56-64;
-:mod:`psm.stability`). The cases, their loops and runs: :mod:`psm.validation.
+:mod:`psm.model.stability`). The cases, their loops and runs: :mod:`psm.validation.
 stability_cases`; the growth rate beyond the margin: :mod:`psm.validation.claims_growth`;
 the map: :mod:`psm.validation.claims_map`; the payload mode: :mod:`psm.validation.
 claims_unmodeled`.
@@ -14,9 +14,9 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from psm import feedforward as ff
-from psm import stability as st
-from psm import transmissibility as tr
+from psm.control import feedforward as ff
+from psm.model import stability as st
+from psm.model import transmissibility as tr
 from psm.paper import (
     LSM_GAIN_CROSSOVERS_HZ,
     LSM_PHASE_CROSSOVER_HZ,

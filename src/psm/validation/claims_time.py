@@ -40,7 +40,7 @@ from numpy.typing import NDArray
 from scipy import signal
 
 from psm.paper import TEST_ORIENTATIONS_DEG
-from psm.timedomain import TimeHistory
+from psm.signals.timedomain import TimeHistory
 from psm.validation import figures, figures_time, runs
 from psm.validation.context import Context
 from psm.validation.gates import Record, agreement_record

@@ -9,13 +9,13 @@ from dataclasses import dataclass, replace
 import numpy as np
 from numpy.typing import NDArray
 
-from psm import transmissibility as tr
 from psm.design import SupportModule
 from psm.engines import pinocchio_dynamics as pd
+from psm.model import transmissibility as tr
+from psm.model.support import scaled_support
 from psm.paper import TEST_ORIENTATIONS_DEG
-from psm.statespace import StateSpace
-from psm.support import scaled_support
-from psm.timedomain import TimeHistory
+from psm.signals.statespace import StateSpace
+from psm.signals.timedomain import TimeHistory
 from psm.validation import figures_frequency, runs
 from psm.validation.context import Context
 from psm.validation.durations import DIFFERENCES, segment_seconds

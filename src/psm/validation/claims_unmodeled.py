@@ -11,9 +11,9 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from psm import feedforward as ff
-from psm import stability as st
-from psm import transmissibility as tr
+from psm.control import feedforward as ff
+from psm.model import stability as st
+from psm.model import transmissibility as tr
 from psm.paper import (
     SUPPORT_CASES,
 )

@@ -5,14 +5,14 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import NDArray
 
-from psm.adjustment import adjust
 from psm.errors import StrokeError
+from psm.model.adjustment import adjust
+from psm.model.rotations import rpy_from_rotation
+from psm.model.workspace import AXES, coarse_boundary_grid
 from psm.paper import TABLE1_DEG, TEST_ORIENTATIONS_DEG
-from psm.rotations import rpy_from_rotation
 from psm.validation import figures
 from psm.validation.context import Context
 from psm.validation.gates import Record, agreement_part, paper_record
-from psm.workspace import AXES, coarse_boundary_grid
 
 Array = NDArray[np.float64]
 

@@ -26,8 +26,9 @@ import numpy as np
 from psm.design import Design, SupportModule, content_hash
 from psm.design.checks import check_filters
 from psm.errors import DesignError, PsmError
-from psm.kinematics import Geometry
-from psm.trajectories import Trajectory, paper_trajectories
+from psm.model.kinematics import Geometry
+from psm.model.trajectories import Trajectory, paper_trajectories
+from psm.model.workspace import WorkspaceResult, traverse_workspace
 from psm.urdf import check_urdf, write_urdf
 from psm.validation.durations import (
     DIFFERENCES,
@@ -37,7 +38,6 @@ from psm.validation.durations import (
 )
 from psm.validation.gates import Gate, load_gates
 from psm.validation.work import Need, RunConfig, UndeclaredNeed
-from psm.workspace import WorkspaceResult, traverse_workspace
 
 #: Seed of every random sample of the suite (the paper's article number).
 SEED = 2188

@@ -1,5 +1,5 @@
 """Per-orientation models shared by the dynamics, transmissibility and time-domain claims:
-the analytic model (Appendix A), the exact analytic model (:mod:`psm.kinetic`, from the
+the analytic model (Appendix A), the exact analytic model (:mod:`psm.model.kinetic`, from the
 design alone: no URDF read), Pinocchio's closed configuration at the same pose, the
 analytic model on Pinocchio's exact reduced matrices (``pinocchio_exact``), and Pinocchio's
 own linearization.
@@ -15,10 +15,10 @@ import numpy as np
 from numpy.typing import NDArray
 
 from psm.design import Design, SupportModule, content_hash
-from psm.dynamics import LinearModel, PoseModel, appendix_a_model
 from psm.engines import pinocchio_dynamics as pd
-from psm.kinetic import exact_model_at
-from psm.statespace import StateSpace
+from psm.model.dynamics import LinearModel, PoseModel, appendix_a_model
+from psm.model.kinetic import exact_model_at
+from psm.signals.statespace import StateSpace
 from psm.validation.context import Context
 from psm.validation.work import memoized
 
@@ -33,7 +33,7 @@ class PoseCase:
     analytic: PoseModel  # Appendix A
     pin: Any  # PinocchioModel of the design (and support module)
     q: Array  # Pinocchio closed configuration, every actuator in place
-    exact: LinearModel  # Eq. 25 with the exact matrices from the design (psm.kinetic)
+    exact: LinearModel  # Eq. 25 with the exact matrices from the design (psm.model.kinetic)
     pinocchio_exact: LinearModel  # Eq. 25 with every matrix from Pinocchio (coarse locked)
 
     @property

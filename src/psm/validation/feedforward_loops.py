@@ -14,16 +14,16 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from psm import feedforward as ff
-from psm import jitter
-from psm import transmissibility as tr
+from psm.control import feedforward as ff
 from psm.engines import pinocchio_dynamics as pd
-from psm.excitation import at_base_origin
+from psm.model import transmissibility as tr
+from psm.model.support import body_com_in_base
 from psm.paper import (
     FEEDFORWARD_AMPLIFICATION_BAND_HZ,
 )
-from psm.support import body_com_in_base
-from psm.timedomain import TimeHistory
+from psm.signals import jitter
+from psm.signals.excitation import at_base_origin
+from psm.signals.timedomain import TimeHistory
 from psm.validation import runs
 from psm.validation.claims_transmissibility import (
     BAND,
@@ -98,7 +98,7 @@ def pinocchio_closed_loop(ss: Any, h: CArray, k_acc: CArray) -> CArray:
     measured acceleration ``a = H_aw w + H_au u``, ``u = (E - K H_au)^-1 K H_aw w``, and
     ``G_P = (H_tw + H_tu U)(H_bw + H_bu U)^-1`` (platform, base per wrench). The loop is
     closed in the frequency domain on Pinocchio's responses, not through Eq. 25-50;
-    :meth:`psm.statespace.StateSpace.feedback` closes it in state space to the same
+    :meth:`psm.signals.statespace.StateSpace.feedback` closes it in state space to the same
     numbers (tests)."""
     w, u = ss.input("wrench"), ss.input("fine_force")
     th, b, a = ss.output("platform"), ss.output("base"), ss.output("base_acc")

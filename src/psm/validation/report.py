@@ -24,7 +24,7 @@ SECTIONS = (
 )
 CALIBRATION_NOTE = (
     "The six workspace limits are a calibration target: the reference geometry and coarse "
-    "stroke were fitted so that the 2 mm traversal lands on Table 1 (psm.calibration). "
+    "stroke were fitted so that the 2 mm traversal lands on Table 1 (psm.model.calibration). "
     "Their agreement with the paper is therefore not an independent reproduction; what "
     "they check independently is that Pinocchio and PyBullet reach the same limits as the "
     "analytic model on the same design."

@@ -19,6 +19,7 @@ from typing import Any
 
 from psm.design import Design
 from psm.errors import ParameterError
+from psm.model.workspace import AXES
 from psm.validation import claims_adjustment as adj
 from psm.validation import claims_dynamics as dyn
 from psm.validation import claims_feedforward as ffw
@@ -40,7 +41,6 @@ from psm.validation.report import write_reports
 from psm.validation.scheduler import Ref, Scheduler, Task
 from psm.validation.tasks import claim_task, forget_contexts, need_task
 from psm.validation.work import Claim, Need
-from psm.workspace import AXES
 
 WORKSPACE_IDS = tuple(f"workspace.{ax}_{side}_deg" for ax in AXES for side in ("min", "max"))
 

@@ -2,7 +2,7 @@
 once per validation run, by whichever worker the scheduler gives it to, and read by every
 claim that declares it.
 
-Per test orientation one seeded support-wrench history (:mod:`psm.excitation`, stream
+Per test orientation one seeded support-wrench history (:mod:`psm.signals.excitation`, stream
 ``10 + index`` of the orientation) of the design's duration at its time step, the same in
 every source: PyBullet (free-floating support module), the Pinocchio simulator, and
 Pinocchio's linearization simulated in time, by its exact zero-order-hold discretization
@@ -19,10 +19,10 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 from numpy.typing import NDArray
 
-from psm.excitation import SupportWrench, at_base_origin, support_wrench
+from psm.model.support import body_com_in_base
 from psm.paper import TEST_ORIENTATIONS_DEG
-from psm.support import body_com_in_base
-from psm.timedomain import TimeHistory
+from psm.signals.excitation import SupportWrench, at_base_origin, support_wrench
+from psm.signals.timedomain import TimeHistory
 from psm.validation.context import Context
 from psm.validation.dynamics_cases import pose_case, state_space
 from psm.validation.work import Need, memoized
@@ -74,7 +74,7 @@ def excitation(ctx: Context, rpy_deg: Rpy) -> SupportWrench:
 class ControllerSpec:
     """What a worker process needs to build a feedforward controller of its own."""
 
-    gains: Any  # psm.feedforward.Gains
+    gains: Any  # psm.control.feedforward.Gains
     control: Any  # psm.design.Control
     dt: float
     ideal: bool
@@ -83,7 +83,7 @@ class ControllerSpec:
     kick_steps: int = 0
 
     def build(self) -> Any:
-        from psm.feedforward import Delayed, DiscreteFeedforward, Kicked
+        from psm.control.feedforward import Delayed, DiscreteFeedforward, Kicked
 
         ctrl: Any = DiscreteFeedforward(self.gains, self.control, self.dt, ideal=self.ideal)
         if self.delay_steps:
@@ -259,7 +259,7 @@ def record_length(ctx: Context, controller: str) -> float:
 def controller_spec(ctx: Context, rpy_deg: tuple[float, float, float], kind: str) -> ControllerSpec:
     """The feedforward controller ``kind`` (one of :data:`CONTROLLERS`) of the case at
     ``rpy_deg``: gains from Appendix A (the paper's) or from the exact matrices."""
-    from psm.feedforward import gains
+    from psm.control.feedforward import gains
 
     if kind not in CONTROLLERS:
         raise ValueError(f"controller {kind!r}: expected one of {CONTROLLERS}")
@@ -270,8 +270,9 @@ def controller_spec(ctx: Context, rpy_deg: tuple[float, float, float], kind: str
 
 
 def controller(ctx: Context, rpy_deg: tuple[float, float, float], kind: str) -> Any:
-    """A fresh discrete feedforward controller (:class:`psm.feedforward.DiscreteFeedforward`)
-    for the case at ``rpy_deg``: ``kind`` one of :data:`CONTROLLERS`."""
+    """A fresh discrete feedforward controller
+    (:class:`psm.control.feedforward.DiscreteFeedforward`) for the case at ``rpy_deg``:
+    ``kind`` one of :data:`CONTROLLERS`."""
     return controller_spec(ctx, rpy_deg, kind).build()
 
 

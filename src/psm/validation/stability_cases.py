@@ -1,4 +1,4 @@
-"""The four stability cases of the paper (Sec. 3.2.2 and 4.2; :mod:`psm.stability`) as
+"""The four stability cases of the paper (Sec. 3.2.2 and 4.2; :mod:`psm.model.stability`) as
 the stability claims see them: each case's plant in three frequency-domain sources, its
 loop with the paper's controller and a delay, the Nyquist/margin analysis, the loop roots
 and the runs of both engines with the delay in the loop.
@@ -6,7 +6,7 @@ and the runs of both engines with the delay in the loop.
 The four cases (OSM, LSM and both with the large fine damping) at (0, 0, 0) deg, with the
 paper's controller (Appendix A gains of each case, Eq. 55 filters) and the design's loop
 delay, in three frequency-domain sources: the paper's model (Appendix A plant), the exact
-plant (the analytic loop on the exact matrices from the design, psm.kinetic) and
+plant (the analytic loop on the exact matrices from the design, psm.model.kinetic) and
 Pinocchio's own linearization (its base-acceleration response to the fine forces, closed
 with the same controller; no Eq. 25-50 in that path). In the time domain, both engines run
 each case with the delay in the loop (a buffer of ``tau / dt`` steps) after a small kick
@@ -28,17 +28,17 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from psm import feedforward as ff
-from psm import stability as st
-from psm import transmissibility as tr
-from psm.dynamics import LinearModel
+from psm.control import feedforward as ff
 from psm.errors import ParameterError
+from psm.model import stability as st
+from psm.model import transmissibility as tr
+from psm.model.dynamics import LinearModel
 from psm.paper import (
     SUPPORT_CASES,
     SupportCase,
 )
-from psm.statespace import StateSpace
-from psm.timedomain import TimeHistory
+from psm.signals.statespace import StateSpace
+from psm.signals.timedomain import TimeHistory
 from psm.validation.context import Context
 from psm.validation.durations import (
     STABILITY_SECONDS,
@@ -218,7 +218,7 @@ def _analysis(ctx: Context, c: Case, source: str, tau: float) -> Analysis:
     ny_paper = st.nyquist(fn, lo, hi, critical=-1.0, points=points(ctx), poles=poles)
     # the loci on the Nyquist test's range and log grid with the resonance points of the
     # loop's poles: every gain crossover of a locus (a sign change, or a peak or dip
-    # between samples) is found and bisected (psm.stability.unit_crossings)
+    # between samples) is found and bisected (psm.model.stability.unit_crossings)
     grid = np.logspace(np.log10(lo), np.log10(hi), points(ctx))
     fn0 = loop(ctx, c, source, 0.0)
     ny0 = st.nyquist(fn0, lo, hi, points=points(ctx), poles=poles)

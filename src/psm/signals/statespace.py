@@ -22,7 +22,7 @@ from numpy.typing import ArrayLike, NDArray
 from scipy.linalg import expm
 
 from psm.errors import ParameterError
-from psm.transmissibility import check_frequencies, laplace
+from psm.model.transmissibility import check_frequencies, laplace
 
 Array = NDArray[np.float64]
 CArray = NDArray[np.complex128]
@@ -193,7 +193,7 @@ class StateSpace:
         """``(Ad, Bd)`` of one semi-implicit (symplectic) Euler step of a second-order
         model, states ``(xi, xi')`` with ``A = [[0, E], [A_q, A_v]]``, ``B = [[0], [B_u]]``:
         ``xi'_(k+1) = xi'_k + dt (A_q xi_k + A_v xi'_k + B_u u_k)``, ``xi_(k+1) = xi_k + dt
-        xi'_(k+1)``, the step of both engines (:mod:`psm.timedomain`)."""
+        xi'_(k+1)``, the step of both engines (:mod:`psm.signals.timedomain`)."""
         dt = _check_dt(dt)
         n = self.a.shape[0] // 2
         eye = np.eye(n)

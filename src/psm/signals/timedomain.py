@@ -1,7 +1,7 @@
 """What a time-domain run measures and records, the same for every engine.
 
 A run starts at rest at a pose (coarse legs locked, fine legs on their springs, support
-module free) and applies a support-module wrench history (:mod:`psm.excitation`) and,
+module free) and applies a support-module wrench history (:mod:`psm.signals.excitation`) and,
 step by step, the fine-actuator forces of a controller. The controller sees what a sensor
 on the manipulator base would give, in the paper's ``q_b`` coordinates:
 
@@ -28,7 +28,7 @@ measured acceleration to applied force (:data:`ACCELERATION_LATENCY_STEPS`), a p
 of ``360 f dt`` degrees (36 deg at 1 kHz for ``dt = 1e-4 s``).
 
 A record stores the state after each step: sample ``k`` at ``(k + 1) dt``, the timing of
-:meth:`psm.statespace.StateSpace.simulate`.
+:meth:`psm.signals.statespace.StateSpace.simulate`.
 """
 
 from __future__ import annotations

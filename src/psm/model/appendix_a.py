@@ -40,8 +40,8 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from psm.design import Design, RigidPart
-from psm.kinematics import Geometry, leg_vectors
-from psm.rotations import skew
+from psm.model.kinematics import Geometry, leg_vectors
+from psm.model.rotations import skew
 
 Array = NDArray[np.float64]
 

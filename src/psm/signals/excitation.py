@@ -19,7 +19,7 @@ prediction by Parseval's theorem needs.
 The wrench acts on the support module, force [N] then torque [N*m], along axes fixed in
 space that are the base axes at the start of the run; the force acts at a point fixed to
 the support module (psm applies it at the bus's centre of mass,
-:func:`psm.support.body_com_in_base`: a force on a body, as the paper states it, with no
+:func:`psm.model.support.body_com_in_base`: a force on a body, as the paper states it, with no
 torque of its own); sample ``k`` acts over ``[k dt, (k + 1) dt)`` (zero-order hold). The
 linear model's input is the same wrench moved to the base origin
 (:func:`at_base_origin`), to first order in the motion.

@@ -26,13 +26,13 @@ from dataclasses import dataclass, replace
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from psm.adjustment import adjust
-from psm.appendix_a import LegMatrices, leg_matrices
 from psm.design import Design, SupportModule
-from psm.inertia import platform_inertia
-from psm.kinematics import Geometry, Partition, Pose, partition
-from psm.rotations import rotation_base_from_platform
-from psm.support import SupportMatrices, support_matrices
+from psm.model.adjustment import adjust
+from psm.model.appendix_a import LegMatrices, leg_matrices
+from psm.model.inertia import platform_inertia
+from psm.model.kinematics import Geometry, Partition, Pose, partition
+from psm.model.rotations import rotation_base_from_platform
+from psm.model.support import SupportMatrices, support_matrices
 
 Array = NDArray[np.float64]
 
@@ -127,7 +127,7 @@ def pose_model(
 ) -> PoseModel:
     """The model of Eq. 25-28 at ``pose`` (orientation ``rpy`` [rad], coarse
     displacements ``coarse``) from the leg blocks ``legs``: Appendix A's or the exact ones
-    (:mod:`psm.kinetic`); platform, support module, springs and Jacobians alike."""
+    (:mod:`psm.model.kinetic`); platform, support module, springs and Jacobians alike."""
     g = Geometry.from_design(design)
     p = partition(g, pose.t, pose.r)
     m_p = platform_mass(design, pose.r)

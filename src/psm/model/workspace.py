@@ -3,7 +3,7 @@
 Paper Sec. 4.1 and Table 1: the coarse actuators traverse the boundary of their joint
 space (the box ``[d_min, d_max]^3``) in 2 mm steps, the fine legs held at zero, and the
 platform orientations reached span the workspace. Each orientation comes from forward
-kinematics of the six lengths (:func:`psm.kinematics.forward_kinematics`), solved for all
+kinematics of the six lengths (:func:`psm.model.kinematics.forward_kinematics`), solved for all
 boundary points at once. Away from singularities the forward map is a local
 diffeomorphism, so the extreme roll, pitch and yaw over the whole box lie on the image of
 its boundary: traversing the boundary is enough.
@@ -17,7 +17,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from psm.errors import ParameterError
-from psm.kinematics import Geometry, Pose, forward_kinematics
+from psm.model.kinematics import Geometry, Pose, forward_kinematics
 from psm.paper import WORKSPACE_STEP
 
 Array = NDArray[np.float64]

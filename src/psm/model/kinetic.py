@@ -27,7 +27,7 @@ to the leg), so the spin about the leg that this implies (``theta_1' a_1 . n``, 
 Appendix A's A8 drops) is kept. Each part's twist (velocity of its frame origin, angular
 velocity) is linear in the generalized velocities; the kinetic energy is ``1/2 V^T M V``
 with ``M`` the part's spatial inertia about its frame origin
-(:func:`psm.inertia.part_inertia`: full inertia tensor, off-axis centre of mass). Every
+(:func:`psm.model.inertia.part_inertia`: full inertia tensor, off-axis centre of mass). Every
 function below evaluates the twists for a stack of velocity columns at once, so a mass
 matrix is ``sum J^T M J`` over the parts with ``J`` the twists of the unit columns.
 
@@ -38,13 +38,13 @@ tree of the URDF, every joint free and the S closures not enforced, for any join
 
 Helpers reused, none shared with :mod:`psm.urdf`'s inertial or frame output (which
 builds its frames in its own ``leg_frame`` and reads the same design fields):
-:func:`psm.kinematics.leg_vectors` and :func:`psm.kinematics.partition` (closed-loop
-geometry and Jacobians from the joint points), :func:`psm.dynamics.pose_for` (the
-adjustment), :func:`psm.inertia.part_inertia` (a part's 6x6 inertia),
-:func:`psm.dynamics.platform_mass` (platform, payload and sockets as one rigid body, from
-the parts), :func:`psm.support.support_matrices` (bus, base plate and arrays at ``x_m =
-0``, from the parts and :func:`psm.support.joint_positions`). :mod:`psm.urdf` imports
-from :mod:`psm.support` only the array stiffness and damping, no inertia; those, and
+:func:`psm.model.kinematics.leg_vectors` and :func:`psm.model.kinematics.partition` (closed-loop
+geometry and Jacobians from the joint points), :func:`psm.model.dynamics.pose_for` (the
+adjustment), :func:`psm.model.inertia.part_inertia` (a part's 6x6 inertia),
+:func:`psm.model.dynamics.platform_mass` (platform, payload and sockets as one rigid body, from
+the parts), :func:`psm.model.support.support_matrices` (bus, base plate and arrays at ``x_m =
+0``, from the parts and :func:`psm.model.support.joint_positions`). :mod:`psm.urdf` imports
+from :mod:`psm.model.support` only the array stiffness and damping, no inertia; those, and
 ``k_f``, ``c_f``, are the design's numbers in both paths, so this module checks inertia
 only.
 """
@@ -57,12 +57,12 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from psm.appendix_a import LegMatrices
 from psm.design import PAYLOAD_MODE_AXES, Design, Leg, RigidPart, SupportModule
-from psm.dynamics import PoseModel, pose_for, pose_model
 from psm.errors import ParameterError, SingularConfigurationError
-from psm.inertia import part_inertia
-from psm.kinematics import (
+from psm.model.appendix_a import LegMatrices
+from psm.model.dynamics import PoseModel, pose_for, pose_model
+from psm.model.inertia import part_inertia
+from psm.model.kinematics import (
     COARSE,
     SINGULAR_CONDITION,
     Geometry,
@@ -70,7 +70,7 @@ from psm.kinematics import (
     displacements,
     leg_vectors,
 )
-from psm.rotations import exp_so3, rotation_base_from_platform, skew
+from psm.model.rotations import exp_so3, rotation_base_from_platform, skew
 
 Array = NDArray[np.float64]
 
@@ -215,13 +215,13 @@ def exact_leg_matrices(design: Design, g: Geometry, t: ArrayLike, r: ArrayLike) 
     """Exact leg blocks of Eq. 21 at the platform pose ``(t, R)`` (P -> B), from the
     design's parts: ``T_legs = 1/2 [qd_p; qd_b]^T [[M_a, M_ab], [M_ab^T, M_b']] [qd_p;
     qd_b]``, ``qd_p`` the platform twist about the platform origin, ``qd_b`` the base twist
-    about the base origin, both B axes (:class:`~psm.appendix_a.LegMatrices`).
+    about the base origin, both B axes (:class:`~psm.model.appendix_a.LegMatrices`).
 
     Every leg part with its full inertia and centre of mass, the U cross turning with the
     first U axis only, the S ball with the upper part; the coarse legs rigid (upper part
     and ball carried by the lower part at the current length, Appendix A's convention for
     the locked legs), the fine legs with their slide. The S sockets are the platform's
-    (:func:`psm.dynamics.platform_mass`)."""
+    (:func:`psm.model.dynamics.platform_mass`)."""
     r = np.asarray(r, dtype=float)
     legs = leg_vectors(g, t, r)
     rho = g.platform_points @ r.T
@@ -245,15 +245,15 @@ def exact_model_at(
 ) -> PoseModel:
     """The linear model of Eq. 25 with exact leg inertia at the platform pose ``pose``
     (in B; the coarse displacements are those of the pose, the fine ones whatever the
-    pose makes them, the coarse legs then locked): :func:`psm.dynamics.appendix_a_model`'s
+    pose makes them, the coarse legs then locked): :func:`psm.model.dynamics.appendix_a_model`'s
     construction with :func:`exact_leg_matrices` for the leg blocks.
 
     Everything else of that model is already exact rigid-body kinematics from the design:
-    the Jacobians ``J_pf``, ``J_pb`` (closed-loop kinematics, :mod:`psm.kinematics`),
+    the Jacobians ``J_pf``, ``J_pb`` (closed-loop kinematics, :mod:`psm.model.kinematics`),
     ``M_p`` (platform, payload and the six sockets, each in its documented frame,
-    :func:`psm.dynamics.platform_mass`) and the support matrices ``M_b``, ``M_b12``,
+    :func:`psm.model.dynamics.platform_mass`) and the support matrices ``M_b``, ``M_b12``,
     ``M_b22`` (bus, base plate and array parts at ``x_m = 0``,
-    :func:`psm.support.support_matrices`). With the coarse legs locked their rigid
+    :func:`psm.model.support.support_matrices`). With the coarse legs locked their rigid
     convention is the physics, so ``M_ef``, ``M_efb``, ``M_eb`` in ``(d_f, q_b, x_m)`` are
     exact; a payload mode is at rest (``parts.payload`` is the whole payload)."""
     g = Geometry.from_design(design)
@@ -270,9 +270,9 @@ def exact_model(
     c_f: float | None = None,
 ) -> PoseModel:
     """:func:`exact_model_at` the pose of the adjustment for orientation ``rpy`` [rad]
-    (fine legs at zero; :func:`psm.dynamics.pose_for`): the exact counterpart of
-    :func:`psm.dynamics.appendix_a_model`. The adjustment leaves the fine legs within
-    1e-14 m of zero (:data:`psm.adjustment.NEWTON_EPS`), which turns the platform by up to
+    (fine legs at zero; :func:`psm.model.dynamics.pose_for`): the exact counterpart of
+    :func:`psm.model.dynamics.appendix_a_model`. The adjustment leaves the fine legs within
+    1e-14 m of zero (:data:`psm.model.adjustment.NEWTON_EPS`), which turns the platform by up to
     ~1e-13 rad from a pose with them exactly at zero."""
     pose, coarse = pose_for(design, rpy)
     pm = exact_model_at(design, pose, support=support, c_f=c_f)

@@ -42,12 +42,12 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy import signal
 
-from psm import transmissibility as tr
 from psm.design import Control
-from psm.dynamics import LinearModel, PoseModel
 from psm.errors import ParameterError, SingularConfigurationError
-from psm.kinematics import SINGULAR_CONDITION
-from psm.statespace import StateSpace
+from psm.model import transmissibility as tr
+from psm.model.dynamics import LinearModel, PoseModel
+from psm.model.kinematics import SINGULAR_CONDITION
+from psm.signals.statespace import StateSpace
 
 Array = NDArray[np.float64]
 CArray = NDArray[np.complex128]
@@ -433,7 +433,7 @@ def trapezoidal_integrator(dt: float) -> Quad:
 
 class DiscreteFeedforward:
     """The practical controller (Eq. 55) in discrete time, a
-    :data:`psm.timedomain.Controller`: the measured base acceleration through the digital
+    :data:`psm.signals.timedomain.Controller`: the measured base acceleration through the digital
     filters of :func:`discrete_filters` and trapezoidal integrations (bilinear, like the
     filters). With ``ideal`` the measured base displacement, velocity and acceleration
     go straight into ``K_dis``, ``K_vel``, ``K_acc``: no filter, the engine's floor.
@@ -492,7 +492,7 @@ class Delayed:
     """A controller whose forces reach the legs ``steps`` steps late (the loop delay
     ``tau = steps dt`` of Sec. 4.2, on top of the measurement's own step): a first-in
     first-out buffer of forces, zero until it fills. A
-    :data:`psm.timedomain.Controller`."""
+    :data:`psm.signals.timedomain.Controller`."""
 
     def __init__(self, inner: Callable[[float, object], ArrayLike], steps: int) -> None:
         if int(steps) != steps or steps < 0:
@@ -512,7 +512,7 @@ class Delayed:
 class Kicked:
     """``inner`` plus a force pulse on the fine legs (``force`` [N] per leg for the first
     ``steps`` steps): an internal kick that excites the loop without moving the whole
-    spacecraft's centre of mass. A :data:`psm.timedomain.Controller`."""
+    spacecraft's centre of mass. A :data:`psm.signals.timedomain.Controller`."""
 
     def __init__(
         self, inner: Callable[[float, object], ArrayLike], force: ArrayLike, steps: int
@@ -559,7 +559,7 @@ def step_average(freq_hz: ArrayLike, dt: float) -> CArray:
 def sampled_controller(ctrl: DiscreteFeedforward, freq_hz: ArrayLike) -> CArray:
     """The discrete controller as an engine runs it, per unit base motion (n, 3, 6): the
     measured acceleration is the mean over the last step (the velocity difference,
-    :mod:`psm.timedomain`), the force is held over the next one, so
+    :mod:`psm.signals.timedomain`), the force is held over the next one, so
     ``K_eff = avg(s) K_d(e^(s dt)) avg(s) s^2``, ``avg`` of :func:`step_average`; for the
     ideal controller, whose displacement and velocity are sampled, ``avg(s) (K_dis + s
     K_vel + avg(s) s^2 K_acc)``. Valid below the Nyquist frequency (aliasing ignored)."""
@@ -577,7 +577,7 @@ def closed_loop_wrench_response(
     """Platform rotation (n, 3, 6) and base motion (n, 6, 6) per support wrench (base
     origin, base axes) with the loop closed, ``F_f = K Q_b``: ``Q_b = (E - C K)^-1 Q_b0``,
     ``theta_p = G_P Q_b + (A - G_P C) K Q_b`` (Eq. 47-49), ``Q_b0`` the passive base motion
-    (:func:`psm.transmissibility.wrench_response`)."""
+    (:func:`psm.model.transmissibility.wrench_response`)."""
     _, base0 = tr.wrench_response(model, freq_hz)
     _, c = tr.plant(model, freq_hz)
     base = np.linalg.solve(np.eye(6) - c @ k, base0)
@@ -590,7 +590,7 @@ def discrete_loop(
     """The closed loop as the engines step it, linear: ``plant`` (inputs ``wrench`` and
     ``fine_force``, outputs ``platform``, ``base`` and ``base_acc``) stepped by
     semi-implicit Euler, the controller fed the base acceleration of the previous step
-    (what the velocity difference over that step measures, :mod:`psm.timedomain`) or, if
+    (what the velocity difference over that step measures, :mod:`psm.signals.timedomain`) or, if
     ideal, the sampled base displacement and velocity too, its force held over the step.
     State ``(x_plant, x_controller, a_previous)``; returns ``(Phi, Gamma, C, D)`` of
     ``z_(k+1) = Phi z_k + Gamma w_k`` and the platform rotation and base motion after

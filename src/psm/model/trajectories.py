@@ -15,9 +15,9 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from psm.adjustment import adjust
 from psm.errors import ParameterError, StrokeError
-from psm.kinematics import Geometry
+from psm.model.adjustment import adjust
+from psm.model.kinematics import Geometry
 
 Array = NDArray[np.float64]
 

@@ -27,9 +27,9 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from psm.errors import ConvergenceError, FineStrokeError, ParameterError
-from psm.kinematics import COARSE, FINE, Geometry, check_strokes, displacements, jacobians
+from psm.model.kinematics import COARSE, FINE, Geometry, check_strokes, displacements, jacobians
+from psm.model.rotations import rotation_base_from_platform
 from psm.paper import ADJUSTMENT_EPS
-from psm.rotations import rotation_base_from_platform
 
 Array = NDArray[np.float64]
 Method = Literal["newton", "gradient"]

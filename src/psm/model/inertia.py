@@ -16,7 +16,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from psm.design import Design, RigidPart
-from psm.rotations import skew
+from psm.model.rotations import skew
 
 Array = NDArray[np.float64]
 

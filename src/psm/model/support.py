@@ -26,8 +26,8 @@ from numpy.typing import NDArray
 
 from psm.design import ArrayJoint, Design, SupportModule
 from psm.errors import DesignError
-from psm.inertia import part_inertia
-from psm.rotations import rotation_base_from_platform
+from psm.model.inertia import part_inertia
+from psm.model.rotations import rotation_base_from_platform
 
 Array = NDArray[np.float64]
 
@@ -84,7 +84,7 @@ def array_damping(support: SupportModule) -> Array:
 
 def body_com_in_base(design: Design, support: SupportModule | None = None) -> Array:
     """Centre of mass of the support module's bulk body (the bus) in the base frame B [m]:
-    where the disturbance force acts (:mod:`psm.excitation`)."""
+    where the disturbance force acts (:mod:`psm.signals.excitation`)."""
     sm = design.support_module if support is None else support
     r_m = rotation_base_from_platform(sm.mount_rpy)  # B -> S
     return np.asarray(r_m.T @ (sm.body.com - sm.mount_position))

@@ -35,8 +35,8 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from psm.dynamics import LinearModel
 from psm.errors import FrequencyGridError
+from psm.model.dynamics import LinearModel
 
 Array = NDArray[np.float64]
 CArray = NDArray[np.complex128]

@@ -1,7 +1,7 @@
 """Calibration of the reference geometry to the paper's workspace limits (Table 1).
 
 The paper gives no geometry. The reference design takes a conventional 6-6 layout and
-fits five of its numbers so that the workspace traversal (:mod:`psm.workspace`) lands on
+fits five of its numbers so that the workspace traversal (:mod:`psm.model.workspace`) lands on
 the six limits of Table 1; those six limits are then a calibration target of our design,
 not an independent reproduction.
 
@@ -38,12 +38,12 @@ from dataclasses import dataclass, replace
 import numpy as np
 from numpy.typing import NDArray
 
-from psm.adjustment import adjust
 from psm.design import Design
-from psm.inertia import platform_inertia, twist_transfer
-from psm.kinematics import Geometry, partition
+from psm.model.adjustment import adjust
+from psm.model.inertia import platform_inertia, twist_transfer
+from psm.model.kinematics import Geometry, partition
+from psm.model.workspace import AXES, traverse_workspace
 from psm.paper import TABLE1_DEG, TEST_ORIENTATIONS_DEG
-from psm.workspace import AXES, traverse_workspace
 
 Array = NDArray[np.float64]
 

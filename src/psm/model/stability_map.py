@@ -10,7 +10,7 @@ U22^-1 U21`` (Eq. 41) is solved once per mass and only the 3 x 3 ``G11 = (U11 - 
 Y)^-1`` and the loop ``K C = -K Y G11`` (Eq. 43-46, ``K = K_we`` of Eq. 55) remain per
 damping. The delay only rotates the characteristic loci, so each delay slice of the
 stability boundary is a contour of the delay margin. The loop analysis a point is read
-with (Nyquist, windings, crossovers, margins) is :mod:`psm.stability`'s.
+with (Nyquist, windings, crossovers, margins) is :mod:`psm.model.stability`'s.
 """
 
 from __future__ import annotations
@@ -22,11 +22,11 @@ from functools import partial
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from psm import feedforward as ff
-from psm import transmissibility as tr
-from psm.dynamics import LinearModel
+from psm.control import feedforward as ff
 from psm.errors import ParameterError
-from psm.stability import (
+from psm.model import transmissibility as tr
+from psm.model.dynamics import LinearModel
+from psm.model.stability import (
     EXTREMUM_REACH,
     TAIL_GAIN,
     check_delay,
@@ -49,7 +49,8 @@ class StabilityMap:
     unstable without delay), the largest locus modulus and the mobile-base factor ``v``
     (Eq. 41, a function of the mass only) on the grid. Stable at every delay up to
     ``tau`` where ``tau`` is below the margin (the first destabilizing delay); beyond it
-    the loop is unstable at first, and may come back (:func:`~psm.stability.crossing_delays`)."""
+    the loop is unstable at first, and may come back
+    (:func:`~psm.model.stability.crossing_delays`)."""
 
     factors: Array  # (nm,) bus mass over the design's
     dampings: Array  # (nc,) fine damping [N*s/m]
@@ -94,8 +95,8 @@ def _regula_falsi(g: Callable[[Array], Array], a: Array, b: Array, iterations: i
 
 #: Log-spaced points of the map's own Nyquist test where its grid cannot count a winding,
 #: beside the resonance points of the point's poles
-#: (:func:`~psm.stability.resonance_grid`); the test refines further wherever a phase
-#: step exceeds :data:`~psm.stability.MAX_PHASE_STEP`.
+#: (:func:`~psm.model.stability.resonance_grid`); the test refines further wherever a phase
+#: step exceeds :data:`~psm.model.stability.MAX_PHASE_STEP`.
 FALLBACK_POINTS = 400
 
 
@@ -156,7 +157,7 @@ class _MapLoop:
         return np.asarray(np.abs(lam[np.arange(x.size), locus]) - 1.0)
 
     def loop_of(self, m_j: LinearModel, g: ff.Gains, i: int, freq: Array) -> CArray:
-        """The loop of mass ``i`` on a frequency grid, for :func:`~psm.stability.nyquist`."""
+        """The loop of mass ``i`` on a frequency grid, for :func:`~psm.model.stability.nyquist`."""
         s = tr.laplace(freq)
         return self.loop(m_j, g, s, self.y(s, np.full(freq.size, i)))
 
@@ -170,10 +171,10 @@ def _map_crossings(
     poles: list[CArray],
 ) -> tuple[NDArray[np.intp], NDArray[np.intp], Array]:
     """Every gain crossover of every mass of one damping (as
-    :func:`~psm.stability.unit_crossings` does for one loop): the shared grid ``f`` with
-    ``mod`` (nm, nf, 3) on it, and each mass's :func:`~psm.stability.resonance_grid`
+    :func:`~psm.model.stability.unit_crossings` does for one loop): the shared grid ``f`` with
+    ``mod`` (nm, nf, 3) on it, and each mass's :func:`~psm.model.stability.resonance_grid`
     points of its ``poles``; sign changes, and peaks or dips within
-    :data:`~psm.stability.EXTREMUM_REACH` of one searched between samples; every bracket
+    :data:`~psm.model.stability.EXTREMUM_REACH` of one searched between samples; every bracket
     refined by regula falsi on the exact loop, all masses together. Returns (mass, locus,
     log frequency) of each crossing."""  # fmt: skip
     brackets: list[tuple[int, int, float, float]] = []
@@ -251,9 +252,9 @@ def stability_map(
     damping, so ``Y = U22^-1 U21`` (Eq. 41) is solved once per mass; per damping only the
     3 x 3 ``G11 = (U11 - U12 Y)^-1`` and the loop ``K C = -K Y G11`` remain. A point is
     stable without delay if ``det(E3 - K C)`` does not wind
-    (:func:`~psm.stability.winding`; where the grid is too coarse to count, the adaptive
-    :func:`~psm.stability.nyquist` decides). Its delay margin follows from its loci's gain
-    crossovers (as :func:`~psm.stability.delay_margin`): each crossing of modulus one
+    (:func:`~psm.model.stability.winding`; where the grid is too coarse to count, the adaptive
+    :func:`~psm.model.stability.nyquist` decides). Its delay margin follows from its loci's gain
+    crossovers (as :func:`~psm.model.stability.delay_margin`): each crossing of modulus one
     bracketed on the grid by the loci sorted by modulus is refined by regula falsi on the
     exact loop, so the margin does not depend on the grid's spacing."""
     f = tr.check_frequencies(freq_hz)

@@ -41,11 +41,11 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from psm import feedforward as ff
-from psm import transmissibility as tr
-from psm.dynamics import LinearModel
+from psm.control import feedforward as ff
 from psm.errors import ParameterError
-from psm.statespace import StateSpace
+from psm.model import transmissibility as tr
+from psm.model.dynamics import LinearModel
+from psm.signals.statespace import StateSpace
 
 Array = NDArray[np.float64]
 CArray = NDArray[np.complex128]
@@ -138,7 +138,7 @@ def held_support_roots(model: LinearModel) -> CArray:
 def nominal_closed_loop(plant: StateSpace, g: ff.Gains) -> StateSpace:
     """``plant`` (inputs ``fine_force``, outputs ``base_acc``) closed with the ideal
     controller ``K_wop`` acting on the measured base acceleration (plain integrations,
-    :func:`psm.feedforward.controller_state_space` without filters)."""
+    :func:`psm.control.feedforward.controller_state_space` without filters)."""
     return plant.feedback(ff.controller_state_space(g, None), "fine_force", "base_acc")
 
 
@@ -270,7 +270,7 @@ def resonance_grid(poles: ArrayLike, f_lo: float, f_hi: float) -> Array:
 
 def open_loop_poles(model: LinearModel, g: ff.Gains, filters: ff.Filters | None) -> CArray:
     """The poles of the loop ``K C``: the plant's (Eq. 25, :func:`realization`) and the
-    controller's (:func:`psm.feedforward.controller_state_space`)."""
+    controller's (:func:`psm.control.feedforward.controller_state_space`)."""
     plant = np.linalg.eigvals(realization(model).a)
     ctrl = np.linalg.eigvals(ff.controller_state_space(g, filters).a)
     return np.asarray(np.r_[plant, ctrl], dtype=complex)
@@ -789,7 +789,7 @@ def discrete_root(
     a0: Array, bu: Array, fsel: Array, delay_steps: int, s0: complex, dt: float
 ) -> complex:
     """The pole of a stepped loop ``x_(k+1) = a0 x_k + bu F_(k-N)``, ``F_k = fsel x_k``
-    (``N`` = ``delay_steps``: :func:`psm.feedforward.discrete_loop` with its buffer taken
+    (``N`` = ``delay_steps``: :func:`psm.control.feedforward.discrete_loop` with its buffer taken
     out) near ``s0`` [1/s]: Newton on ``log det(z E - a0 - z^-N bu fsel)`` from ``z =
     e^(s0 dt)``, returned as ``ln(z) / dt``. The buffer's ``3 N`` states never enter."""
     n = int(delay_steps)

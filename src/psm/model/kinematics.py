@@ -3,7 +3,7 @@
 Paper Sec. 2.2, Eq. 1-13 (docs/conventions.md, section "Kinematics"). Leg i joins the
 U-joint centre ``r_b,i`` (base frame B) to the S-joint centre ``r_p,i`` (platform frame
 P). With ``t`` the platform origin in B and ``R`` the rotation from P to B
-(:mod:`psm.rotations`):
+(:mod:`psm.model.rotations`):
 
     l_i = t + R r_p,i - r_b,i,     d_i = |l_i| - l_0,i,     n_i = l_i / |l_i|   (Eq. 2, 16)
 
@@ -31,7 +31,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from psm.design import Design
 from psm.errors import ConvergenceError, FineStrokeError, SingularConfigurationError, WorkspaceError
-from psm.rotations import exp_so3, rotation_base_from_platform, rpy_from_rotation
+from psm.model.rotations import exp_so3, rotation_base_from_platform, rpy_from_rotation
 
 Array = NDArray[np.float64]
 
@@ -235,7 +235,7 @@ class Pose:
 
     @property
     def rpy(self) -> Array:
-        """Roll, pitch, yaw [rad] (:mod:`psm.rotations` convention)."""
+        """Roll, pitch, yaw [rad] (:mod:`psm.model.rotations` convention)."""
         return rpy_from_rotation(self.r)
 
 
