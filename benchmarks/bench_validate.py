@@ -115,7 +115,7 @@ def run_mode(mode: str, quick: bool, out: Path) -> dict[str, Any]:
         wall, cpu, rc = _timed([PSM, "validate", *flags, "--workers", mode, "--out", str(out)])
         trip = _round_trip(None, workers) if workers > 0 else float("nan")
     t = json.loads((out / "timings.json").read_text())
-    task_seconds = sum(x["wall_seconds"] for x in t["tasks"])
+    task_seconds = sum(x["seconds"] for x in t["tasks"])
     n_tasks = len(t["tasks"])
     return {
         "mode": mode,
@@ -129,7 +129,7 @@ def run_mode(mode: str, quick: bool, out: Path) -> dict[str, Any]:
         "tasks": n_tasks,
         "overhead": (workers * t["wall_seconds"] - task_seconds) / n_tasks if workers else 0.0,
         "round_trip": trip,
-        "longest": max(t["tasks"], key=lambda x: x["wall_seconds"]),
+        "longest": max(t["tasks"], key=lambda x: x["seconds"]),
         "results": (out / "results.json").read_bytes(),
     }
 
@@ -179,7 +179,7 @@ def main() -> None:
               f"{r['floor']:.0f} | {r['wall'] / r['floor']:.2f} | {r['tasks']} | "
               f"{r['overhead']:.2f} | {r['round_trip'] * 1e3:.1f} | {same} |")  # fmt: skip
     longest = max(rows, key=lambda r: r["critical"])["longest"]
-    print(f"\nlongest task: {longest['label']} ({longest['wall_seconds']:.1f} s)")
+    print(f"\nlongest task: {longest['label']} ({longest['seconds']:.1f} s)")
     if against is not None:
         r = rows[0]
         print(f"\n{against['mode']}: wall {against['wall']:.0f} s, CPU {against['cpu']:.0f} s "

@@ -38,14 +38,20 @@ def _records(payload: dict[str, Any], prefix: str) -> str:
     return json.dumps(chosen, indent=2)
 
 
+#: The claims run in this process against the local cluster: the feedforward claims, whose
+#: tasks share the most warm state in one process (the Pinocchio simulator and the pose
+#: linearizations kept per process, the memoized loops, both engines' controlled runs),
+#: where on the cluster they are spread over two processes in whatever order.
+IN_PROCESS = "feedforward."
+
+
 def test_in_process_gives_the_local_cluster_s_bytes(quick_run, tmp_path):
-    """``--workers 0`` (Dask's in-process mode) against the local cluster, on the claims
-    whose engine runs each go to their own task: the adjustment paths in PyBullet and
-    Pinocchio (a fresh model per path, so the order of the tasks cannot leak a state)."""
+    """``--workers 0`` (Dask's in-process mode, every task in one process after the other)
+    against the local cluster: the same records, byte for byte."""
     _, payload, _ = quick_run
-    run(reference_design(), tmp_path, quick=True, only="adjustment.", verbose=False, workers=0)
+    run(reference_design(), tmp_path, quick=True, only=IN_PROCESS, verbose=False, workers=0)
     here = json.loads((tmp_path / "results.json").read_text(encoding="utf-8"))
-    assert _records(here, "adjustment.") == _records(payload, "adjustment.")
+    assert _records(here, IN_PROCESS) == _records(payload, IN_PROCESS)
 
 
 def _descendants(pid: int) -> set[int]:
@@ -118,39 +124,59 @@ def external_cluster(tmp_path) -> Iterator[tuple[str, list[subprocess.Popen[byte
             p.wait()
 
 
+def _busy_worker(
+    address: str, workers: list[subprocess.Popen[bytes]]
+) -> subprocess.Popen[bytes] | None:
+    """One of ``workers`` that is computing a task now (the scheduler's own account),
+    or None if neither is."""
+    from distributed import Client
+
+    with Client(address, timeout=PROCESS_SECONDS) as client:
+        busy = [w for w, keys in client.processing().items() if keys]
+        pids = client.run(os.getpid, workers=busy) if busy else {}
+    by_pid = {p.pid: p for p in workers}
+    return next((by_pid[pid] for pid in pids.values() if pid in by_pid), None)
+
+
 def test_an_external_cluster_with_a_worker_killed_mid_run_gives_the_same_bytes(
     quick_run, external_cluster, tmp_path
 ):
     """The quick validation on ``dask scheduler`` + two ``dask worker`` processes, one
-    of them killed (SIGKILL) once ten tasks are done: the run finishes on the other, its
-    results.json byte-identical to the local cluster's."""
+    of them killed (SIGKILL) while it computes a task, once ten tasks are done: the run
+    finishes on the other, its results.json byte-identical to the local cluster's."""
     _, _, out = quick_run
     address, workers = external_cluster
     cmd = [PSM, "validate", "--quick", "--scheduler", address, "--out", str(tmp_path / "v")]
     proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
     assert proc.stderr is not None
     done_after_kill = 0
-    victim = workers[0]
+    victim: subprocess.Popen[bytes] | None = None
     log = []
     for line in _lines(proc.stderr):
         log.append(line)
         if " tasks (" not in line:
             continue
-        if victim.poll() is None and int(line.split("]")[1].split("/")[0]) >= 10:
-            victim.send_signal(signal.SIGKILL)
-            victim.wait()
-        elif victim.poll() is not None:
+        if victim is None and int(line.split("]")[1].split("/")[0]) >= 10:
+            victim = _busy_worker(address, workers)
+            if victim is not None:
+                victim.send_signal(signal.SIGKILL)
+                victim.wait()
+        elif victim is not None:
             done_after_kill += 1
     assert proc.wait() == 0, "\n".join(log[-30:])
+    assert victim is not None, "no worker was ever busy when asked"
     assert victim.returncode == -signal.SIGKILL
     assert done_after_kill > 0, "the worker was killed after the last task"
     mine = (tmp_path / "v" / "results.json").read_bytes()
     assert mine == (out / "results.json").read_bytes()
 
 
-def test_ctrl_c_stops_the_run_and_leaves_no_process(tmp_path):
-    """Ctrl-C (SIGINT to the terminal's process group) during a run on a local cluster:
-    psm says it was interrupted, exits 130, and every process it started is gone."""
+@pytest.mark.parametrize("to", ["group", "psm"])
+def test_ctrl_c_stops_the_run_and_leaves_no_process(tmp_path, to):
+    """Ctrl-C during a run on a local cluster: SIGINT to the terminal's process group (a
+    real Ctrl-C, which the workers get too) or to psm alone (then only psm's closing of
+    its cluster can stop the workers): psm says it was interrupted, exits 130, and every
+    process it started is gone."""
     cmd = [PSM, "validate", "--quick", "--workers", "2", "--out", str(tmp_path)]
     proc = subprocess.Popen(
         cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
@@ -163,8 +189,13 @@ def test_ctrl_c_stops_the_run_and_leaves_no_process(tmp_path):
         if " tasks (" in line:  # the cluster is up and working
             started = _descendants(proc.pid)
             break
-    assert len(started) >= 2, "no worker processes found"  # two workers (and their nannies)
-    os.killpg(proc.pid, signal.SIGINT)
+    # the two worker processes (their nannies run inside psm) and multiprocessing's
+    # resource tracker
+    assert len(started) >= 3, started
+    if to == "group":
+        os.killpg(proc.pid, signal.SIGINT)
+    else:
+        os.kill(proc.pid, signal.SIGINT)
     rest = list(lines)
     assert proc.wait(timeout=PROCESS_SECONDS) == 130, rest[-20:]
     assert any("interrupted" in line for line in rest), rest[-20:]

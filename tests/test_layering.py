@@ -11,8 +11,11 @@ from pathlib import Path
 
 SRC = Path(__file__).resolve().parents[1] / "src" / "psm"
 ENGINES = {"pinocchio", "pybullet", "pybullet_data"}
-#: The folders of the analytic core (with the top-level modules): no engine, no validation.
-CORE = ("design", "model", "control", "signals")
+#: The folders that are not the analytic core: the engines, the validation, data.
+NOT_CORE = {"engines", "validation", "designs", "_data", "__pycache__"}
+#: The folders of the analytic core (with the top-level modules): no engine, no validation
+#: (every folder of src/psm but those; the layers this test expects are among them).
+CORE = tuple(sorted(p.name for p in SRC.iterdir() if p.is_dir() and p.name not in NOT_CORE))
 
 
 def _core_modules() -> list[Path]:
@@ -34,6 +37,7 @@ def _imports(path: Path) -> set[str]:
 
 
 def test_core_modules_import_no_engine():
+    assert {"design", "model", "control", "signals"} <= set(CORE), CORE
     modules = _core_modules()
     # every layer folder is read (a folder renamed away would leave nothing to check)
     assert {p.parent.name for p in modules} >= set(CORE), sorted({p.parent.name for p in modules})
@@ -128,4 +132,6 @@ def test_no_import_cycle_inside_psm_validation():
     inside a function) one that imports it back, directly or through others."""
     graph = {p.stem: _validation_imports(p) for p in (SRC / "validation").glob("*.py")}
     assert graph["runner"], "the import graph was not read"  # the runner imports claims
+    assert "gates" in graph["compare"]  # a lazy import (inside a function) is read
+    assert "context" not in graph["work"]  # a TYPE_CHECKING import is not
     assert _cycle(graph) is None, " -> ".join(_cycle(graph) or [])

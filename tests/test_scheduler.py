@@ -102,8 +102,9 @@ def square_where(x: float, seconds: float) -> tuple[float, int]:
 
 
 def test_a_killed_worker_costs_a_retry_not_the_run():
-    """Kill one of two worker processes while it runs a task: Dask reschedules that task
-    (RETRIES) on the other worker, and every result arrives, none from the dead one."""
+    """Kill one of two worker processes while it runs a task: Dask's scheduler reschedules
+    that task on the other worker (its allowed-failures), and every result arrives, none
+    from the dead one."""
     with Scheduler(workers=2, verbose=False) as s:
         refs = [s.submit(Task("leaf", square_where, (float(x), 1.0), f"{x}^2")) for x in range(6)]
         deadline = time.monotonic() + 60.0
@@ -128,16 +129,40 @@ NAP = 0.3
 def test_the_report_times_every_task_and_finds_the_critical_path(workers):
     """Two sleeps side by side and a third after one of them: every task is timed (its
     wall seconds at least its sleep, in this process and from a cluster's task stream),
-    and the critical path is the chain of two sleeps, not the sum of all three."""
+    and the critical path is the chain of two sleeps, not the sum of all three; a task's
+    CPU is measured in this process only."""
     with Scheduler(workers=workers, verbose=False) as s:
         a = s.submit(Task("nap", slow_square, (2.0, NAP), "a"))
         b = s.submit(Task("nap", slow_square, (3.0, NAP), "b"))
         c = s.submit(Task("nap", slow_square, (a, NAP), "after a"))
         assert s.values([a, b, c]) == [4.0, 9.0, 16.0]
         report = s.report(wall=3 * NAP)
-    walls = {t["label"]: t["wall_seconds"] for t in report["tasks"]}
+    walls = {t["label"]: t["seconds"] for t in report["tasks"]}
     assert set(walls) == {"a", "b", "after a"}
     assert min(walls.values()) >= NAP
+    cpu = [t["cpu_seconds"] for t in report["tasks"]]
+    if workers == 0:  # measured here: a sleep is no CPU (a tenth of it covers the start-up)
+        assert max(cpu) < NAP / 10, cpu
+    else:  # not measured on a cluster (only the worker processes' total)
+        assert cpu == [None, None, None]
     # the chain a -> after a; a task's start-up (ms) is far below the one NAP of slack
     assert 2 * NAP <= report["critical_path_seconds"] < 3 * NAP
     assert report["workers"] == max(workers, 1)
+
+
+def count_and_fail(path: str) -> None:
+    """Append a line to ``path``, then raise (how often a failing task ran)."""
+    with open(path, "a", encoding="utf-8") as f:
+        f.write("ran\n")
+    raise ValueError("fails every time")
+
+
+def test_a_raising_task_runs_once_on_a_cluster(tmp_path):
+    """A task that raises is its own result, not retried (it would raise again, and a
+    failing engine run would cost its time three times): one line in its file."""
+    path = tmp_path / "runs.txt"
+    with Scheduler(workers=2, verbose=False) as s:
+        ref = s.submit(Task("leaf", count_and_fail, (str(path),), "fails"))
+        (out,) = s.values([ref])
+    assert isinstance(out, TaskError) and "fails every time" in str(out)
+    assert path.read_text(encoding="utf-8") == "ran\n"

@@ -70,6 +70,8 @@ class Context:
     timings: dict[str, Any] = field(default_factory=dict)
     figures_dir: Path = field(init=False)
     _cleanup: list[Callable[[], None]] = field(default_factory=list)
+    _config: RunConfig | None = field(default=None, init=False, repr=False)
+    _config_gates: dict[str, Gate] = field(default_factory=dict, init=False, repr=False)
 
     def __post_init__(self) -> None:
         if self.mode not in MODES:
@@ -80,10 +82,15 @@ class Context:
         self.figures_dir.mkdir(parents=True, exist_ok=True)
         self._t0 = time.perf_counter()
 
-    @cached_property
+    @property
     def config(self) -> RunConfig:
-        """What a worker needs to rebuild this Context (its content names every Need)."""
-        return RunConfig(self.design, self.quick, self.gates)
+        """What a worker needs to rebuild this Context (its content names every Need):
+        made again whenever the gates changed since (a test that edits a threshold gets
+        new keys, never a result made under the old one)."""
+        if self._config is None or self._config_gates != self.gates:
+            self._config = RunConfig(self.design, self.quick, self.gates)
+            self._config_gates = dict(self.gates)
+        return self._config
 
     def result(self, need: Need) -> Any:
         """The result of ``need``: delivered, asked of the scheduler, or made here (module

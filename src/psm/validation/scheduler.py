@@ -18,7 +18,9 @@ a :class:`Ref` to another task: the scheduler passes that task's result in its p
 In every mode each task runs with one BLAS thread (threadpoolctl), since the thread
 count changes the order of summation and so the last bits of a result. A task that raises
 is recorded (:class:`TaskError`) and its dependents fail with it; everything else goes on.
-A worker that dies costs its tasks a retry (``retries``), not the run.
+A worker that dies costs its tasks a retry, not the run: Dask's scheduler reschedules the
+tasks a lost worker held (up to ``distributed.scheduler.allowed-failures`` losses per
+task, 3 by default); a task that raises runs once (it would raise again).
 """
 
 from __future__ import annotations
@@ -35,9 +37,6 @@ from typing import Any
 
 from psm.errors import PsmError
 
-#: How often a task is retried after its worker died [-]: Dask reschedules the tasks of a
-#: lost worker; a task that raises is not retried (it would raise again).
-RETRIES = 2
 #: Dask priority of a task the client waits for (higher runs first; the default is 0).
 URGENT = 10
 
@@ -179,7 +178,7 @@ class Scheduler:
         self.tasks: dict[str, Task] = {}
         self.results: dict[str, Any] = {}  # in-process mode
         self.errors: dict[str, TaskError] = {}
-        self.timings: dict[str, tuple[float, float]] = {}  # CPU and wall [s] by key
+        self.timings: dict[str, tuple[float | None, float]] = {}  # CPU (here) and seconds
         self._futures: dict[str, Any] = {}
         self._client: Any = None
         self._cluster: Any = None
@@ -251,7 +250,7 @@ class Scheduler:
                 *args,
                 key=key,
                 pure=True,
-                retries=RETRIES,
+                retries=0,  # a raise is the task's result; a lost worker is rescheduled
                 priority=URGENT if urgent else 0,
             )
             future.add_done_callback(lambda f, t=task: self._done(t, f))
@@ -267,7 +266,7 @@ class Scheduler:
             try:
                 timed = _one_blas_thread(task.fn, *args)
                 self.results[key] = timed
-                self.timings[key] = (timed.cpu, timed.wall)
+                self.timings[key] = (timed.cpu, timed.wall)  # measured here
             except Exception as exc:  # noqa: BLE001 - recorded, the graph goes on
                 self.errors[key] = TaskError(task.label or key, exc, traceback.format_exc())
         self.progress.finished(task, failed=key in self.errors)
@@ -276,38 +275,40 @@ class Scheduler:
         self.progress.finished(task, failed=future.status == "error")
 
     def _cluster_timings(self) -> float:
-        """Each task's compute seconds from the cluster's task stream (one thread per
-        worker: its wall time is its CPU time, the results stay where they are); returns
-        the CPU seconds the worker processes spent since the cluster started."""
+        """Each task's compute seconds from the cluster's task stream (its span on the
+        worker; its own CPU is not measured there: the results stay where they are);
+        returns the CPU seconds the worker processes spent since the cluster started."""
         self._stream.__exit__(None, None, None)
         for entry in self._stream.data:
             key = entry.get("key")
             spans = [s for s in entry.get("startstops", ()) if s.get("action") == "compute"]
             if key in self.tasks and spans:
                 seconds = float(sum(s["stop"] - s["start"] for s in spans))
-                self.timings[key] = (seconds, seconds)
+                self.timings[key] = (None, seconds)
         now = self._client.run(_process_cpu)
         return float(sum(now.values()) - sum(self._cpu_start.get(w, 0.0) for w in now))
 
     def report(self, wall: float) -> dict[str, Any]:
-        """What the graph cost: every finished task's CPU and wall seconds, the total CPU,
-        the critical path (the longest chain of dependent tasks, by wall time) and the
-        floor on the workers used, ``max(critical path, CPU / workers)``."""
+        """What the graph cost: every finished task's seconds (its compute span) and, in
+        this process, its CPU seconds (None on a cluster, where only the worker processes'
+        total is counted); the total CPU, the critical path (the longest chain of
+        dependent tasks, by their seconds) and the floor on the workers used,
+        ``max(critical path, CPU / workers)``."""
         workers_cpu = None if self.in_process else self._cluster_timings()
         finish: dict[str, float] = {}
         for key, task in self.tasks.items():  # submitted in dependency order
             own = self.timings.get(key, (0.0, 0.0))[1]
             finish[key] = own + max((finish[d] for d in task.deps), default=0.0)
-        cpu = sum(c for c, _ in self.timings.values())
+        cpu = sum(c or 0.0 for c, _ in self.timings.values())
         if workers_cpu is not None:  # the worker processes' own count, overhead included
             cpu = workers_cpu
         critical = max(finish.values(), default=0.0)
         n = self.worker_count
         per_kind: dict[str, dict[str, float]] = {}
-        for key, (c, _w) in self.timings.items():
-            k = per_kind.setdefault(self.tasks[key].kind, {"tasks": 0, "cpu_seconds": 0.0})
+        for key, (_c, w) in self.timings.items():
+            k = per_kind.setdefault(self.tasks[key].kind, {"tasks": 0, "seconds": 0.0})
             k["tasks"] += 1
-            k["cpu_seconds"] += c
+            k["seconds"] += w
         return {
             "workers": n,
             "wall_seconds": wall,
@@ -316,8 +317,8 @@ class Scheduler:
             "floor_seconds": max(critical, cpu / max(n, 1)),
             "per_kind": per_kind,
             "tasks": [
-                {"kind": t.kind, "label": t.label, "cpu_seconds": self.timings[k][0],
-                 "wall_seconds": self.timings[k][1], "deps": len(t.deps)}
+                {"kind": t.kind, "label": t.label, "seconds": self.timings[k][1],
+                 "cpu_seconds": self.timings[k][0], "deps": len(t.deps)}
                 for k, t in self.tasks.items() if k in self.timings
             ],
         }  # fmt: skip
