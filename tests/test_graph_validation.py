@@ -26,6 +26,9 @@ from psm.validation.runner import run
 
 #: The console script of this environment (the tests drive psm as a user does).
 PSM = str(Path(sys.executable).with_name("psm"))
+#: How long the Ctrl-C test lets the cluster work before the interrupt [s]: far inside a
+#: quick run (over 40 s on two cores).
+CLUSTER_UP_SECONDS = 3.0
 #: How long a cluster process may take to start or to go away [s] (process start-up and
 #: Dask's own close timeouts are a few seconds; this is an upper bound, not a measurement).
 PROCESS_SECONDS = 60.0
@@ -142,31 +145,28 @@ def test_an_external_cluster_with_a_worker_killed_mid_run_gives_the_same_bytes(
     quick_run, external_cluster, tmp_path
 ):
     """The quick validation on ``dask scheduler`` + two ``dask worker`` processes, one
-    of them killed (SIGKILL) while it computes a task, once ten tasks are done: the run
-    finishes on the other, its results.json byte-identical to the local cluster's."""
+    of them killed (SIGKILL) while it computes a task (the scheduler's own account),
+    :data:`CLUSTER_UP_SECONDS` into the run: the run finishes on the other, its
+    results.json byte-identical to the local cluster's."""
     _, _, out = quick_run
     address, workers = external_cluster
     cmd = [PSM, "validate", "--quick", "--scheduler", address, "--out", str(tmp_path / "v")]
-    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
-    assert proc.stderr is not None
-    done_after_kill = 0
-    victim: subprocess.Popen[bytes] | None = None
-    log = []
-    for line in _lines(proc.stderr):
-        log.append(line)
-        if " tasks (" not in line:
-            continue
-        if victim is None and int(line.split("]")[1].split("/")[0]) >= 10:
+    log = tmp_path / "psm.log"
+    with log.open("w") as err:  # a file, not a pipe: nothing has to read it meanwhile
+        proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=err)
+        time.sleep(CLUSTER_UP_SECONDS)
+        victim = None
+        deadline = time.monotonic() + PROCESS_SECONDS
+        while victim is None and proc.poll() is None and time.monotonic() < deadline:
             victim = _busy_worker(address, workers)
-            if victim is not None:
-                victim.send_signal(signal.SIGKILL)
-                victim.wait()
-        elif victim is not None:
-            done_after_kill += 1
-    assert proc.wait() == 0, "\n".join(log[-30:])
-    assert victim is not None, "no worker was ever busy when asked"
+            time.sleep(0.2)
+        running = proc.poll() is None  # the run was not over when the worker died
+        if victim is not None:
+            victim.send_signal(signal.SIGKILL)
+            victim.wait()
+        assert proc.wait() == 0, log.read_text()[-3000:]
+    assert victim is not None and running, "no worker was busy while the run went on"
     assert victim.returncode == -signal.SIGKILL
-    assert done_after_kill > 0, "the worker was killed after the last task"
     mine = (tmp_path / "v" / "results.json").read_bytes()
     assert mine == (out / "results.json").read_bytes()
 
@@ -183,20 +183,22 @@ def test_ctrl_c_stops_the_run_and_leaves_no_process(tmp_path, to):
         start_new_session=True,
     )  # fmt: skip
     assert proc.stderr is not None
+    # the cluster is up when its two worker processes exist (their nannies run inside
+    # psm; multiprocessing's resource tracker is a third child); the progress lines are
+    # not the clock here: a client busy planning may print them in bursts
+    deadline = time.monotonic() + PROCESS_SECONDS
     started: set[int] = set()
-    lines = _lines(proc.stderr)
-    for line in lines:
-        if " tasks (" in line:  # the cluster is up and working
-            started = _descendants(proc.pid)
-            break
-    # the two worker processes (their nannies run inside psm) and multiprocessing's
-    # resource tracker
+    while len(started) < 3 and time.monotonic() < deadline:
+        time.sleep(0.2)
+        started = _descendants(proc.pid)
     assert len(started) >= 3, started
+    time.sleep(CLUSTER_UP_SECONDS)  # the workers started on their first tasks
+    assert proc.poll() is None, "the run ended before the interrupt"
     if to == "group":
         os.killpg(proc.pid, signal.SIGINT)
     else:
         os.kill(proc.pid, signal.SIGINT)
-    rest = list(lines)
+    rest = list(_lines(proc.stderr))
     assert proc.wait(timeout=PROCESS_SECONDS) == 130, rest[-20:]
     assert any("interrupted" in line for line in rest), rest[-20:]
     assert not _wait_gone(started), "processes left behind"
