@@ -379,7 +379,7 @@ def prediction(ctx: Context, c: Case, delay: float) -> Prediction:
 def stability_seconds(ctx: Context, name: str, delay: float, design: Any = None) -> float:
     """A stability run's length [s]: :data:`STABILITY_SECONDS` at the design's delay;
     beyond the margin :data:`UNSTABLE_SECONDS` (half in a quick run), or longer where the
-    design's rightmost root needs it (:func:`claims_stability.unstable_seconds`)."""
+    design's rightmost root needs it (:func:`unstable_seconds`)."""
     if delay == ctx.design.control.loop_delay:
         return STABILITY_SECONDS
 
@@ -424,7 +424,7 @@ def _kicked_loop_job(
 ) -> PyBulletJob:
     """A run of the loop with the paper's controller (``gains``) and ``delay`` [s] in
     it, no disturbance, from rest after the kick of
-    :func:`claims_stability.kick` on the first fine leg."""
+    :func:`kick` on the first fine leg."""
 
     return PyBulletJob(
         label=label,
