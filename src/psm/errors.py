@@ -133,3 +133,20 @@ class EngineError(PsmError, RuntimeError):
         if value is not None and limit is not None:
             msg += f" ({value:.3e} > bound {limit:.3e})"
         super().__init__(msg)
+
+
+class ToleranceError(PsmError, ValueError):
+    """A tolerance file, or a sweep's option, that breaks a rule: a field the design does
+    not have (with the closest one), a distribution that can draw an impossible design,
+    a number of samples below one.
+
+    ``field`` is the dotted path of the offending entry, ``value`` what was found and
+    ``rule`` the rule it breaks.
+    """
+
+    def __init__(self, field: str, value: Any, rule: str) -> None:
+        self._arguments = (field, value, rule)
+        self.field = field
+        self.value = value
+        self.rule = rule
+        super().__init__(f"{field} = {value!r}: {rule}")

@@ -1,0 +1,360 @@
+"""The metrics of one perturbed design from the exact analytic model (no URDF, no engine).
+
+The *plant* is the sample's design (:func:`psm.model.kinetic.exact_model_at` at the pose
+its own adjustment reaches); the *controller* is the paper's feedforward (Eq. 47-55) built
+as it would be flown: Appendix A gains of the *nominal* design (``flown``), with the
+loop's sensor and actuator errors of the sample. The same sample is also evaluated with
+the controller redesigned from its own exact plant (``redesigned``: exact gains of the
+sample, the same loop errors), which separates the model's error from the tolerances.
+
+The loop errors enter the controller per unit base motion as ``K' = F K S e^(-s n dt)``:
+``F = diag(1 + e_f)`` the voice coils' force constants, ``S = diag(1 + e_a) blockdiag(R,
+R)`` the accelerometers' gains and the rotation ``R`` of their frame by the misalignment
+angles (a rotation vector), ``n`` the extra samples of latency of ``dt`` (the design's
+time step) each.
+
+Per sample and controller, at each orientation of :data:`ORIENTATIONS_DEG` (the worst
+over them):
+
+- the largest attenuation [dB] (``20 log10 sigma_max(active) / sigma_max(passive)``, most
+  negative) and its frequency, and the band where the attenuation is at least
+  :data:`BAND_DEPTH_DB` around it, on the grid of the feedforward claims;
+- the largest amplification in 100-700 Hz [dB];
+- the RMS rejection per platform angle [%] predicted by Parseval for the design's
+  support-wrench noise (``feedforward.rms_prediction``: the sampled controller as the
+  engines run it);
+
+and at (0, 0, 0) deg, for each of the paper's four support cases (its own Appendix A
+gains of the nominal design), the generalized Nyquist verdict at the sample's loop delay
+and the delay margin [s]; the workspace limits [deg] of the 2 mm traversal.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, replace
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+from scipy.spatial.transform import Rotation
+
+from psm.control import feedforward as ff
+from psm.design import Design
+from psm.design.tolerances import Draw
+from psm.model import stability as st
+from psm.model import transmissibility as tr
+from psm.model.dynamics import LinearModel, appendix_a_model, pose_for
+from psm.model.kinematics import Geometry
+from psm.model.kinetic import exact_model_at
+from psm.model.rotations import skew
+from psm.model.support import body_com_in_base
+from psm.model.workspace import traverse_workspace
+from psm.paper import FEEDFORWARD_AMPLIFICATION_BAND_HZ, SUPPORT_CASES, SupportCase
+from psm.signals import jitter
+from psm.signals.excitation import SupportWrench, band_filter
+
+Array = NDArray[np.float64]
+CArray = NDArray[np.complex128]
+
+#: Orientations [deg] of the frequency-domain metrics: the first of Table 2 (as the
+#: quick validation's Table 2), the worst over them where there are more.
+ORIENTATIONS_DEG: tuple[tuple[float, float, float], ...] = ((0.0, 0.0, 0.0),)
+
+#: Grid of the attenuation metrics [Hz]: the feedforward claims' (0.1-1000 Hz, 400 points
+#: as a quick validation; psm.validation.feedforward_loops.grid).
+ATTENUATION_GRID = np.logspace(-1.0, 3.0, 400)
+
+#: The Parseval grid [Hz] of feedforward.rms_prediction (1e-3 Hz to Nyquist at 1e-4 s,
+#: 4e-4 relative spacing: 25 points per half-power band of the 0.5 %-damped modes).
+PARSEVAL_GRID = np.geomspace(1e-3, 5000.0, 40_000)
+
+#: Depth [dB] that bounds the band reported around the largest attenuation.
+BAND_DEPTH_DB = 20.0
+
+#: Nyquist range [Hz] and points of the stability metrics (the stability claims', quick).
+NYQUIST_RANGE_HZ = (1e-6, 1e5)
+NYQUIST_POINTS = 2000
+
+CONTROLLERS = ("flown", "redesigned")
+
+
+@dataclass(frozen=True)
+class Flown:
+    """The controller as flown: the nominal design's Appendix A gains per orientation and
+    per support case, and the continuous filters of Eq. 55."""
+
+    design: Design
+    gains: dict[tuple[float, float, float], ff.Gains]
+    case_gains: dict[str, ff.Gains]
+    filters: ff.Filters
+
+
+def support_of(design: Design, case: SupportCase) -> Any:
+    return design.support_module_light if case.light else None
+
+
+def case_damping(design: Design, case: SupportCase) -> float | None:
+    return design.actuators.c_f_large if case.large_damping else None
+
+
+def flown_controller(nominal: Design) -> Flown:
+    """The paper's controller built from ``nominal`` with the paper's model."""
+    gains = {
+        rpy: ff.gains(appendix_a_model(nominal, np.radians(rpy)).linear, "Appendix A")
+        for rpy in ORIENTATIONS_DEG
+    }
+    case_gains = {}
+    for c in SUPPORT_CASES:
+        lin = appendix_a_model(nominal, np.zeros(3), support=support_of(nominal, c)).linear
+        damping = case_damping(nominal, c)
+        case_gains[c.name] = ff.gains(lin if damping is None else lin.with_damping(damping))
+    return Flown(nominal, gains, case_gains, ff.Filters.from_control(nominal.control))
+
+
+@dataclass(frozen=True)
+class LoopErrors:
+    """The loop's sensor and actuator errors of one sample (module docstring)."""
+
+    force: Array  # (3, 3) F
+    sensor: Array  # (6, 6) S
+    extra_delay: float  # [s]
+
+    @classmethod
+    def of(cls, draw: Draw, dt: float) -> LoopErrors:
+        gain = 1.0 + draw.loop_error("accelerometer_gain", 6)
+        rot = Rotation.from_rotvec(draw.loop_error("accelerometer_misalignment", 3)).as_matrix()
+        frame = np.zeros((6, 6))
+        frame[:3, :3] = rot
+        frame[3:, 3:] = rot
+        force = np.diag(1.0 + draw.loop_error("force_constant", 3))
+        return cls(force, np.diag(gain) @ frame, draw.extra_latency * dt)
+
+    def apply(self, k: CArray, freq_hz: Array) -> CArray:
+        """``F K S e^(-s n dt)`` on the grid (``k`` of shape (n, 3, 6))."""
+        s = tr.laplace(freq_hz)
+        return np.asarray(np.exp(-s * self.extra_delay) * (self.force @ k @ self.sensor))
+
+    def apply_at(self, k: CArray) -> CArray:
+        return np.asarray(self.force @ k @ self.sensor)
+
+
+NO_ERRORS = LoopErrors(np.eye(3), np.eye(6), 0.0)
+
+
+# --------------------------------------------------------------------------------------
+# frequency domain
+
+
+def _band(f: Array, att: Array, j: int) -> tuple[float, float]:
+    """The contiguous band around index ``j`` where ``att <= -BAND_DEPTH_DB``."""
+    deep = att <= -BAND_DEPTH_DB
+    if not deep[j]:
+        return float("nan"), float("nan")
+    lo = j
+    while lo > 0 and deep[lo - 1]:
+        lo -= 1
+    hi = j
+    while hi < f.size - 1 and deep[hi + 1]:
+        hi += 1
+    return float(f[lo]), float(f[hi])
+
+
+def attenuation_metrics(
+    plant: LinearModel, g: ff.Gains, filters: ff.Filters, errors: LoopErrors
+) -> dict[str, float]:
+    """Largest attenuation [dB], its frequency and band [Hz], and the largest value in
+    100-700 Hz [dB] of the controller ``g`` (with ``errors``) on ``plant``."""
+    f = ATTENUATION_GRID
+    k = errors.apply(ff.k_we(g, filters, f), f)
+    att = ff.attenuation_db(ff.active_transmissibility(plant, k, f), tr.g_p(plant, f))
+    j = int(np.argmin(att))
+    lo, hi = _band(f, att, j)
+    lo_b, hi_b = FEEDFORWARD_AMPLIFICATION_BAND_HZ
+    band = (f >= lo_b) & (f <= hi_b)
+    return {
+        "max_attenuation_db": float(-att[j]),
+        "max_attenuation_hz": float(f[j]),
+        "attenuation_band_lo_hz": lo,
+        "attenuation_band_hi_hz": hi,
+        "amplification_db": float(att[band].max()),
+    }
+
+
+def wrench_psd(design: Design, freq_hz: Array) -> Array:
+    """One-sided PSD per axis of the design's support-wrench noise (n, 6)."""
+    d = design.disturbance
+    levels = np.array([d.force_rms] * 3 + [d.torque_rms] * 3)
+    w = SupportWrench(np.zeros((2, 6)), d.time_step, d.band, levels, d.seed, 0)
+    band_filter(d.band, d.time_step)  # the same filter the excitation uses
+    return w.psd(freq_hz)
+
+
+def wrench_at_com(design: Design) -> Array:
+    """The map from the wrench at the bus's centre of mass to the base-origin wrench."""
+    t = np.eye(6)
+    t[3:, :3] = skew(body_com_in_base(design))
+    return t
+
+
+def parseval_grid(plant: LinearModel) -> Array:
+    """The sweep's Parseval grid [Hz]: :data:`SWEEP_PARSEVAL_POINTS` log-spaced over the
+    range of :data:`PARSEVAL_GRID` and the resonance points of the plant's lightly damped
+    poles (:func:`psm.model.stability.resonance_grid`: steps of half a half-power width
+    over ten either side), where the integrand peaks; a 13th of the fine grid's points
+    (the rejections agree with it to :data:`GRID_AGREEMENT_PCT`, tests)."""
+    lo, hi = float(PARSEVAL_GRID[0]), float(PARSEVAL_GRID[-1])
+    poles = np.linalg.eigvals(st.realization(plant).a)
+    base = np.geomspace(lo, hi, SWEEP_PARSEVAL_POINTS)
+    return np.unique(np.r_[base, st.resonance_grid(poles, lo, hi)])
+
+
+#: Log-spaced points of :func:`parseval_grid`.
+SWEEP_PARSEVAL_POINTS = 2000
+
+#: Agreement [percentage points] of the rejection on :func:`parseval_grid` with the fine
+#: :data:`PARSEVAL_GRID`: measured at most 8e-4 on the nominal reference design and three
+#: random samples (tests/test_sweep.py), the trapezoidal rule's error between the
+#: resonance points.
+GRID_AGREEMENT_PCT = 0.005
+
+
+@dataclass(frozen=True)
+class Passive:
+    """What the rejection of every controller on one plant shares: the grid, the input
+    PSD, the map of the wrench to the base origin and the passive RMS per angle."""
+
+    freq: Array
+    psd: Array
+    at_com: Array
+    rms: Array
+
+
+def passive_rms(plant: LinearModel, design: Design, freq_hz: Array | None = None) -> Passive:
+    """Parseval's passive RMS per platform angle [rad] on ``freq_hz`` (default
+    :func:`parseval_grid`) for the design's support-wrench noise at the bus's centre of
+    mass (``feedforward.rms_prediction``)."""
+    f = parseval_grid(plant) if freq_hz is None else np.asarray(freq_hz, dtype=float)
+    psd = wrench_psd(design, f)
+    t = wrench_at_com(design)
+    theta0, _ = tr.wrench_response(plant, f)
+    duration = design.disturbance.duration  # the spread, which the rejection does not use
+    rms = jitter.predict_rms(f, jitter.output_psd(theta0 @ t, psd), duration).rms
+    return Passive(f, psd, t, rms)
+
+
+def rejection_pct(
+    plant: LinearModel, design: Design, g: ff.Gains, errors: LoopErrors, passive: Passive
+) -> dict[str, float]:
+    """Parseval's RMS rejection per platform angle [%] of the sampled controller ``g``
+    (as the engines run it, :func:`psm.control.feedforward.sampled_controller`) on
+    ``plant``, against ``passive`` (:func:`passive_rms`, its grid)."""
+    f = passive.freq
+    ctrl = ff.DiscreteFeedforward(g, design.control, design.disturbance.time_step)
+    k = errors.apply(ff.sampled_controller(ctrl, f), f)
+    theta, _ = ff.closed_loop_wrench_response(plant, k, f)
+    g_y = jitter.output_psd(theta @ passive.at_com, passive.psd)
+    active = jitter.predict_rms(f, g_y, design.disturbance.duration).rms
+    rej = 100.0 * (1.0 - active / passive.rms)
+    return {f"rejection_pct[{i + 1}]": float(rej[i]) for i in range(3)}
+
+
+# --------------------------------------------------------------------------------------
+# stability
+
+
+def loop_fn(
+    plant: LinearModel, g: ff.Gains, filters: ff.Filters, errors: LoopErrors, delay: float
+) -> st.LoopFn:
+    """``s -> e^(-s tau) F K(s) S C(s)``: :func:`psm.model.stability.loop_fn` with the
+    sample's loop errors (``tau`` includes the extra latency)."""
+    tau = st.check_delay(delay)
+
+    def fn(s: CArray) -> CArray:
+        _, c = tr.plant_from_blocks(plant, tr.blocks_at(plant, s))
+        k = errors.apply_at(ff.k_we_at(g, filters, s))
+        return np.asarray(np.exp(-s * tau) * (k @ c))
+
+    return fn
+
+
+def stability_metrics(
+    plant: LinearModel, g: ff.Gains, filters: ff.Filters, errors: LoopErrors, delay: float
+) -> tuple[bool, float]:
+    """The Nyquist verdict at ``delay`` (plus the extra latency) and the delay margin
+    [s] (the smallest total delay that destabilizes; 0 if unstable without delay)."""
+    lo, hi = NYQUIST_RANGE_HZ
+    poles = st.open_loop_poles(plant, g, filters)
+    tau = delay + errors.extra_delay
+    ny = st.nyquist(st.on_axis(loop_fn(plant, g, filters, errors, tau)), lo, hi,
+                    points=NYQUIST_POINTS, poles=poles)  # fmt: skip
+    fn0 = st.on_axis(loop_fn(plant, g, filters, errors, 0.0))
+    ny0 = st.nyquist(fn0, lo, hi, points=NYQUIST_POINTS, poles=poles)
+    grid = np.logspace(np.log10(lo), np.log10(hi), NYQUIST_POINTS)
+    m0 = st.margins(fn0, grid, stable=ny0.stable, stable_paper=True, poles=poles)
+    return ny.stable, st.delay_margin(m0.gain_crossovers, stable_at_zero=ny0.stable)
+
+
+# --------------------------------------------------------------------------------------
+# one sample
+
+
+def _plant(design: Design, rpy_deg: tuple[float, float, float], case: SupportCase | None = None
+           ) -> LinearModel:  # fmt: skip
+    pose, _ = pose_for(design, np.radians(rpy_deg))
+    if case is None:
+        return exact_model_at(design, pose).linear
+    lin = exact_model_at(design, pose, support=support_of(design, case)).linear
+    damping = case_damping(design, case)
+    return lin if damping is None else lin.with_damping(damping)
+
+
+def _worst(rows: list[dict[str, float]]) -> dict[str, float]:
+    """The worst over orientations: smallest attenuation and rejections, largest
+    amplification (the band and frequency of the orientation with the smallest)."""
+    i = int(np.argmin([r["max_attenuation_db"] for r in rows]))
+    out = dict(rows[i])
+    out["amplification_db"] = max(r["amplification_db"] for r in rows)
+    for k in out:
+        if k.startswith("rejection_pct"):
+            out[k] = min(r[k] for r in rows)
+    return out
+
+
+def sample_metrics(
+    design: Design, draw: Draw, flown: Flown, *, redesigned_stability: bool = False
+) -> dict[str, float]:
+    """Every metric of the sample ``design`` (drawn as ``draw``) with the flown and the
+    redesigned controller (keys ``<controller>.<metric>``; the stability of the four
+    cases with the redesigned controller only if ``redesigned_stability``: it costs as
+    much as the rest), and its workspace limits."""
+    errors = LoopErrors.of(draw, design.disturbance.time_step)
+    out: dict[str, float] = {}
+    per: dict[str, list[dict[str, float]]] = {c: [] for c in CONTROLLERS}
+    for rpy in ORIENTATIONS_DEG:
+        plant = _plant(design, rpy)
+        passive = passive_rms(plant, design)
+        for name, g in (("flown", flown.gains[rpy]), ("redesigned", ff.gains(plant, "exact"))):
+            row = attenuation_metrics(plant, g, flown.filters, errors)
+            row.update(rejection_pct(plant, design, g, errors, passive))
+            per[name].append(row)
+    for name, rows in per.items():
+        out.update({f"{name}.{k}": v for k, v in _worst(rows).items()})
+    delay = design.control.loop_delay
+    for c in SUPPORT_CASES:
+        plant = _plant(design, (0.0, 0.0, 0.0), c)
+        variants = [("flown", flown.case_gains[c.name])]
+        if redesigned_stability:
+            variants.append(("redesigned", ff.gains(plant)))
+        for name, g in variants:
+            stable, margin = stability_metrics(plant, g, flown.filters, errors, delay)
+            out[f"{name}.{c.name}.stable"] = float(stable)
+            out[f"{name}.{c.name}.delay_margin_s"] = margin
+    limits = traverse_workspace(Geometry.from_design(design)).limits_deg()
+    for axis, (lo, hi) in limits.items():
+        out[f"workspace.{axis}_min_deg"] = lo
+        out[f"workspace.{axis}_max_deg"] = hi
+    return out
+
+
+def with_name(design: Design, name: str) -> Design:
+    return replace(design, name=name)
