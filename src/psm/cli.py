@@ -14,7 +14,7 @@ import sys
 import tempfile
 import traceback
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 from psm.errors import ParameterError, PsmError
 
@@ -150,6 +150,93 @@ def cmd_compare(args: argparse.Namespace) -> int:
     return main_compare(Path(args.a), Path(args.b), show_all=args.all)
 
 
+# --- psm sweep (issue 15): a tolerance sweep on the Dask task graph ----------------------
+def cmd_sweep(args: argparse.Namespace) -> int:
+    from psm.design.reader import shipped_design_text
+    from psm.design.tolerances import shipped_tolerances_text
+    from psm.sweep.sampling import check_samples
+    from psm.validation.sweep_report import write_outputs
+    from psm.validation.sweep_run import run_sweep
+
+    check_samples(args.samples)
+    design_text = (
+        shipped_design_text("reference") if args.design is None else _text(args.design, "--design")
+    )
+    if args.tolerances is None:
+        tol_text, source = (
+            shipped_tolerances_text("reference"),
+            "psm:designs/reference-tolerances.toml",
+        )
+    else:
+        tol_text, source = _text(args.tolerances, "--tolerances"), args.tolerances
+    out = output_folder(args.out)
+    result = run_sweep(
+        design_text,
+        tol_text,
+        samples=args.samples,
+        method=args.method,
+        seed=args.seed,
+        sensitivity_budget=args.sensitivity_samples,
+        workers=args.workers,
+        address=args.scheduler,
+        chunk=args.chunk,
+        source=source,
+        verbose=True,
+    )
+    summary = write_outputs(result, out)
+    for name, y in summary["yields"].items():
+        print(f"{name}: yield {100 * y['yield']:.1f} % [{100 * y['low']:.1f}, "
+              f"{100 * y['high']:.1f}] ({y['passes']}/{y['samples']})")  # fmt: skip
+    print(out / "sweep.json")
+    return 0
+
+
+def _text(path: str, option: str) -> str:
+    try:
+        return Path(path).read_text(encoding="utf-8")
+    except OSError as exc:
+        raise ParameterError(option, path, f"cannot be read: {exc.strerror}") from None
+
+
+def _add_sweep(add: Any) -> None:
+    p = add("sweep", "tolerance sweep: yields, drivers, model error vs tolerance")
+    p.add_argument(
+        "--design",
+        default=None,
+        metavar="FILE",
+        help="design file (default: the shipped reference design)",
+    )
+    p.add_argument(
+        "--tolerances",
+        default=None,
+        metavar="FILE",
+        help="tolerance file (default: the shipped reference tolerances)",
+    )
+    p.add_argument("--samples", type=int, required=True, help="number of samples (>= 1)")
+    p.add_argument("--method", choices=("sobol", "mc"), default="sobol")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument(
+        "--sensitivity-samples",
+        type=int,
+        default=None,
+        metavar="M",
+        help="evaluations of the sensitivity design (default: --samples; 0: none)",
+    )
+    p.add_argument("--chunk", type=int, default=8, help="samples per task (default 8)")
+    p.add_argument(
+        "--workers",
+        type=int,
+        default=None,
+        help="local cluster size (0: in this process; default: one per core)",
+    )
+    p.add_argument("--scheduler", metavar="ADDRESS", help="an existing Dask scheduler")
+    p.add_argument("--out", required=True, metavar="DIR")
+    p.set_defaults(func=cmd_sweep)
+
+
+# --- end psm sweep ------------------------------------------------------------------------
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="psm", description=__doc__.split("\n")[0])
     # every subcommand takes --debug (a top-level one would be overwritten by the
@@ -214,6 +301,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("b", metavar="B.json")
     p.add_argument("--all", action="store_true", help="list every number that moved")
     p.set_defaults(func=cmd_compare)
+    _add_sweep(add)
     return parser
 
 

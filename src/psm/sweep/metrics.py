@@ -31,7 +31,7 @@ and the delay margin [s]; the workspace limits [deg] of the 2 mm traversal.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -159,14 +159,22 @@ def _band(f: Array, att: Array, j: int) -> tuple[float, float]:
     return float(f[lo]), float(f[hi])
 
 
+def attenuation_curve(
+    plant: LinearModel, g: ff.Gains, filters: ff.Filters, errors: LoopErrors
+) -> tuple[Array, Array]:
+    """The attenuation [dB] on :data:`ATTENUATION_GRID` of the controller ``g`` (with
+    ``errors``) on ``plant``: negative is attenuation."""
+    f = ATTENUATION_GRID
+    k = errors.apply(ff.k_we(g, filters, f), f)
+    return f, ff.attenuation_db(ff.active_transmissibility(plant, k, f), tr.g_p(plant, f))
+
+
 def attenuation_metrics(
     plant: LinearModel, g: ff.Gains, filters: ff.Filters, errors: LoopErrors
 ) -> dict[str, float]:
     """Largest attenuation [dB], its frequency and band [Hz], and the largest value in
     100-700 Hz [dB] of the controller ``g`` (with ``errors``) on ``plant``."""
-    f = ATTENUATION_GRID
-    k = errors.apply(ff.k_we(g, filters, f), f)
-    att = ff.attenuation_db(ff.active_transmissibility(plant, k, f), tr.g_p(plant, f))
+    f, att = attenuation_curve(plant, g, filters, errors)
     j = int(np.argmin(att))
     lo, hi = _band(f, att, j)
     lo_b, hi_b = FEEDFORWARD_AMPLIFICATION_BAND_HZ
@@ -298,8 +306,11 @@ def stability_metrics(
 # one sample
 
 
-def _plant(design: Design, rpy_deg: tuple[float, float, float], case: SupportCase | None = None
-           ) -> LinearModel:  # fmt: skip
+def exact_plant(
+    design: Design, rpy_deg: tuple[float, float, float], case: SupportCase | None = None
+) -> LinearModel:
+    """The exact linear model of ``design`` at the pose of its adjustment to ``rpy_deg``
+    (on the support and with the damping of ``case``, None: its own)."""
     pose, _ = pose_for(design, np.radians(rpy_deg))
     if case is None:
         return exact_model_at(design, pose).linear
@@ -331,7 +342,7 @@ def sample_metrics(
     out: dict[str, float] = {}
     per: dict[str, list[dict[str, float]]] = {c: [] for c in CONTROLLERS}
     for rpy in ORIENTATIONS_DEG:
-        plant = _plant(design, rpy)
+        plant = exact_plant(design, rpy)
         passive = passive_rms(plant, design)
         for name, g in (("flown", flown.gains[rpy]), ("redesigned", ff.gains(plant, "exact"))):
             row = attenuation_metrics(plant, g, flown.filters, errors)
@@ -341,7 +352,7 @@ def sample_metrics(
         out.update({f"{name}.{k}": v for k, v in _worst(rows).items()})
     delay = design.control.loop_delay
     for c in SUPPORT_CASES:
-        plant = _plant(design, (0.0, 0.0, 0.0), c)
+        plant = exact_plant(design, (0.0, 0.0, 0.0), c)
         variants = [("flown", flown.case_gains[c.name])]
         if redesigned_stability:
             variants.append(("redesigned", ff.gains(plant)))
@@ -354,7 +365,3 @@ def sample_metrics(
         out[f"workspace.{axis}_min_deg"] = lo
         out[f"workspace.{axis}_max_deg"] = hi
     return out
-
-
-def with_name(design: Design, name: str) -> Design:
-    return replace(design, name=name)

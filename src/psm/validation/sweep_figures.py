@@ -1,0 +1,117 @@
+"""Figures of a sweep: per spec metric its ECDF with the spec's limit and the nominal
+value (flown and redesigned controller), each yield against the number of samples with its
+interval, the drivers of each metric (Sobol' total indices or Morris ``mu*``), and the
+worst sample's attenuation beside the nominal design's. Every function writes one PNG and
+returns the figure."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt
+import numpy as np
+from matplotlib.figure import Figure
+
+from psm.paper import FEEDFORWARD_MAX_ATTENUATION_DB
+from psm.sweep import specs
+
+LABELS = {
+    "flown.max_attenuation_db": "largest attenuation [dB]",
+    "flown.amplification_db": "largest value in 100-700 Hz [dB]",
+    "flown.min_rejection_pct": "smallest RMS rejection [%]",
+    "flown.min_delay_margin_s": "smallest delay margin of the four cases [s]",
+}
+
+
+def _save(fig: Figure, path: Path) -> Figure:
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return fig
+
+
+def _ecdf(ax: Any, values: np.ndarray, **kw: Any) -> None:
+    v = np.sort(values[np.isfinite(values)])
+    if v.size:
+        ax.step(v, np.arange(1, v.size + 1) / v.size, where="post", **kw)
+
+
+def metrics_figure(
+    rows: list[dict[str, Any]], nominal: dict[str, Any], path: Path, limits: dict[str, float]
+) -> Figure:
+    """The ECDF of each spec metric, flown (and redesigned where it is computed), with the
+    spec's limit and the nominal design's value."""
+    fig, axes = plt.subplots(2, 2, figsize=(11, 7.5))
+    ok = [r for r in rows if r.get("status") == "ok"]
+    for ax, s in zip(axes.flat, specs.SPECS, strict=True):
+        key = s.metric
+        flown = np.array([float(r[key]) for r in ok])
+        _ecdf(ax, flown, color="#1f77b4", label="flown (nominal Appendix A gains)")
+        red = key.replace("flown.", "redesigned.")
+        if ok and red in ok[0]:
+            _ecdf(ax, np.array([float(r[red]) for r in ok]), color="#ff7f0e",
+                  label="redesigned on each sample's exact plant")  # fmt: skip
+        limit = limits.get(s.name, s.limit)
+        if np.isfinite(limit):
+            ax.axvline(limit, color="red", linestyle="--", label=f"spec ({limit:g})")
+        nom = float(nominal.get(key, np.nan))
+        if np.isfinite(nom):
+            ax.axvline(nom, color="black", linestyle=":", label=f"nominal ({nom:.4g})")
+        ax.set_xlabel(LABELS.get(key, key))
+        ax.set_ylabel("fraction of samples")
+        ax.set_title(s.text, fontsize=9)
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=7, loc="best")
+    fig.suptitle(f"{len(rows)} samples ({len(rows) - len(ok)} failed)")
+    return _save(fig, path)
+
+
+def convergence_figure(conv: dict[str, list[dict[str, float]]], path: Path) -> Figure:
+    """Each yield on the first N samples with its 95 % interval."""
+    fig, ax = plt.subplots(figsize=(8, 5))
+    for name, pts in conv.items():
+        n = np.array([p["n"] for p in pts])
+        y = np.array([p["yield"] for p in pts])
+        lo = np.array([p["low"] for p in pts])
+        hi = np.array([p["high"] for p in pts])
+        (line,) = ax.semilogx(n, y, marker="o", label=name)
+        ax.fill_between(n, lo, hi, color=line.get_color(), alpha=0.15)
+    ax.set_xlabel("samples N")
+    ax.set_ylabel("yield (95 % exact binomial interval)")
+    ax.set_ylim(-0.02, 1.02)
+    ax.grid(alpha=0.3, which="both")
+    ax.legend(fontsize=8)
+    return _save(fig, path)
+
+
+def drivers_figure(sens: dict[str, Any], path: Path, top: int = 10) -> Figure:
+    """The largest sensitivity indices of each metric, with their confidence."""
+    fig, axes = plt.subplots(2, 2, figsize=(12, 8))
+    for ax, (metric, m) in zip(axes.flat, sens.get("metrics", {}).items(), strict=False):
+        rank = m["ranking"][:top][::-1]
+        y = np.arange(len(rank))
+        ax.barh(y, [r["score"] for r in rank], xerr=[r["conf"] for r in rank], color="#1f77b4")
+        ax.set_yticks(y, [r["parameter"] for r in rank], fontsize=7)
+        ax.set_xlabel(f"{m['score']} ({sens['method']}, {sens['evaluations']} evaluations)")
+        ax.set_title(LABELS.get(metric, metric), fontsize=9)
+        ax.grid(alpha=0.3, axis="x")
+    return _save(fig, path)
+
+
+def worst_figure(freq: np.ndarray, curves: dict[str, np.ndarray], path: Path, title: str) -> Figure:
+    """Attenuation of the worst sample beside the nominal design's (flown controller)."""
+    fig, ax = plt.subplots(figsize=(8, 5))
+    for label, att in curves.items():
+        ax.semilogx(freq, att, label=label)
+    ax.axhline(-FEEDFORWARD_MAX_ATTENUATION_DB, color="red", linestyle="--",
+               label="-50 dB")  # fmt: skip
+    ax.set_xlabel("frequency [Hz]")
+    ax.set_ylabel("attenuation 20 log10(sigma_max active / passive) [dB]")
+    ax.set_title(title, fontsize=9)
+    ax.grid(alpha=0.3, which="both")
+    ax.legend(fontsize=8)
+    return _save(fig, path)

@@ -1,0 +1,122 @@
+"""What ``psm sweep`` writes into its folder: ``samples.parquet`` and ``samples.csv`` (one
+row per sample: plan, index, drawn parameters, every metric, status and error),
+``sensitivity.parquet`` (the sensitivity design's rows), ``sweep.json``
+(:func:`psm.validation.sweep_stats.summary`), the figures and ``report.md``."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from psm.sweep import metrics as sm
+from psm.sweep import specs
+from psm.validation import sweep_figures, sweep_stats
+from psm.validation.sweep_run import SweepResult, plan_points
+
+RPY = (0.0, 0.0, 0.0)
+
+
+def write_table(rows: list[dict[str, Any]], stem: Path, *, csv: bool = True) -> list[Path]:
+    """The rows as Parquet (and CSV); every row has every column (missing: null)."""
+    import pyarrow as pa
+    import pyarrow.csv as pacsv
+    import pyarrow.parquet as pq
+
+    columns: list[str] = []
+    for r in rows:
+        columns += [k for k in r if k not in columns]
+    table = pa.Table.from_pylist([{k: r.get(k) for k in columns} for r in rows])
+    pq.write_table(table, stem.with_suffix(".parquet"))
+    out = [stem.with_suffix(".parquet")]
+    if csv:
+        pacsv.write_csv(table, stem.with_suffix(".csv"))
+        out.append(stem.with_suffix(".csv"))
+    return out
+
+
+def _curve(result: SweepResult, index: int | None) -> tuple[np.ndarray, np.ndarray]:
+    """The flown controller's attenuation at (0, 0, 0) of main sample ``index`` (None:
+    the nominal design), recomputed from its point."""
+    tol = result.tolerances
+    if index is None:
+        draw = tol.nominal_draw()
+    else:
+        draw = tol.draw(plan_points(result.plan, tol.dimension, [index])[0])
+    design = tol.design(draw)
+    flown = sm.flown_controller(tol.design(tol.nominal_draw()))
+    errors = sm.LoopErrors.of(draw, design.disturbance.time_step)
+    return sm.attenuation_curve(sm.exact_plant(design, RPY), flown.gains[RPY], flown.filters,
+                                errors)  # fmt: skip
+
+
+def write_outputs(result: SweepResult, out: Path) -> dict[str, Any]:
+    """Write everything (module docstring) and return the summary."""
+    write_table(result.rows, out / "samples")
+    if result.sensitivity_rows:
+        write_table(result.sensitivity_rows, out / "sensitivity", csv=False)
+    summary = sweep_stats.summary(result)
+    (out / "sweep.json").write_text(json.dumps(summary, indent=1, sort_keys=True) + "\n")
+    limits = {"stable_with_margin": specs.DELAY_MARGIN_FACTOR
+              * float(result.nominal["control.loop_delay"])}  # fmt: skip
+    sweep_figures.metrics_figure(result.rows, result.nominal, out / "metrics.png", limits)
+    sweep_figures.convergence_figure(summary["convergence"], out / "yield_convergence.png")
+    if summary["sensitivity"].get("metrics"):
+        sweep_figures.drivers_figure(summary["sensitivity"], out / "drivers.png")
+    ok = [r for r in result.rows if r["status"] == "ok"]
+    if ok:
+        worst = min(ok, key=lambda r: float(r["flown.max_attenuation_db"]))
+        f, att_w = _curve(result, int(worst["sample"]))
+        _, att_n = _curve(result, None)
+        sweep_figures.worst_figure(
+            f, {"nominal design": att_n, f"worst sample ({worst['sample']})": att_w},
+            out / "worst_transmissibility.png",
+            f"flown controller at (0, 0, 0) deg: the sample of the smallest largest "
+            f"attenuation ({float(worst['flown.max_attenuation_db']):.1f} dB)",
+        )  # fmt: skip
+    (out / "report.md").write_text(report(summary, result))
+    return summary
+
+
+def _pct(y: dict[str, Any]) -> str:
+    return f"{100 * y['yield']:.1f} % [{100 * y['low']:.1f}, {100 * y['high']:.1f}]"
+
+
+def report(summary: dict[str, Any], result: SweepResult) -> str:
+    """The report section in Markdown."""
+    plan = summary["plan"]
+    lines = [
+        "## Tolerance sweep",
+        "",
+        f"{plan['samples']} samples ({plan['method']}, seed {plan['seed']}) of "
+        f"`{summary['tolerances']}` ({len(summary['parameters'])} parameters); failed "
+        f"samples: {sum(summary['failures'].values())} {summary['failures'] or ''}.",
+        "",
+        "| spec | yield, flown controller (95 % CI) | redesigned on each sample |",
+        "|---|---|---|",
+    ]
+    red = summary["yields_redesigned"]
+    for name, y in summary["yields"].items():
+        r = _pct(red[name]) if name in red else "-"
+        lines.append(f"| {y['spec']} | {_pct(y)} | {r} |")
+    lines += ["", "Where the loss comes from (mean over the samples; a loss is against the "
+              "nominal design with the controller redesigned on its exact plant):", "",
+              "| metric | nominal flown | nominal redesigned | model error | tolerance |",
+              "|---|---|---|---|---|"]  # fmt: skip
+    for metric, s in summary["split"].items():
+        lines.append(
+            f"| {metric} | {s['nominal_flown']:.2f} | {s['nominal_redesigned']:.2f} | "
+            f"{s['model_loss_mean']:.2f} | {s['tolerance_loss_mean']:.2f} |"
+        )
+    sens = summary["sensitivity"]
+    if sens.get("metrics"):
+        lines += ["", f"Drivers ({sens['method']}, {sens['evaluations']} evaluations), the "
+                  "three largest per metric:", ""]  # fmt: skip
+        for metric, m in sens["metrics"].items():
+            top = ", ".join(f"{r['parameter']} ({r['score']:.3g})" for r in m["ranking"][:3])
+            lines.append(f"- {metric} ({m['score']}): {top}")
+    lines += ["", "Figures: metrics.png (ECDF per spec), yield_convergence.png, drivers.png, "
+              "worst_transmissibility.png.", ""]  # fmt: skip
+    return "\n".join(lines)

@@ -1,0 +1,233 @@
+"""``psm sweep``: a tolerance sweep of a design on the Dask task graph.
+
+The samples are cut into chunks of consecutive indices; each chunk is one pure
+:class:`~psm.validation.scheduler.Task` whose arguments are the design and tolerance files'
+text, the plan (method, seed, how many) and the chunk's indices: the worker reads the files
+(once per process and content, :func:`prepared`), draws its own points from ``(seed, i)``
+(:mod:`psm.sweep.sampling`) and returns one row per sample. Nothing larger than the two
+files crosses from the client, and a row depends on nothing but its index, so the table is
+the same for any chunking, worker count or scheduler.
+
+Two plans run side by side: ``main``, the ``--samples`` points of ``--method`` (the yields
+and distributions), and ``sensitivity``, SALib's design for Sobol' indices (Saltelli's
+scheme, when the budget gives at least :data:`SOBOL_MIN_BASE` base points) or Morris
+screening otherwise, on the unit hypercube of the tolerances (each coordinate is one
+tolerance's probability, so an index ranks the tolerance over its whole stated range).
+The statistics, figures and report are :mod:`psm.validation.sweep_stats` and
+:mod:`psm.validation.sweep_figures`.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import math
+import time
+import traceback
+from dataclasses import dataclass
+from functools import lru_cache
+from typing import Any
+
+import numpy as np
+
+from psm.design.tolerances import Draw, Tolerances, loads_tolerances
+from psm.errors import PsmError, ToleranceError
+from psm.sweep import metrics as sm
+from psm.sweep import sampling, specs
+from psm.validation.scheduler import Scheduler, Task, TaskError
+
+#: Fewest base points of a Saltelli design for Sobol' indices; below, Morris screening.
+SOBOL_MIN_BASE = 64
+
+#: Morris screening: levels of the grid of each coordinate.
+MORRIS_LEVELS = 4
+
+#: Samples per task: a chunk costs a few seconds, long against Dask's ~1 ms per task.
+DEFAULT_CHUNK = 8
+
+
+@dataclass(frozen=True)
+class Plan:
+    """What a sweep draws: ``kind`` ``main`` (``method`` sobol/mc, ``size`` samples) or
+    ``morris`` (``size`` trajectories) or ``saltelli`` (``size`` base points)."""
+
+    kind: str
+    method: str
+    seed: int
+    size: int
+
+    @property
+    def rows(self) -> int:
+        return self.size
+
+    def row_count(self, dimension: int) -> int:
+        if self.kind == "morris":
+            return self.size * (dimension + 1)
+        if self.kind == "saltelli":
+            return self.size * (dimension + 2)
+        return self.size
+
+
+def sensitivity_plan(budget: int, dimension: int, seed: int) -> Plan | None:
+    """Sobol' indices when ``budget`` evaluations give :data:`SOBOL_MIN_BASE` base points
+    (a power of two) of Saltelli's ``N (D + 2)``, else Morris with ``budget // (D + 1)``
+    trajectories (at least two); None for no budget."""
+    if budget <= 0:
+        return None
+    base = budget // (dimension + 2)
+    if base >= SOBOL_MIN_BASE:
+        return Plan("saltelli", "sobol", seed, 2 ** int(math.log2(base)))
+    return Plan("morris", "morris", seed, max(2, budget // (dimension + 1)))
+
+
+def problem(tol: Tolerances) -> dict[str, Any]:
+    """The SALib problem: one coordinate in ``[0, 1]`` per tolerance."""
+    return {"num_vars": tol.dimension, "names": tol.names, "bounds": [[0.0, 1.0]] * tol.dimension}
+
+
+@lru_cache(maxsize=4)
+def _salib_points(kind: str, seed: int, size: int, dimension: int) -> np.ndarray:
+    """SALib's whole design for the plan (deterministic in the seed), to be indexed."""
+    prob = {"num_vars": dimension, "names": [f"x{i}" for i in range(dimension)],
+            "bounds": [[0.0, 1.0]] * dimension}  # fmt: skip
+    if kind == "morris":
+        from SALib.sample import morris
+
+        x = morris.sample(prob, size, num_levels=MORRIS_LEVELS, seed=seed)
+    else:
+        from SALib.sample import sobol
+
+        x = sobol.sample(prob, size, calc_second_order=False, scramble=True, seed=seed)
+    # the grid's top level and Sobol' points are 1.0 at most: keep inside [0, 1)
+    return np.asarray(np.minimum(x, np.nextafter(1.0, 0.0)))
+
+
+def plan_points(plan: Plan, dimension: int, indices: list[int]) -> np.ndarray:
+    """The points of rows ``indices`` of ``plan``."""
+    if plan.kind == "main":
+        return sampling.points(plan.method, plan.seed, dimension, indices)
+    return _salib_points(plan.kind, plan.seed, plan.size, dimension)[indices]
+
+
+_PREPARED: dict[str, tuple[Tolerances, sm.Flown]] = {}
+
+
+def prepared(design_text: str, tolerances_text: str, source: str) -> tuple[Tolerances, sm.Flown]:
+    """The tolerances and the flown controller, read once per process and content (a
+    worker keeps them across chunks)."""
+    key = hashlib.sha256((design_text + "\0" + tolerances_text).encode()).hexdigest()
+    if key not in _PREPARED:
+        tol = loads_tolerances(tolerances_text, design_text, source=source)
+        nominal = tol.design(tol.nominal_draw())
+        _PREPARED[key] = (tol, sm.flown_controller(nominal))
+    return _PREPARED[key]
+
+
+def evaluate(tol: Tolerances, flown: sm.Flown, draw: Draw) -> dict[str, Any]:
+    """One sample's row: its parameters, every metric, ``status`` (``ok``, or the class
+    of the error that stopped it) and ``error`` (its message, empty if ok)."""
+    row: dict[str, Any] = dict(draw.row())
+    try:
+        design = tol.design(draw)
+        metrics = sm.sample_metrics(design, draw, flown)
+        row.update(metrics)
+        row.update(specs.derived(row))
+        row["status"], row["error"] = "ok", ""
+    except (PsmError, np.linalg.LinAlgError, ValueError, FloatingPointError) as exc:
+        row["status"] = type(exc).__name__
+        row["error"] = str(exc) or traceback.format_exception_only(exc)[-1].strip()
+    return row
+
+
+def sweep_chunk(
+    design_text: str, tolerances_text: str, source: str, plan: Plan, indices: tuple[int, ...]
+) -> list[dict[str, Any]]:
+    """The task of one chunk: the rows of ``indices`` of ``plan``."""
+    tol, flown = prepared(design_text, tolerances_text, source)
+    pts = plan_points(plan, tol.dimension, list(indices))
+    rows = []
+    for i, u in zip(indices, pts, strict=True):
+        row = {"plan": plan.kind, "sample": int(i)}
+        row.update(evaluate(tol, flown, tol.draw(u)))
+        rows.append(row)
+    return rows
+
+
+def nominal_row(design_text: str, tolerances_text: str, source: str) -> dict[str, Any]:
+    """The unperturbed design's row (every field nominal, no loop error)."""
+    tol, flown = prepared(design_text, tolerances_text, source)
+    row = {"plan": "nominal", "sample": -1}
+    row.update(evaluate(tol, flown, tol.nominal_draw()))
+    return row
+
+
+def chunks(n: int, size: int) -> list[tuple[int, ...]]:
+    if size < 1:
+        raise ToleranceError("--chunk", size, "must be at least 1")
+    return [tuple(range(a, min(n, a + size))) for a in range(0, n, size)]
+
+
+@dataclass
+class SweepResult:
+    rows: list[dict[str, Any]]  # main plan, by sample index
+    sensitivity_rows: list[dict[str, Any]]
+    nominal: dict[str, Any]
+    plan: Plan
+    sensitivity: Plan | None
+    tolerances: Tolerances
+    cost: dict[str, Any]
+
+
+def run_sweep(
+    design_text: str,
+    tolerances_text: str,
+    *,
+    samples: int,
+    method: str = "sobol",
+    seed: int = 0,
+    sensitivity_budget: int | None = None,
+    workers: int | None = 0,
+    address: str | None = None,
+    chunk: int = DEFAULT_CHUNK,
+    source: str = "tolerances",
+    verbose: bool = False,
+) -> SweepResult:
+    """Run the sweep (module docstring) and return its rows; nothing is written."""
+    samples = sampling.check_samples(samples)
+    if method not in sampling.METHODS:
+        raise ToleranceError("--method", method, f"must be one of {sampling.METHODS}")
+    tol, _ = prepared(design_text, tolerances_text, source)  # refuse bad files here
+    plan = Plan("main", method, seed, samples)
+    budget = samples if sensitivity_budget is None else sensitivity_budget
+    sens = sensitivity_plan(budget, tol.dimension, seed)
+    t0 = time.perf_counter()
+    with Scheduler(workers=workers, address=address, verbose=verbose) as sched:
+        refs: dict[str, list[Any]] = {}
+        for p in (plan, sens):
+            if p is None:
+                continue
+            for idx in chunks(p.row_count(tol.dimension), chunk):
+                task = Task("sweep", sweep_chunk, (design_text, tolerances_text, source, p, idx),
+                            label=f"{p.kind} samples {idx[0]}-{idx[-1]}")  # fmt: skip
+                refs.setdefault(p.kind, []).append(sched.submit(task))
+        nominal_ref = sched.submit(
+            Task("sweep", nominal_row, (design_text, tolerances_text, source), label="nominal")
+        )
+        out: dict[str, list[dict[str, Any]]] = {}
+        for kind, rs in refs.items():
+            values = sched.values(rs)
+            bad = [v for v in values if isinstance(v, TaskError)]
+            if bad:  # a chunk's own errors are rows; this is a lost task
+                raise bad[0]
+            out[kind] = [r for v in values for r in v]
+        nominal = sched.value(nominal_ref)
+        wall = time.perf_counter() - t0
+        cost = sched.report(wall)
+    return SweepResult(
+        rows=out["main"],
+        sensitivity_rows=out.get(sens.kind, []) if sens else [],
+        nominal=nominal,
+        plan=plan,
+        sensitivity=sens,
+        tolerances=tol,
+        cost=cost,
+    )
