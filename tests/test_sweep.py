@@ -1,0 +1,211 @@
+"""psm sweep: determinism of the draws and the table, the unperturbed sample against the
+validation's own claim path, a failing sample recorded as such, the yields' intervals
+against the binomial formula, bad input."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+from scipy import stats
+
+from psm.design.reader import shipped_design_text
+from psm.design.tolerances import loads_tolerances, shipped_tolerances_text
+from psm.errors import ToleranceError
+from psm.paper import SUPPORT_CASES
+from psm.sweep import metrics as sm
+from psm.sweep import sampling
+from psm.validation import sweep_run, sweep_stats
+
+DESIGN = shipped_design_text("reference")
+TOLERANCES = shipped_tolerances_text("reference")
+
+
+@pytest.mark.parametrize("method", sampling.METHODS)
+def test_points_depend_only_on_seed_and_index(method):
+    """Any chunking of the indices gives the same points, bit for bit (the same integer
+    arithmetic of the generator, whatever came before)."""
+    whole = sampling.points(method, 7, 13, range(40))
+    parts = np.vstack([sampling.points(method, 7, 13, range(a, min(40, a + 6)))
+                       for a in range(0, 40, 6)])  # fmt: skip
+    scattered = sampling.points(method, 7, 13, [39, 3, 17])
+    np.testing.assert_array_equal(whole, parts)
+    np.testing.assert_array_equal(scattered, whole[[39, 3, 17]])
+    assert not np.array_equal(whole, sampling.points(method, 8, 13, range(40)))
+    assert whole.min() >= 0.0 and whole.max() < 1.0
+
+
+def test_sobol_points_are_scipys_sequence():
+    """Fast-forwarded chunks are the scrambled sequence scipy draws in one go."""
+    from scipy.stats import qmc
+
+    ref = qmc.Sobol(5, scramble=True, seed=3).random(32)
+    np.testing.assert_array_equal(sampling.points("sobol", 3, 5, range(8, 32)), ref[8:])
+
+
+def test_bad_sample_counts_are_refused():
+    for n in (0, -3):
+        with pytest.raises(ToleranceError, match="at least one sample"):
+            sampling.check_samples(n)
+    with pytest.raises(ToleranceError, match="must be one of"):
+        sampling.points("latin", 0, 3, [0])
+
+
+def test_cli_refuses_zero_samples(tmp_path, capsys):
+    from psm.cli import main
+
+    assert main(["sweep", "--samples", "0", "--out", str(tmp_path)]) == 2
+    assert "--samples = 0: a sweep needs at least one sample" in capsys.readouterr().err
+
+
+@pytest.fixture(scope="module")
+def prepared():
+    return sweep_run.prepared(DESIGN, TOLERANCES, "test")
+
+
+def test_the_table_is_the_same_for_any_chunking(prepared):
+    """In process, chunks of one against one chunk of all: the same rows (the draws
+    exactly, every metric to round-off: one BLAS thread in every mode)."""
+    kw = {"samples": 2, "method": "sobol", "seed": 5, "sensitivity_budget": 0, "workers": 0}
+    a = sweep_run.run_sweep(DESIGN, TOLERANCES, chunk=1, **kw).rows
+    b = sweep_run.run_sweep(DESIGN, TOLERANCES, chunk=2, **kw).rows
+    assert [r["sample"] for r in a] == [r["sample"] for r in b] == [0, 1]
+    tol, _ = prepared
+    for ra, rb in zip(a, b, strict=True):
+        assert ra.keys() == rb.keys() and ra["status"] == rb["status"] == "ok"
+        for name in tol.names:
+            assert ra[name] == rb[name], name
+        num = [k for k, v in ra.items() if isinstance(v, float)]
+        np.testing.assert_allclose([rb[k] for k in num], [ra[k] for k in num], rtol=1e-12)
+
+
+def test_a_failing_sample_is_recorded_not_raised():
+    """A draw that puts c1's base joint onto f6's (test_tolerances): the row says so, and
+    the summary counts it against every yield with no NaN anywhere."""
+    text = (
+        '[[field]]\npath = "legs[c1].base_joint[0]"\ndistribution = "uniform"\n'
+        'half_width = 0.352537\n[[field]]\npath = "legs[c1].base_joint[1]"\n'
+        'distribution = "uniform"\nhalf_width = 0.001231\n'
+    )
+    tol, flown = sweep_run.prepared(DESIGN, text, "bad")
+    row = sweep_run.evaluate(tol, flown, tol.draw(np.array([0.0, 0.0])))
+    assert row["status"] == "DesignError" and "coincides with leg" in row["error"]
+    result = sweep_run.SweepResult(
+        rows=[{"plan": "main", "sample": 0, **row}],
+        sensitivity_rows=[], nominal=sweep_run.nominal_row(DESIGN, text, "bad"),
+        plan=sweep_run.Plan("main", "mc", 0, 1), sensitivity=None, tolerances=tol, cost={},
+    )  # fmt: skip
+    summary = sweep_stats.summary(result)
+    assert summary["failures"] == {"DesignError": 1}
+    assert all(y["passes"] == 0 for y in summary["yields"].values())
+    json.dumps(summary, allow_nan=False)  # raises on a NaN or an infinity
+
+
+@pytest.mark.parametrize(("k", "n"), [(7, 20), (0, 10), (10, 10), (493, 1000)])
+def test_yield_interval_is_the_exact_binomial_one(k, n):
+    """Clopper-Pearson from the beta quantiles (the formula, not scipy's binomtest)."""
+    y = sweep_stats.yield_ci(k, n)
+    lo = 0.0 if k == 0 else stats.beta.ppf(0.025, k, n - k + 1)
+    hi = 1.0 if k == n else stats.beta.ppf(0.975, k + 1, n - k)
+    assert y["yield"] == k / n
+    assert y["low"] == pytest.approx(lo, abs=1e-12)
+    assert y["high"] == pytest.approx(hi, abs=1e-12)
+
+
+def test_sensitivity_plan_follows_the_budget():
+    assert sweep_run.sensitivity_plan(0, 10, 0) is None
+    assert sweep_run.sensitivity_plan(100, 10, 0) == sweep_run.Plan("morris", "morris", 0, 9)
+    p = sweep_run.sensitivity_plan(64 * 12 + 100, 10, 0)
+    assert p is not None and p.kind == "saltelli" and p.size == 64
+
+
+# --------------------------------------------------------------------------------------
+# the unperturbed sample against the validation's claim path
+
+
+@pytest.fixture(scope="module")
+def ctx(tmp_path_factory, reference):
+    from psm.validation.context import Context
+
+    c = Context(design=reference, out_dir=tmp_path_factory.mktemp("sweep"), quick=True,
+                verbose=False)  # fmt: skip
+    yield c
+    c.close()
+
+
+@pytest.fixture(scope="module")
+def nominal(prepared):
+    tol, flown = prepared
+    return tol.design(tol.nominal_draw()), flown
+
+
+def test_unperturbed_attenuation_is_the_claims(ctx, nominal):
+    """feedforward.max_attenuation and .amplification's ``exact`` source (the paper's
+    controller on the exact plant, through psm.validation's loop with Pinocchio's pose
+    case) against the sweep's metric of the unperturbed sample: round-off."""
+    from psm.validation import claims_feedforward as cf
+    from psm.validation.feedforward_loops import in_band
+
+    design, flown = nominal
+    att = cf.attenuation(ctx, (0.0, 0.0, 0.0))
+    curve = att.curves["exact"]
+    rpy = (0.0, 0.0, 0.0)
+    plant = sm.exact_plant(design, rpy)
+    row = sm.attenuation_metrics(plant, flown.gains[rpy], flown.filters, sm.NO_ERRORS)
+    np.testing.assert_allclose(att.freq, sm.ATTENUATION_GRID, rtol=1e-15)
+    # attenuation is a ratio of singular values of matrices solved from the same blocks:
+    # a few ulps of the ~1e-3 relative sizes that cancel at the deepest point
+    np.testing.assert_allclose(row["max_attenuation_db"], -curve.min(), rtol=1e-9)
+    np.testing.assert_allclose(row["amplification_db"], curve[in_band(att.freq)].max(), rtol=1e-9)
+
+
+def test_unperturbed_rejection_is_the_parseval_prediction(ctx, nominal):
+    """feedforward.rms_prediction's Parseval RMS (claims_feedforward_time.predictions, on
+    its 40 000-point grid) against the sweep's on the same grid (round-off) and on its own
+    refined grid (sm.GRID_AGREEMENT_PCT)."""
+    from psm.validation.claims_feedforward_time import predictions
+
+    design, flown = nominal
+    pred = predictions(ctx)
+    rpy = (0.0, 0.0, 0.0)
+    claimed = 100.0 * (1.0 - pred["active"][rpy].rms / pred["passive"][rpy].rms)
+    plant = sm.exact_plant(design, rpy)
+    g = flown.gains[rpy]
+    fine = sm.rejection_pct(plant, design, g, sm.NO_ERRORS,
+                            sm.passive_rms(plant, design, sm.PARSEVAL_GRID))  # fmt: skip
+    ours = sm.rejection_pct(plant, design, g, sm.NO_ERRORS, sm.passive_rms(plant, design))
+    fine_v = [fine[f"rejection_pct[{i}]"] for i in (1, 2, 3)]
+    ours_v = [ours[f"rejection_pct[{i}]"] for i in (1, 2, 3)]
+    np.testing.assert_allclose(fine_v, claimed, rtol=1e-10)
+    np.testing.assert_allclose(ours_v, claimed, atol=sm.GRID_AGREEMENT_PCT)
+
+
+def test_unperturbed_stability_is_the_claims(ctx, nominal):
+    """stability.cases and stability.delay_margin's ``exact`` source (the paper's loop on
+    the exact plant of each case, psm.validation.stability_cases) against the sweep's:
+    the same verdict, the same delay margin to the crossover search's refinement."""
+    from psm.validation import stability_cases as sc
+
+    design, flown = nominal
+    for spec in SUPPORT_CASES:
+        a = sc.analysis(ctx, sc.case(ctx, spec), "exact")
+        plant = sm.exact_plant(design, (0.0, 0.0, 0.0), spec)
+        stable, margin = sm.stability_metrics(plant, flown.case_gains[spec.name], flown.filters,
+                                              sm.NO_ERRORS, design.control.loop_delay)  # fmt: skip
+        assert stable == a.nyquist.stable, spec.name
+        # brentq's xtol 1e-10 in log frequency on each crossover
+        np.testing.assert_allclose(margin, a.delay_margin, rtol=1e-8)
+
+
+def test_loop_errors_move_the_metrics(nominal):
+    """A 1 % accelerometer gain error caps the cancellation near -40 dB (20 log10 0.01):
+    the metric reads the loop errors."""
+    design, flown = nominal
+    tol = loads_tolerances('[loop]\naccelerometer_gain = { distribution = "uniform", '
+                           "half_width = 0.01 }\n", DESIGN)  # fmt: skip
+    draw = tol.draw(np.ones(6) - 1e-12)
+    plant = sm.exact_plant(design, (0.0, 0.0, 0.0))
+    err = sm.LoopErrors.of(draw, design.disturbance.time_step)
+    row = sm.attenuation_metrics(plant, flown.gains[(0.0, 0.0, 0.0)], flown.filters, err)
+    assert 35.0 < row["max_attenuation_db"] < 45.0
