@@ -64,20 +64,37 @@ def prepared():
     return sweep_run.prepared(DESIGN, TOLERANCES, "test")
 
 
-def test_the_table_is_the_same_for_any_chunking(prepared):
-    """In process, chunks of one against one chunk of all: the same rows (the draws
-    exactly, every metric to round-off: one BLAS thread in every mode)."""
-    kw = {"samples": 2, "method": "sobol", "seed": 5, "sensitivity_budget": 0, "workers": 0}
-    a = sweep_run.run_sweep(DESIGN, TOLERANCES, chunk=1, **kw).rows
-    b = sweep_run.run_sweep(DESIGN, TOLERANCES, chunk=2, **kw).rows
+KW = {"samples": 2, "method": "sobol", "seed": 5, "sensitivity_budget": 0}
+
+
+@pytest.fixture(scope="module")
+def in_process_rows():
+    """Two samples in this process, one chunk."""
+    return sweep_run.run_sweep(DESIGN, TOLERANCES, chunk=2, workers=0, **KW).rows
+
+
+def _same_rows(a, b, names):
+    """The draws exactly, every metric to round-off: one BLAS thread in every mode, the
+    same code on the same machine (rtol 1e-12 leaves room for a library's own threads)."""
     assert [r["sample"] for r in a] == [r["sample"] for r in b] == [0, 1]
-    tol, _ = prepared
     for ra, rb in zip(a, b, strict=True):
         assert ra.keys() == rb.keys() and ra["status"] == rb["status"] == "ok"
-        for name in tol.names:
+        for name in names:
             assert ra[name] == rb[name], name
         num = [k for k, v in ra.items() if isinstance(v, float)]
         np.testing.assert_allclose([rb[k] for k in num], [ra[k] for k in num], rtol=1e-12)
+
+
+def test_the_table_is_the_same_for_any_chunking(prepared, in_process_rows):
+    """In process, chunks of one against one chunk of both."""
+    b = sweep_run.run_sweep(DESIGN, TOLERANCES, chunk=1, workers=0, **KW).rows
+    _same_rows(in_process_rows, b, prepared[0].names)
+
+
+def test_the_table_is_the_same_on_a_local_cluster(prepared, in_process_rows):
+    """A local cluster of one worker process, chunks of one: the same rows."""
+    b = sweep_run.run_sweep(DESIGN, TOLERANCES, chunk=1, workers=1, **KW).rows
+    _same_rows(in_process_rows, b, prepared[0].names)
 
 
 def test_a_failing_sample_is_recorded_not_raised():
