@@ -226,3 +226,24 @@ def test_loop_errors_move_the_metrics(nominal):
     err = sm.LoopErrors.of(draw, design.disturbance.time_step)
     row = sm.attenuation_metrics(plant, flown.gains[(0.0, 0.0, 0.0)], flown.filters, err)
     assert 35.0 < row["max_attenuation_db"] < 45.0
+
+
+def test_specs_read_the_rows_limits():
+    """Each spec at its limit passes and just beyond fails; the delay margin is judged
+    against the sample's own loop delay (a row needs no tolerance on it)."""
+    from psm.sweep import specs
+
+    row = {"status": "ok", "flown.max_attenuation_db": 50.0, "flown.amplification_db": 9.0,
+           "loop_delay_s": 0.02}  # fmt: skip
+    row.update({f"flown.rejection_pct[{i}]": 95.0 for i in (1, 2, 3)})
+    for c in SUPPORT_CASES:
+        row[f"flown.{c.name}.stable"] = 1.0
+        row[f"flown.{c.name}.delay_margin_s"] = 0.04
+    assert all(specs.verdicts(row).values())
+    worse = {"flown.max_attenuation_db": 49.99, "flown.amplification_db": 9.01,
+             "flown.rejection_pct[2]": 94.99, "flown.LSM.delay_margin_s": 0.0399}  # fmt: skip
+    names = ["attenuation_50db", "amplification_9db", "rejection_95pct", "stable_with_margin"]
+    for (key, value), name in zip(worse.items(), names, strict=True):
+        v = specs.verdicts({**row, key: value})
+        assert not v[name] and sum(v.values()) == 3, key
+    assert not any(specs.verdicts({**row, "status": "DesignError"}).values())

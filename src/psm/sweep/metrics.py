@@ -351,6 +351,7 @@ def sample_metrics(
     for name, rows in per.items():
         out.update({f"{name}.{k}": v for k, v in _worst(rows).items()})
     delay = design.control.loop_delay
+    out["loop_delay_s"] = delay + errors.extra_delay  # what the margins are judged against
     for c in SUPPORT_CASES:
         plant = exact_plant(design, (0.0, 0.0, 0.0), c)
         variants = [("flown", flown.case_gains[c.name])]

@@ -46,7 +46,7 @@ def _rejection(row: Row, controller: str = "flown") -> float:
 
 
 def _stable(row: Row) -> bool:
-    delay = _f(row, "control.loop_delay")
+    delay = _f(row, "loop_delay_s")
     return all(
         _f(row, f"flown.{c.name}.stable") == 1.0
         and _f(row, f"flown.{c.name}.delay_margin_s") >= DELAY_MARGIN_FACTOR * delay
@@ -79,7 +79,7 @@ SPECS: tuple[Spec, ...] = (
     Spec(
         "stable_with_margin",
         f"the four support cases stable, each delay margin at least "
-        f"{DELAY_MARGIN_FACTOR:g} x the loop delay",
+        f"{DELAY_MARGIN_FACTOR:g} x the sample's loop delay",
         "flown.min_delay_margin_s",
         float("nan"),
         _stable,

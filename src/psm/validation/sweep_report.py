@@ -60,7 +60,7 @@ def write_outputs(result: SweepResult, out: Path) -> dict[str, Any]:
     summary = sweep_stats.summary(result)
     (out / "sweep.json").write_text(json.dumps(summary, indent=1, sort_keys=True) + "\n")
     limits = {"stable_with_margin": specs.DELAY_MARGIN_FACTOR
-              * float(result.nominal["control.loop_delay"])}  # fmt: skip
+              * float(result.nominal["loop_delay_s"])}  # fmt: skip
     sweep_figures.metrics_figure(result.rows, result.nominal, out / "metrics.png", limits)
     sweep_figures.convergence_figure(summary["convergence"], out / "yield_convergence.png")
     if summary["sensitivity"].get("metrics"):

@@ -30,7 +30,7 @@ from typing import Any
 import numpy as np
 
 from psm.design.tolerances import Draw, Tolerances, loads_tolerances
-from psm.errors import PsmError, ToleranceError
+from psm.errors import ToleranceError
 from psm.sweep import metrics as sm
 from psm.sweep import sampling, specs
 from psm.validation.scheduler import Scheduler, Task, TaskError
@@ -132,7 +132,7 @@ def evaluate(tol: Tolerances, flown: sm.Flown, draw: Draw) -> dict[str, Any]:
         row.update(metrics)
         row.update(specs.derived(row))
         row["status"], row["error"] = "ok", ""
-    except (PsmError, np.linalg.LinAlgError, ValueError, FloatingPointError) as exc:
+    except Exception as exc:  # noqa: BLE001 - recorded as the sample's outcome, never a crash
         row["status"] = type(exc).__name__
         row["error"] = str(exc) or traceback.format_exception_only(exc)[-1].strip()
     return row

@@ -114,7 +114,7 @@ def _outputs(result: SweepResult, metric: str) -> tuple[np.ndarray, int]:
     y = np.array([float(r.get(metric, np.nan)) if r.get("status") == "ok" else np.nan
                   for r in rows])  # fmt: skip
     if metric == "flown.min_delay_margin_s":
-        cap = MARGIN_CAP * np.array([float(r["control.loop_delay"]) for r in rows])
+        cap = MARGIN_CAP * np.array([float(r.get("loop_delay_s", np.nan)) for r in rows])
         y = np.where(np.isnan(y), y, np.minimum(y, cap))
     bad = ~np.isfinite(y)
     if bad.any():
