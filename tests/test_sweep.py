@@ -247,3 +247,34 @@ def test_specs_read_the_rows_limits():
         v = specs.verdicts({**row, key: value})
         assert not v[name] and sum(v.values()) == 3, key
     assert not any(specs.verdicts({**row, "status": "DesignError"}).values())
+
+
+def test_psm_sweep_writes_its_outputs(tmp_path):
+    """End to end in process on a two-tolerance file: the table (Parquet and CSV, one row
+    per sample), sweep.json without NaN, Morris drivers, the figures and the report."""
+    import pyarrow.parquet as pq
+
+    from psm.cli import main
+
+    tol = tmp_path / "t.toml"
+    tol.write_text(
+        '[[field]]\npath = "actuators.k_f"\ndistribution = "normal"\nsd = 0.05\n'
+        'relative = true\n[[field]]\npath = "parts.payload.mass"\ndistribution = "uniform"\n'
+        "half_width = 0.02\nrelative = true\n"
+    )
+    out = tmp_path / "out"
+    argv = ["sweep", "--tolerances", str(tol), "--samples", "2", "--method", "mc",
+            "--sensitivity-samples", "6", "--workers", "0", "--out", str(out)]  # fmt: skip
+    assert main(argv) == 0
+    table = pq.read_table(out / "samples.parquet").to_pylist()
+    assert [r["sample"] for r in table] == [0, 1] and {r["status"] for r in table} == {"ok"}
+    assert (out / "samples.csv").read_text().count("\n") == 3  # header and two rows
+    summary = json.loads((out / "sweep.json").read_text())
+    assert summary["sensitivity"]["method"] == "morris"
+    assert summary["sensitivity"]["evaluations"] == 6  # 2 trajectories of D + 1 = 3
+    ranked = summary["sensitivity"]["metrics"]["flown.max_attenuation_db"]["ranking"]
+    assert {r["parameter"] for r in ranked} == {"actuators.k_f", "parts.payload.mass"}
+    for name in ("metrics.png", "yield_convergence.png", "drivers.png",
+                 "worst_transmissibility.png", "report.md"):  # fmt: skip
+        assert (out / name).stat().st_size > 0, name
+    assert "| largest attenuation at least 50 dB |" in (out / "report.md").read_text()
