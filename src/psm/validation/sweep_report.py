@@ -76,7 +76,7 @@ def write_outputs(result: SweepResult, out: Path) -> dict[str, Any]:
             f"flown controller at (0, 0, 0) deg: the sample of the smallest largest "
             f"attenuation ({float(worst['flown.max_attenuation_db']):.1f} dB)",
         )  # fmt: skip
-    (out / "report.md").write_text(report(summary, result))
+    (out / "report.md").write_text(report(summary))
     return summary
 
 
@@ -84,7 +84,7 @@ def _pct(y: dict[str, Any]) -> str:
     return f"{100 * y['yield']:.1f} % [{100 * y['low']:.1f}, {100 * y['high']:.1f}]"
 
 
-def report(summary: dict[str, Any], result: SweepResult) -> str:
+def report(summary: dict[str, Any]) -> str:
     """The report section in Markdown."""
     plan = summary["plan"]
     lines = [
@@ -102,13 +102,19 @@ def report(summary: dict[str, Any], result: SweepResult) -> str:
         r = _pct(red[name]) if name in red else "-"
         lines.append(f"| {y['spec']} | {_pct(y)} | {r} |")
     lines += ["", "Where the loss comes from (mean over the samples; a loss is against the "
-              "nominal design with the controller redesigned on its exact plant):", "",
-              "| metric | nominal flown | nominal redesigned | model error | tolerance |",
-              "|---|---|---|---|---|"]  # fmt: skip
+              "nominal design with the controller redesigned on its exact plant). *Model "
+              "error*: the flown controller against the one redesigned on the same sample "
+              "(designing on the nominal design's Appendix A model: its Appendix A part is "
+              "the nominal design's own, the rest is the plant the tolerances moved); "
+              "*tolerance*: what the build's deviations and loop errors cost a controller "
+              "redesigned on the sample's exact plant.", "",
+              "| metric | nominal flown | nominal redesigned | model error | of which "
+              "Appendix A (nominal) | tolerance |", "|---|---|---|---|---|---|"]  # fmt: skip
     for metric, s in summary["split"].items():
         lines.append(
             f"| {metric} | {s['nominal_flown']:.2f} | {s['nominal_redesigned']:.2f} | "
-            f"{s['model_loss_mean']:.2f} | {s['tolerance_loss_mean']:.2f} |"
+            f"{s['model_loss_mean']:.2f} | {s['nominal_model_loss']:.2f} | "
+            f"{s['tolerance_loss_mean']:.2f} |"
         )
     sens = summary["sensitivity"]
     if sens.get("metrics"):
