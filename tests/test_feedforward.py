@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 
 from psm.control import feedforward as ff
+from psm.control import loop as cl
 from psm.errors import ParameterError, SingularConfigurationError
 from psm.model import transmissibility as tr
 from psm.model.dynamics import appendix_a_model
@@ -270,7 +271,7 @@ def test_sampled_controller_is_what_a_stepped_run_does(reference, gains, ideal, 
 
 
 def test_step_average_is_the_mean_over_a_step():
-    avg = ff.step_average([1000.0], 1e-4)[0, 0, 0]
+    avg = cl.step_average([1000.0], 1e-4)[0, 0, 0]
     np.testing.assert_allclose(np.angle(avg), -np.pi * 1000.0 * 1e-4, rtol=1e-12)
     np.testing.assert_allclose(abs(avg), np.sinc(1000.0 * 1e-4), rtol=1e-12)
 

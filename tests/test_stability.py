@@ -10,6 +10,8 @@ import numpy as np
 import pytest
 
 from psm.control import feedforward as ff
+from psm.control import loop as cl
+from psm.control import wrappers as wr
 from psm.errors import ParameterError
 from psm.model import stability as st
 from psm.model import transmissibility as tr
@@ -421,9 +423,9 @@ def test_discrete_root_is_an_eigenvalue_of_the_loop_with_its_buffer(lsm, referen
     ss = st.realization(lsm)
     ctrl = ff.DiscreteFeedforward(g, reference.control, dt)
     steps = 30
-    phi_n, *_ = ff.discrete_loop(ss, ctrl, dt, steps)
+    phi_n, *_ = cl.discrete_loop(ss, ctrl, dt, steps)
     ev = np.log(np.linalg.eigvals(phi_n).astype(complex)) / dt
-    phi, *_ = ff.discrete_loop(ss, ctrl, dt, 1)
+    phi, *_ = cl.discrete_loop(ss, ctrl, dt, 1)
     ns = phi.shape[0] - 3
     fn = st.loop_fn(lsm, g, ff.Filters.from_control(reference.control), steps * dt)
     start = st.rightmost_root(fn, -0.7 + 2j * np.pi * 4.35)
@@ -442,12 +444,12 @@ def test_delayed_loop_two_ways(lsm, reference):
     steps, n = 7, 400
     kick = np.zeros((n, 3))
     kick[:3] = [1.0, 0.0, -0.5]
-    theta, applied = ff.simulate_delayed_loop(
+    theta, applied = cl.simulate_delayed_loop(
         ss, ff.DiscreteFeedforward(g, reference.control, dt), dt, steps, kick
     )
     ctrl = ff.DiscreteFeedforward(g, reference.control, dt)
-    phi, _, c, _ = ff.discrete_loop(ss, ctrl, dt, steps)
-    gk = np.vstack([ff.discrete_force_input(ss, ctrl, dt), np.zeros((3 * steps, 3))])
+    phi, _, c, _ = cl.discrete_loop(ss, ctrl, dt, steps)
+    gk = np.vstack([cl.discrete_force_input(ss, ctrl, dt), np.zeros((3 * steps, 3))])
     z = np.zeros(phi.shape[0])
     want = np.empty((n, 3))
     for k in range(n):
@@ -464,14 +466,14 @@ def test_delayed_and_kicked_controllers():
         return np.full(3, next(calls))
 
     # the kick lasts beyond the buffer's fill: it adds to the delayed force, not replaces it
-    ctrl = ff.Kicked(ff.Delayed(inner, 3), [1.0, 2.0, 3.0], 5)
+    ctrl = wr.Kicked(wr.Delayed(inner, 3), [1.0, 2.0, 3.0], 5)
     out = np.array([ctrl(0.0, None) for _ in range(7)])
     np.testing.assert_array_equal(out[:, 0], [1.0, 1.0, 1.0, 1.0 + 0.0, 1.0 + 1.0, 2.0, 3.0])
     np.testing.assert_array_equal(out[:5, 2], [3.0, 3.0, 3.0, 3.0, 4.0])
     with pytest.raises(ParameterError, match="delay steps"):
-        ff.Delayed(inner, -1)
+        wr.Delayed(inner, -1)
     with pytest.raises(ParameterError, match="kick force"):
-        ff.Kicked(inner, [1.0, np.nan, 0.0], 1)
+        wr.Kicked(inner, [1.0, np.nan, 0.0], 1)
 
 
 def test_fit_mode_recovers_a_known_mode():

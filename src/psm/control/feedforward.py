@@ -34,14 +34,14 @@ K_wop`` on the model the gains were built from.
 
 from __future__ import annotations
 
-from collections import deque
-from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy import signal
 
+from psm.control.base import FORCES, Controller, DiscreteStateSpace
+from psm.control.loop import step_average
 from psm.design import Control
 from psm.errors import ParameterError, SingularConfigurationError
 from psm.model import transmissibility as tr
@@ -431,19 +431,28 @@ def trapezoidal_integrator(dt: float) -> Quad:
     return np.ones((1, 1)), dt * np.ones((1, 1)), np.ones((1, 1)), 0.5 * dt * np.ones((1, 1))
 
 
-class DiscreteFeedforward:
+class DiscreteFeedforward(Controller):
     """The practical controller (Eq. 55) in discrete time, a
-    :data:`psm.signals.timedomain.Controller`: the measured base acceleration through the digital
-    filters of :func:`discrete_filters` and trapezoidal integrations (bilinear, like the
-    filters). With ``ideal`` the measured base displacement, velocity and acceleration
-    go straight into ``K_dis``, ``K_vel``, ``K_acc``: no filter, the engine's floor.
-    :func:`lowpass_phase_error` says what the discretization does to ``M``."""
+    :class:`~psm.control.base.Controller`: the measured base acceleration through the
+    digital filters of :func:`discrete_filters` and trapezoidal integrations (bilinear,
+    like the filters). With ``ideal`` the measured base displacement, velocity and
+    acceleration go straight into ``K_dis``, ``K_vel``, ``K_acc``: no filter, the engine's
+    floor. :func:`lowpass_phase_error` says what the discretization does to ``M``.
+
+    Its realization (:meth:`realization`) reads ``base_acc`` (6) through the
+    ``6 x (filter and integrator states)`` of :func:`_assemble`; the ideal one reads
+    ``base``, ``base_velocity`` and ``base_acc`` through the static ``[K_dis K_vel K_acc]``
+    (its states inert)."""
 
     def __init__(self, g: Gains, control: Control, dt: float, *, ideal: bool = False) -> None:
         check_gains(g)
         self.gains = g
         self.ideal = ideal
         self.dt = dt
+        self.control = control
+        self.reads = (
+            (("base", 6), ("base_velocity", 6), ("base_acc", 6)) if ideal else (("base_acc", 6),)
+        )
         self.filters = discrete_filters(control, dt)
         hp, lp = self.filters
         self.ad, self.bd, self.cd, self.dd = _assemble(
@@ -460,7 +469,30 @@ class DiscreteFeedforward:
     def reset(self) -> None:
         self.x[:] = 0.0
 
-    def __call__(self, t: float, m: object) -> Array:
+    def realization(self) -> DiscreteStateSpace:
+        """``x_(k+1) = Ad x_k + Bd a_k``, ``F_k = Cd x_k + Dd a_k`` on the measured base
+        acceleration; for ``ideal`` the static gains on ``(base, base_velocity,
+        base_acc)``."""
+        if self.ideal:
+            # non-minimal: the filter bank's states, inert (A = B = C = 0), as the loop of
+            # the ideal controller has always carried them; a minimal realization (no state)
+            # moves the linear loop's results in the last bits (a 32- instead of a 110-
+            # state recursion at the reference's pose)
+            m = self.ad.shape[0]
+            return DiscreteStateSpace(
+                np.zeros((m, m)), np.zeros((m, 18)), np.zeros((3, m)), self.k, self.dt,
+                self.reads, FORCES,
+            )  # fmt: skip
+        return DiscreteStateSpace(self.ad, self.bd, self.cd, self.dd, self.dt, self.reads, FORCES)
+
+    def continuous(self) -> StateSpace:
+        """The continuous prototype (:func:`controller_state_space`): analog filters of the
+        same design, or none for ``ideal``."""
+        return controller_state_space(
+            self.gains, None if self.ideal else Filters.from_control(self.control)
+        )
+
+    def step(self, m: object) -> Array:
         if self.ideal:
             meas = np.concatenate([m.base, m.base_velocity, m.base_acceleration])  # type: ignore[attr-defined]
             return np.asarray(self.k.dot(meas))
@@ -488,50 +520,6 @@ class DiscreteFeedforward:
         )
 
 
-class Delayed:
-    """A controller whose forces reach the legs ``steps`` steps late (the loop delay
-    ``tau = steps dt`` of Sec. 4.2, on top of the measurement's own step): a first-in
-    first-out buffer of forces, zero until it fills. A
-    :data:`psm.signals.timedomain.Controller`."""
-
-    def __init__(self, inner: Callable[[float, object], ArrayLike], steps: int) -> None:
-        if int(steps) != steps or steps < 0:
-            raise ParameterError("delay steps", steps, "must be a whole number >= 0")
-        self.inner = inner
-        self.steps = int(steps)
-        self.buffer: deque[Array] = deque([np.zeros(3)] * self.steps)
-
-    def __call__(self, t: float, m: object) -> Array:
-        f = np.asarray(self.inner(t, m), dtype=float)
-        if not self.steps:
-            return f
-        self.buffer.append(f)
-        return self.buffer.popleft()
-
-
-class Kicked:
-    """``inner`` plus a force pulse on the fine legs (``force`` [N] per leg for the first
-    ``steps`` steps): an internal kick that excites the loop without moving the whole
-    spacecraft's centre of mass. A :data:`psm.signals.timedomain.Controller`."""
-
-    def __init__(
-        self, inner: Callable[[float, object], ArrayLike], force: ArrayLike, steps: int
-    ) -> None:
-        self.inner = inner
-        self.force = np.asarray(force, dtype=float)
-        if self.force.shape != (3,) or not np.all(np.isfinite(self.force)):
-            raise ParameterError("kick force", self.force, "expected three finite forces [N]")
-        self.steps = int(steps)
-        self.k = 0
-
-    def __call__(self, t: float, m: object) -> Array:
-        f = np.asarray(self.inner(t, m), dtype=float)
-        if self.k < self.steps:
-            f = f + self.force
-        self.k += 1
-        return f
-
-
 def check_gains(g: Gains) -> None:
     for name in ("acc", "vel", "dis"):
         k = getattr(g, name)
@@ -547,13 +535,6 @@ def lowpass_phase_error(control: Control, dt: float, freq_hz: ArrayLike) -> Arra
     digital = signal.freqz_zpk(*lp, worN=2 * np.pi * f * dt)[1]
     analog = Filters.from_control(control).m(f)
     return np.asarray(np.degrees(np.angle(digital / analog)))
-
-
-def step_average(freq_hz: ArrayLike, dt: float) -> CArray:
-    """``(1 - e^(-s dt)) / (s dt)``: the mean of a signal over the step that ends now,
-    and the zero-order hold of a force over the step that starts now (n, 1, 1)."""
-    s = tr.laplace(freq_hz)
-    return np.asarray((1.0 - np.exp(-s * dt)) / (s * dt))
 
 
 def sampled_controller(ctrl: DiscreteFeedforward, freq_hz: ArrayLike) -> CArray:
@@ -582,123 +563,3 @@ def closed_loop_wrench_response(
     _, c = tr.plant(model, freq_hz)
     base = np.linalg.solve(np.eye(6) - c @ k, base0)
     return np.asarray(active_transmissibility(model, k, freq_hz) @ base), np.asarray(base)
-
-
-def discrete_loop(
-    plant: StateSpace, ctrl: DiscreteFeedforward, dt: float, delay_steps: int = 0
-) -> Quad:
-    """The closed loop as the engines step it, linear: ``plant`` (inputs ``wrench`` and
-    ``fine_force``, outputs ``platform``, ``base`` and ``base_acc``) stepped by
-    semi-implicit Euler, the controller fed the base acceleration of the previous step
-    (what the velocity difference over that step measures, :mod:`psm.signals.timedomain`) or, if
-    ideal, the sampled base displacement and velocity too, its force held over the step.
-    State ``(x_plant, x_controller, a_previous)``; returns ``(Phi, Gamma, C, D)`` of
-    ``z_(k+1) = Phi z_k + Gamma w_k`` and the platform rotation and base motion after
-    the step, ``y_k = C z_(k+1)``, ``D = 0``. With ``delay_steps`` the forces pass a
-    buffer of that many steps first (:class:`Delayed`): ``3 delay_steps`` more states,
-    the oldest force last."""
-    ad, bd = plant.semi_implicit_euler(dt)
-    w, u = plant.input("wrench"), plant.input("fine_force")
-    th, b, acc = plant.output("platform"), plant.output("base"), plant.output("base_acc")
-    n, m = ad.shape[0], ctrl.ad.shape[0]
-    c_acc, d_acc = plant.c[acc], plant.d[acc]
-    # the force at step k: F = Fx x_plant + Fc x_controller + Fa a_previous
-    if ctrl.ideal:
-        half = n // 2
-        c_pos = plant.c[b]
-        c_vel = np.hstack([np.zeros((6, half)), c_pos[:, :half]])  # base velocity rows
-        g = ctrl.gains
-        f_x, f_c, f_a = g.dis @ c_pos + g.vel @ c_vel, np.zeros((3, m)), g.acc
-    else:
-        f_x, f_c, f_a = np.zeros((3, n)), ctrl.cd, ctrl.dd
-    nb = 3 * int(delay_steps)
-    size = n + m + 6 + nb
-    phi = np.zeros((size, size))
-    gam = np.zeros((size, 6))
-    p, c, a = slice(0, n), slice(n, n + m), slice(n + m, n + m + 6)
-    # the applied force: the computed one now, or the oldest in the buffer
-    applied = np.zeros((3, size))
-    if nb:
-        buf = slice(n + m + 6, size)
-        applied[:, size - 3 :] = np.eye(3)
-        # the buffer shifts by one force each step; the new force enters first
-        phi[n + m + 9 : size, n + m + 6 : size - 3] = np.eye(nb - 3)
-        phi[n + m + 6 : n + m + 9, p] = f_x
-        phi[n + m + 6 : n + m + 9, c] = f_c
-        phi[n + m + 6 : n + m + 9, a] = f_a
-        del buf
-    else:
-        applied[:, p], applied[:, c], applied[:, a] = f_x, f_c, f_a
-    bu = bd[:, u]
-    phi[p] += bu @ applied
-    phi[p, p] += ad
-    gam[p] = bd[:, w]
-    if not ctrl.ideal:
-        phi[c, c] = ctrl.ad
-        phi[c, a] = ctrl.bd
-    du = d_acc[:, u]
-    phi[a] += du @ applied
-    phi[a, p] += c_acc
-    gam[a] = d_acc[:, w]
-    out = np.zeros((9, size))
-    out[:3, p] = plant.c[th]
-    out[3:, p] = plant.c[b]
-    return phi, gam, out, np.zeros((9, 6))
-
-
-def discrete_force_input(plant: StateSpace, ctrl: DiscreteFeedforward, dt: float) -> Array:
-    """The input matrix of :func:`discrete_loop` (any delay: the buffer rows come last)
-    for a force added to the applied fine forces (a :class:`Kicked` pulse): it moves the
-    plant and the base acceleration measured over the step, (n + m + 6, 3); pad with
-    zero rows for the buffer."""
-    _, bd = plant.semi_implicit_euler(dt)
-    u, acc = plant.input("fine_force"), plant.output("base_acc")
-    n, m = bd.shape[0], ctrl.ad.shape[0]
-    gam = np.zeros((n + m + 6, 3))
-    gam[:n] = bd[:, u]
-    gam[n + m :] = plant.d[acc, u]
-    return gam
-
-
-def simulate_discrete_loop(loop: Quad, wrench: ArrayLike) -> tuple[Array, Array]:
-    """Platform rotation (N, 3) and base motion (N, 6) after each step of
-    :func:`discrete_loop` driven by ``wrench`` (N, 6, base origin) from rest."""
-    phi, gam, c, _ = loop
-    drive = np.asarray(wrench, dtype=float) @ gam.T
-    z = np.zeros(phi.shape[0])
-    y = np.empty((drive.shape[0], c.shape[0]))
-    for k in range(drive.shape[0]):
-        z = phi @ z + drive[k]
-        y[k] = c @ z
-    return y[:, :3], y[:, 3:]
-
-
-def simulate_delayed_loop(
-    plant: StateSpace,
-    ctrl: DiscreteFeedforward,
-    dt: float,
-    delay_steps: int,
-    force: ArrayLike,
-) -> tuple[Array, Array]:
-    """:func:`discrete_loop` with ``delay_steps`` of delay, stepped from rest with
-    ``force`` (N, 3) added to the applied fine forces (a :class:`Kicked` pulse) and no
-    wrench; the buffer kept as a queue rather than as ``3 delay_steps`` states. Returns
-    the platform rotation (N, 3) and the applied fine forces (N, 3) of each step."""
-    phi, _, c, _ = discrete_loop(plant, ctrl, dt, 1)
-    ns = phi.shape[0] - 3
-    a0, bu, fsel = phi[:ns, :ns], phi[:ns, ns:], phi[ns:, :ns]
-    gk = discrete_force_input(plant, ctrl, dt)
-    kick = np.asarray(force, dtype=float)
-    buffer: deque[Array] = deque([np.zeros(3)] * int(delay_steps))
-    s = np.zeros(ns)
-    theta = np.empty((kick.shape[0], 3))
-    applied = np.empty((kick.shape[0], 3))
-    for k in range(kick.shape[0]):
-        f = fsel @ s
-        if buffer:
-            buffer.append(f)
-            f = buffer.popleft()
-        applied[k] = f + kick[k]
-        s = a0 @ s + bu @ f + gk @ kick[k]
-        theta[k] = c[:3, :ns] @ s
-    return theta, applied

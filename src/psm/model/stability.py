@@ -789,7 +789,7 @@ def discrete_root(
     a0: Array, bu: Array, fsel: Array, delay_steps: int, s0: complex, dt: float
 ) -> complex:
     """The pole of a stepped loop ``x_(k+1) = a0 x_k + bu F_(k-N)``, ``F_k = fsel x_k``
-    (``N`` = ``delay_steps``: :func:`psm.control.feedforward.discrete_loop` with its buffer taken
+    (``N`` = ``delay_steps``: :func:`psm.control.loop.discrete_loop` with its buffer taken
     out) near ``s0`` [1/s]: Newton on ``log det(z E - a0 - z^-N bu fsel)`` from ``z =
     e^(s0 dt)``, returned as ``ln(z) / dt``. The buffer's ``3 N`` states never enter."""
     n = int(delay_steps)

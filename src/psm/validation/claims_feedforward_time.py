@@ -14,6 +14,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from psm.control import feedforward as ff
+from psm.control import loop as cl
 from psm.model import transmissibility as tr
 from psm.model.rotations import skew
 from psm.model.support import body_com_in_base
@@ -235,14 +236,14 @@ def _closure_term(ctx: Context, runs_: list[TimeHistory], rms: float) -> float:
 def _linear_loop(ctx: Context, rpy: Rpy, kind: str) -> tuple[Array, Array]:
     h = runs.controlled_run(ctx, "pinocchio", rpy, kind)
     ss = state_space(ctx, pose_case(ctx, ctx.design, rpy))
-    loop_ = ff.discrete_loop(ss, runs.controller(ctx, rpy, kind), h.dt)
+    loop_ = cl.discrete_loop(ss, runs.controller(ctx, rpy, kind), h.dt)
     w = runs.excitation(ctx, rpy).wrench[: h.samples]
-    return ff.simulate_discrete_loop(loop_, at_base_origin(w, body_com_in_base(ctx.design)))
+    return cl.simulate_discrete_loop(loop_, at_base_origin(w, body_com_in_base(ctx.design)))
 
 
 def linear_loop_need(ctx: Context, rpy: Rpy, kind: str) -> Need:
     """Pinocchio's linearization closed with the discrete controller ``kind`` as the
-    engines step it (:func:`psm.control.feedforward.discrete_loop`), driven by the same wrench,
+    engines step it (:func:`psm.control.loop.discrete_loop`), driven by the same wrench,
     over the Pinocchio run's length: platform rotation and base motion after each step."""
     return Need(
         "analytic", _linear_loop, (rpy, kind), f"linear loop at {rpy} deg, {kind} feedforward",

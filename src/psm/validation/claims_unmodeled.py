@@ -12,6 +12,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from psm.control import feedforward as ff
+from psm.control import loop as cl
 from psm.model import stability as st
 from psm.model import transmissibility as tr
 from psm.paper import (
@@ -79,7 +80,7 @@ def mirror_prediction(ctx: Context, c: Case, delay: float) -> MirrorPrediction:
     root = complex(near[np.argmax(near.real)])
     dt = stability_dt(mirror(ctx))
     dctrl = ff.DiscreteFeedforward(c.gains, mirror(ctx).control, dt)
-    phi, *_ = ff.discrete_loop(c.ss, dctrl, dt, 1)
+    phi, *_ = cl.discrete_loop(c.ss, dctrl, dt, 1)
     ns = phi.shape[0] - 3
     disc = st.discrete_root(
         phi[:ns, :ns], phi[:ns, ns:], phi[ns:, :ns], round(delay / dt), root, dt

@@ -83,7 +83,8 @@ class ControllerSpec:
     kick_steps: int = 0
 
     def build(self) -> Any:
-        from psm.control.feedforward import Delayed, DiscreteFeedforward, Kicked
+        from psm.control.feedforward import DiscreteFeedforward
+        from psm.control.wrappers import Delayed, Kicked
 
         ctrl: Any = DiscreteFeedforward(self.gains, self.control, self.dt, ideal=self.ideal)
         if self.delay_steps:

@@ -29,6 +29,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from psm.control import feedforward as ff
+from psm.control import loop as cl
 from psm.errors import ParameterError
 from psm.model import stability as st
 from psm.model import transmissibility as tr
@@ -366,7 +367,7 @@ def prediction(ctx: Context, c: Case, delay: float) -> Prediction:
     roots = st.loop_roots(fn, poles)
     dt = stability_dt(ctx.design)
     dctrl = ff.DiscreteFeedforward(c.gains, ctx.design.control, dt)
-    phi, *_ = ff.discrete_loop(c.ss, dctrl, dt, 1)
+    phi, *_ = cl.discrete_loop(c.ss, dctrl, dt, 1)
     ns = phi.shape[0] - 3
     steps = round(delay / dt)
     discrete = {
