@@ -56,11 +56,40 @@ def output_folder(out: str, option: str = "--out") -> Path:
 def cmd_validate(args: argparse.Namespace) -> int:
     from psm.validation.runner import main_validate
 
-    design = _design(args.design)
+    design = with_controller(_design(args.design), args.controller)
     out = output_folder(args.out)
     return main_validate(
         design, out, quick=args.quick, only=args.only, workers=args.workers, address=args.scheduler
     )
+
+
+# -- a user's controller (issue 16): --controller package.module:factory ----------------
+def with_controller(design: Design, spec: str | None) -> Design:
+    """``design`` with its ``[control] controller`` replaced by ``spec`` (``None``: as it
+    is); the factory is imported now, so that a name that does not import fails before a
+    run starts (:class:`~psm.errors.ControllerError`)."""
+    from dataclasses import replace
+
+    from psm.control.user import load_factory
+
+    name = spec if spec is not None else design.control.controller
+    if name is not None:
+        load_factory(name)
+    if spec is None:
+        return design
+    return replace(design, control=replace(design.control, controller=spec))
+
+
+def add_controller_option(p: argparse.ArgumentParser) -> None:
+    p.add_argument(
+        "--controller",
+        metavar="MODULE:FACTORY",
+        help="a user's controller in place of the paper's feedforward in the control "
+        "claims (overrides the design's [control] controller; docs/design-format.md)",
+    )
+
+
+# -- end of the user's controller block ------------------------------------------------
 
 
 def cmd_urdf(args: argparse.Namespace) -> int:
@@ -182,6 +211,7 @@ def build_parser() -> argparse.ArgumentParser:
         help="an existing Dask scheduler, e.g. tcp://HOST:8786 (started with `dask "
         "scheduler` and `dask worker`); its workers need psm installed",
     )
+    add_controller_option(p)
     p.set_defaults(func=cmd_validate)
 
     p = with_design(add("urdf", "regenerate the URDF files"))

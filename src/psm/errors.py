@@ -133,3 +133,26 @@ class EngineError(PsmError, RuntimeError):
         if value is not None and limit is not None:
             msg += f" ({value:.3e} > bound {limit:.3e})"
         super().__init__(msg)
+
+
+class ControllerError(PsmError, ValueError):
+    """A user's controller that cannot be used: a factory that does not import or fails,
+    a controller of the wrong kind or shapes, an output that is not finite, a fine leg
+    driven past its stroke.
+
+    ``factory`` is the ``package.module:factory`` it came from, ``what`` what was wrong,
+    ``value`` what was found and ``limit`` the rule it breaks.
+    """
+
+    def __init__(self, factory: str, what: str, value: Any, limit: str) -> None:
+        self._arguments = (factory, what, value, limit)
+        self.factory = factory
+        self.what = what
+        self.value = value
+        self.limit = limit
+        super().__init__(f"controller {factory!r}: {what} = {value!r}: {limit}")
+
+
+class StrokeEndError(EngineError):
+    """A fine leg that reached its stroke end in a time-domain run (``value`` the
+    displacement [m], ``limit`` the stroke [m])."""

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import difflib
 import hashlib
+import re
 import tomllib
 from importlib import resources
 from pathlib import Path
@@ -26,6 +27,7 @@ from psm.design.checks import (
     check_payload_mode,
 )
 from psm.design.schema import (
+    FACTORY_PATTERN,
     Actuators,
     Array,
     ArrayJoint,
@@ -367,8 +369,13 @@ def _read_control(ctl: _Table) -> Control:
         lowpass_attenuation=ctl.quantity("lowpass_attenuation", "decibel"),
         highpass_order=ctl.integer("highpass_order"),
         highpass_corner=ctl.quantity("highpass_corner", "frequency"),
+        controller=ctl.string("controller", None) if ctl.has("controller") else None,
     )
     ctl.finish()
+    if control.controller is not None and not re.match(FACTORY_PATTERN, control.controller):
+        raise DesignError(
+            "control.controller", control.controller, "expected 'package.module:factory'"
+        )
     for key in ("loop_delay", "lowpass_stop", "lowpass_attenuation", "highpass_corner"):
         if getattr(control, key) < 0.0 or (key != "loop_delay" and getattr(control, key) == 0):
             raise DesignError(f"control.{key}", getattr(control, key), "must be positive")

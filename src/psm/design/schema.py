@@ -188,6 +188,15 @@ class Control:
     lowpass_attenuation: float  # stop-band attenuation [dB]
     highpass_order: int  # [-]
     highpass_corner: float  # [Hz]
+    #: a user's controller, ``package.module:factory`` (:mod:`psm.control.user`), in place
+    #: of the paper's feedforward in the control claims; ``None``: the paper's. Not part of
+    #: the design's content (:attr:`Design.content_hash`): the plant and every cache of it
+    #: are the same whatever controller runs on it.
+    controller: str | None = field(default=None, compare=False)
+
+
+#: A controller factory's name: ``package.module:attribute``, dotted identifiers.
+FACTORY_PATTERN = r"^[A-Za-z_]\w*(\.[A-Za-z_]\w*)*:[A-Za-z_]\w*(\.[A-Za-z_]\w*)*$"
 
 
 @dataclass(frozen=True)

@@ -41,7 +41,7 @@ from typing import Any, Protocol
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from psm.errors import EngineError, ParameterError
+from psm.errors import ParameterError, StrokeEndError
 
 Array = NDArray[np.float64]
 
@@ -229,7 +229,7 @@ def stroke_reached(
         return None
     why = f"a fine leg reached its stroke end at t = {t:.4f} s"
     if not stop:
-        raise EngineError(
+        raise StrokeEndError(
             engine,
             f"{why}: the motion grows without bound or beyond the linear range",
             excess,

@@ -125,7 +125,11 @@ def predictions(ctx: Context, kind: str = "paper") -> dict[str, dict[Rpy, jitter
         length = runs.record_length(ctx, kind) * (1.0 - settle_fraction(ctx))
         theta0, _ = tr.wrench_response(case.exact, f)
         out["passive"][rpy] = jitter.predict_rms(f, jitter.output_psd(theta0 @ t, psd), length)
-        k = ff.sampled_controller(runs.controller(ctx, rpy, kind), f)
+        ctrl = runs.controller(ctx, rpy, kind)
+        if isinstance(ctrl, ff.DiscreteFeedforward):
+            k = ff.sampled_controller(ctrl, f)
+        else:  # a user's controller, from its realization
+            k = cl.sampled_response(ctrl, f)
         theta, _ = ff.closed_loop_wrench_response(case.exact, k, f)
         out["active"][rpy] = jitter.predict_rms(f, jitter.output_psd(theta @ t, psd), length)
     return out

@@ -15,6 +15,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from psm.control import feedforward as ff
+from psm.control import loop as cl
 from psm.engines import pinocchio_dynamics as pd
 from psm.model import transmissibility as tr
 from psm.model.support import body_com_in_base
@@ -112,6 +113,23 @@ def controller_response(g: ff.Gains, filters: ff.Filters | None, f: Array) -> CA
     return ff.k_wop(g, f) if filters is None else ff.k_we(g, filters, f)
 
 
+def user_response(design: Any, case: Any, rpy_deg: Rpy, f: Array) -> CArray | None:
+    """The user's controller of ``design`` (``[control] controller``) at ``case`` per unit
+    base motion as the engines run it (:func:`psm.control.loop.sampled_response`: held
+    force, averaged acceleration, below the Nyquist frequency), or ``None`` for the
+    paper's."""
+    if design.control.controller is None:
+        return None
+    from psm.control.user import Setting, build
+
+    lo, hi = design.actuators.fine_stroke
+    dt = design.disturbance.time_step
+    setting = Setting(
+        f"{rpy_deg} deg", case.analytic.linear, case.exact, design.control, dt, min(-lo, hi)
+    )
+    return cl.sampled_response(build(design.control.controller, setting), f)
+
+
 def loop(ctx: Context, rpy_deg: tuple[float, float, float], design: Any = None) -> Loop:
     """The passive and active transmissibilities at the orientation from every source
     (on ``design``, default the run's)."""
@@ -125,13 +143,11 @@ def _loop(ctx: Context, rpy_deg: tuple[float, float, float], design: Any) -> Loo
     ss = state_space(ctx, case)
     ctrl = controllers(ctx, case)
     g_paper, filters = ctrl["paper"]
+    k_user = user_response(design, case, rpy_deg, f)
+    k_paper = controller_response(g_paper, filters, f) if k_user is None else k_user
     active = {
-        "paper model": ff.active_transmissibility(
-            case.analytic.linear, controller_response(g_paper, filters, f), f
-        ),
-        "paper controller": ff.active_transmissibility(
-            case.exact, controller_response(g_paper, filters, f), f
-        ),
+        "paper model": ff.active_transmissibility(case.analytic.linear, k_paper, f),
+        "paper controller": ff.active_transmissibility(case.exact, k_paper, f),
         "exact gains": ff.active_transmissibility(
             case.exact, controller_response(*ctrl["exact"], f), f
         ),
@@ -145,9 +161,8 @@ def _loop(ctx: Context, rpy_deg: tuple[float, float, float], design: Any) -> Loo
     h = ss.frequency_response(f)
     s2 = tr.laplace(f) ** 2
     for name, (g, filt) in ctrl.items():
-        k_acc = (
-            controller_response(g, filt, f) / s2
-        )  # the controller acts on the measured acceleration
+        k = k_paper if name == "paper" else controller_response(g, filt, f)
+        k_acc = k / s2  # the controller acts on the measured acceleration
         active[f"pinocchio {name}"] = pinocchio_closed_loop(ss, h, k_acc)
     return Loop(
         rpy_deg=rpy_deg,

@@ -111,6 +111,8 @@ def environment() -> dict[str, str]:
 def design_summary(design: Design) -> dict[str, Any]:
     a = design.actuators
     p = design.parts
+    # a user's controller (psm.control.user) in place of the paper's: said in the record
+    user = {} if design.control.controller is None else {"controller": design.control.controller}
     return {
         "name": design.name,
         "source": design.source,
@@ -124,6 +126,7 @@ def design_summary(design: Design) -> dict[str, Any]:
         "payload_kg": p.payload.mass,
         "support_module_kg": design.support_module.body.mass,
         "support_module_light_kg": design.support_module_light.body.mass,
+        **user,
     }
 
 
@@ -222,7 +225,8 @@ def run(
             produced = [r for r in produced if r.id.startswith(only)]
         records.extend(produced)
     seconds = time.perf_counter() - start
-    reference = is_reference(design)
+    # expected outcomes are the paper's controller's: a user's controller is a finding
+    reference = is_reference(design) and design.control.controller is None
     if not reference:  # expected outcomes and calibration targets are the reference's
         for r in records:
             r.expected = None
@@ -234,8 +238,8 @@ def run(
         "mode": "quick" if quick else "full",
         "expected_outcomes": "checked (reference design)"
         if reference
-        else "not checked: they are written for the reference design; paper outcomes "
-        "here are findings on this design",
+        else "not checked: they are written for the reference design and the paper's "
+        "controller; paper outcomes here are findings on this design and controller",
         "claims": [r.to_json() for r in records],
     }
     (out_dir / "results.json").write_text(json.dumps(payload, indent=2) + "\n", encoding="utf-8")

@@ -13,12 +13,15 @@ runs also serve the identification of ``transmissibility.engines_db``.
 
 from __future__ import annotations
 
+from collections.abc import Iterator
+from contextlib import contextmanager
 from dataclasses import dataclass, replace
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from numpy.typing import NDArray
 
+from psm.errors import ControllerError, StrokeEndError
 from psm.model.support import body_com_in_base
 from psm.paper import TEST_ORIENTATIONS_DEG
 from psm.signals.excitation import SupportWrench, at_base_origin, support_wrench
@@ -72,7 +75,9 @@ def excitation(ctx: Context, rpy_deg: Rpy) -> SupportWrench:
 
 @dataclass(frozen=True)
 class ControllerSpec:
-    """What a worker process needs to build a feedforward controller of its own."""
+    """What a worker process needs to build a controller of its own: the paper's
+    feedforward of ``gains``, or with ``factory`` a user's controller
+    (:mod:`psm.control.user`) for ``setting``."""
 
     gains: Any  # psm.control.feedforward.Gains
     control: Any  # psm.design.Control
@@ -81,12 +86,20 @@ class ControllerSpec:
     delay_steps: int = 0
     kick: tuple[float, float, float] | None = None  # [N] per fine leg
     kick_steps: int = 0
+    factory: str | None = None
+    setting: Any = None  # psm.control.user.Setting
 
     def build(self) -> Any:
         from psm.control.feedforward import DiscreteFeedforward
         from psm.control.wrappers import Delayed, Kicked
 
-        ctrl: Any = DiscreteFeedforward(self.gains, self.control, self.dt, ideal=self.ideal)
+        ctrl: Any
+        if self.factory is not None:
+            from psm.control.user import build
+
+            ctrl = build(self.factory, self.setting)
+        else:
+            ctrl = DiscreteFeedforward(self.gains, self.control, self.dt, ideal=self.ideal)
         if self.delay_steps:
             ctrl = Delayed(ctrl, self.delay_steps)
         if self.kick is not None:
@@ -121,7 +134,7 @@ def run_pybullet_job(job: PyBulletJob) -> TimeHistory:
     from psm.engines.pybullet_dynamics import run
 
     ctrl = None if job.controller is None else job.controller.build()
-    with PyBulletModel(job.urdf, fixed_support=False) as model:
+    with PyBulletModel(job.urdf, fixed_support=False) as model, _users(job.controller):
         return run(
             model,
             job.coarse,
@@ -132,6 +145,22 @@ def run_pybullet_job(job: PyBulletJob) -> TimeHistory:
             point=job.point,
             damping=job.damping,
         )
+
+
+@contextmanager
+def _users(spec: ControllerSpec | None) -> Iterator[None]:
+    """A run with a user's controller that drives a fine leg to its stroke end: the
+    user's error (:class:`~psm.errors.ControllerError` naming the factory, the
+    displacement and the stroke), not the engine's."""
+    try:
+        yield
+    except StrokeEndError as exc:
+        if spec is None or spec.factory is None:
+            raise
+        raise ControllerError(
+            spec.factory, f"fine displacement in {exc.engine} ({exc.what})", exc.value,
+            f"beyond the fine stroke {exc.limit:g} m",
+        ) from None  # fmt: skip
 
 
 def _passive_job(ctx: Context, rpy_deg: tuple[float, float, float]) -> PyBulletJob:
@@ -267,7 +296,25 @@ def controller_spec(ctx: Context, rpy_deg: tuple[float, float, float], kind: str
     case = pose_case(ctx, ctx.design, rpy_deg)
     model = case.analytic.linear if kind == "paper" else case.exact
     g = gains(model, "Appendix A" if kind == "paper" else "exact")
-    return ControllerSpec(g, ctx.design.control, ctx.design.disturbance.time_step, kind == "ideal")
+    dt = ctx.design.disturbance.time_step
+    factory = user_controller(ctx)
+    if kind == "paper" and factory is not None:
+        from psm.control.user import Setting
+
+        lo, hi = ctx.design.actuators.fine_stroke
+        setting = Setting(
+            f"{rpy_deg} deg", case.analytic.linear, case.exact, ctx.design.control, dt,
+            min(-lo, hi),
+        )  # fmt: skip
+        return ControllerSpec(g, ctx.design.control, dt, False, factory=factory, setting=setting)
+    return ControllerSpec(g, ctx.design.control, dt, kind == "ideal")
+
+
+def user_controller(ctx: Context) -> str | None:
+    """The user's controller of the run (``[control] controller`` of the design, or
+    ``psm validate --controller``), in place of the paper's (kind ``"paper"``), or
+    ``None``."""
+    return ctx.design.control.controller
 
 
 def controller(ctx: Context, rpy_deg: tuple[float, float, float], kind: str) -> Any:
@@ -301,9 +348,10 @@ def _controlled(ctx: Context, engine: str, rpy_deg: Rpy, kind: str, amplitude: f
     if amplitude != 1.0:  # the start of the record: a causal run from rest
         n = round(ctx.record_length * VARIANT_FRACTION / job.dt)
     wrench = job.wrench[:n] if amplitude == 1.0 else amplitude * job.wrench[:n]
-    return simulator(ctx, rpy_deg).run(
-        wrench, dt=job.dt, controller=job.spec().build(), point=job.point
-    )
+    with _users(job.spec()):
+        return simulator(ctx, rpy_deg).run(
+            wrench, dt=job.dt, controller=job.spec().build(), point=job.point
+        )
 
 
 def controlled(ctx: Context, engine: str, rpy_deg: Rpy, kind: str, amplitude: float = 1.0) -> Need:
