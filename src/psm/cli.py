@@ -14,7 +14,7 @@ import sys
 import tempfile
 import traceback
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 from psm.errors import ParameterError, PsmError
 
@@ -87,6 +87,36 @@ def add_controller_option(p: argparse.ArgumentParser) -> None:
         help="a user's controller in place of the paper's feedforward in the control "
         "claims (overrides the design's [control] controller; docs/design-format.md)",
     )
+
+
+def cmd_export(args: argparse.Namespace) -> int:
+    """The plant and the closed loop as named state-space models (psm.control.export)."""
+    from psm.control import export
+
+    design = with_controller(_design(args.design), args.controller)
+    out = output_folder(args.out)
+    rpy = tuple(float(x) for x in args.rpy)
+    models = [
+        export.plant(design, rpy, args.model),
+        export.closed_loop(design, rpy, design.control.controller, args.model),
+    ]
+    for m in models:
+        for path in export.write(m, out):
+            print(path)
+        print(f"  {m.name}: {m.description}; {m.a.shape[0]} states")
+    return 0
+
+
+def add_export_parser(sub: Any, with_design: Any) -> None:
+    p = with_design(sub("export", "write the plant and the closed loop as state-space models"))
+    p.add_argument("--out", default="export", metavar="DIR", help="folder (default: export)")
+    p.add_argument(
+        "--rpy", nargs=3, type=float, default=(0.0, 0.0, 0.0), metavar=("R", "P", "Y"),
+        help="platform orientation [deg] (default: 0 0 0)",
+    )  # fmt: skip
+    p.add_argument("--model", choices=("exact", "appendix-a"), default="exact")
+    add_controller_option(p)
+    p.set_defaults(func=cmd_export)
 
 
 # -- end of the user's controller block ------------------------------------------------
@@ -213,6 +243,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     add_controller_option(p)
     p.set_defaults(func=cmd_validate)
+    add_export_parser(add, with_design)
 
     p = with_design(add("urdf", "regenerate the URDF files"))
     p.add_argument("--out", default="urdf", metavar="DIR", help="folder (default: urdf)")
