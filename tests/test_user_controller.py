@@ -199,7 +199,7 @@ def test_cli_refuses_a_factory_that_does_not_import(tmp_path, capsys):
     [
         ("two_forces", "output at t = 0.0003", r"shape \(3,\)"),
         ("nan_later", "output at t = 0.0003", "finite"),
-        ("shove", "fine displacement in pinocchio", "fine stroke 0.0015 m"),
+        ("shove", "fine displacement in pinocchio", r"fine stroke 0\.0015 m"),
     ],
 )
 def test_bad_outputs_in_a_run_are_named(reference, tmp_path, factory, what, words):
@@ -210,6 +210,16 @@ def test_bad_outputs_in_a_run_are_named(reference, tmp_path, factory, what, word
     with pytest.raises(ControllerError, match=words) as info:
         runs._controlled(ctx, "pinocchio", RPY, "paper", 0.01)
     assert info.value.factory == spec and what in info.value.what
+
+
+def test_a_leg_past_its_stroke_in_pybullet_is_named(reference, tmp_path):
+    """The same in PyBullet's run (a fine leg held at its URDF limit reads as at its
+    stroke end): the factory, the displacement and the stroke, not the engine's error."""
+    spec = f"{HERE}:shove"
+    ctx = _ctx(reference, tmp_path, spec)
+    with pytest.raises(ControllerError, match=r"fine stroke 0\.0015 m") as info:
+        runs._controlled(ctx, "pybullet", RPY, "paper", 1.0)
+    assert info.value.factory == spec and "fine displacement in pybullet" in info.value.what
 
 
 def test_factory_loads_by_name():
