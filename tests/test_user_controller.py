@@ -155,6 +155,11 @@ def test_design_file_and_command_line_name_the_controller(reference, tmp_path):
     design = with_controller(reference, spec)
     assert design.control.controller == spec
     assert design.content_hash == reference.content_hash  # the plant is the same
+    from psm.validation.gates import load_gates
+    from psm.validation.work import RunConfig
+
+    gates = load_gates()  # but no Need of a run with it shares a key with one without
+    assert RunConfig(design, True, gates).token != RunConfig(reference, True, gates).token
     assert with_controller(reference, None) is reference
     from psm.design import loads_design, shipped_design_text
 

@@ -249,8 +249,9 @@ def linear_loop_need(ctx: Context, rpy: Rpy, kind: str) -> Need:
     """Pinocchio's linearization closed with the discrete controller ``kind`` as the
     engines step it (:func:`psm.control.loop.discrete_loop`), driven by the same wrench,
     over the Pinocchio run's length: platform rotation and base motion after each step."""
+    label = f"linear loop at {rpy} deg, {runs.controller_label(ctx, kind)}"
     return Need(
-        "analytic", _linear_loop, (rpy, kind), f"linear loop at {rpy} deg, {kind} feedforward",
+        "analytic", _linear_loop, (rpy, kind), label,
         deps=(runs.controlled(ctx, "pinocchio", rpy, kind),),
     )  # fmt: skip
 

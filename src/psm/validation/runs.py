@@ -310,6 +310,12 @@ def controller_spec(ctx: Context, rpy_deg: tuple[float, float, float], kind: str
     return ControllerSpec(g, ctx.design.control, dt, kind == "ideal")
 
 
+def controller_label(ctx: Context, kind: str) -> str:
+    """``"<kind> feedforward"``, or for ``"paper"`` with a user's controller its name."""
+    factory = user_controller(ctx)
+    return f"{kind} feedforward" if kind != "paper" or factory is None else f"controller {factory}"
+
+
 def user_controller(ctx: Context) -> str | None:
     """The user's controller of the run (``[control] controller`` of the design, or
     ``psm validate --controller``), in place of the paper's (kind ``"paper"``), or
@@ -329,7 +335,7 @@ def _controlled_job(ctx: Context, rpy_deg: tuple[float, float, float], kind: str
     n = round(record_length(ctx, kind) / w.dt)
     passive = _passive_job(ctx, rpy_deg)
     return PyBulletJob(
-        label=f"{n * w.dt:g} s at {rpy_deg} deg, {kind} feedforward",
+        label=f"{n * w.dt:g} s at {rpy_deg} deg, {controller_label(ctx, kind)}",
         urdf=passive.urdf,
         coarse=passive.coarse,
         wrench=w.wrench[:n],
@@ -365,7 +371,7 @@ def controlled(ctx: Context, engine: str, rpy_deg: Rpy, kind: str, amplitude: fl
     scale = "" if amplitude == 1.0 else f", {amplitude:g} of the amplitude"
     return Need(
         engine, _controlled, (engine, rpy_deg, kind, amplitude),
-        f"{engine}: {length:g} s at {rpy_deg} deg, {kind} feedforward{scale}",
+        f"{engine}: {length:g} s at {rpy_deg} deg, {controller_label(ctx, kind)}{scale}",
     )  # fmt: skip
 
 

@@ -49,7 +49,11 @@ class RunConfig:
     def token(self) -> str:
         from dask.base import tokenize
 
-        return str(tokenize(self.design, self.quick, self.gates))
+        # a user's controller is not part of the design's content (Control.controller):
+        # named here, so that a run with one never shares a Need's key with a run without
+        user = self.design.control.controller
+        extra = () if user is None else (("controller", user),)
+        return str(tokenize(self.design, self.quick, self.gates, *extra))
 
     def __dask_tokenize__(self) -> str:
         return self.token
