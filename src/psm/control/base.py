@@ -44,6 +44,7 @@ MEASUREMENTS: dict[str, tuple[int, str]] = {
     "base_acc": (6, "base_acceleration"),  # [m/s^2, rad/s^2], over the previous step
     "platform": (3, "platform"),  # [rad]
     "fine": (3, "fine"),  # [m]
+    "fine_velocity": (3, "fine_velocity"),  # [m/s]
 }
 #: What a controller writes: the three fine-leg forces [N].
 FORCES: Channels = (("fine_force", 3),)

@@ -53,9 +53,11 @@ def _sampled_rows(plant: StateSpace, r: DiscreteStateSpace) -> Quad:
         if name == "base_acc":
             d_acc, b_acc = np.ascontiguousarray(r.d[:, cols]), np.ascontiguousarray(r.b[:, cols])
             continue
-        if name == "base_velocity":
-            c_pos = plant.c[plant.output("base")]
-            rows = np.hstack([np.zeros((6, half)), c_pos[:, :half]])  # base velocity rows
+        if name.endswith("_velocity"):  # the rate of a sampled position group
+            c_pos = plant.c[plant.output(name[: -len("_velocity")])]
+            if np.any(c_pos[:, half:] != 0.0):
+                raise ParameterError("plant output", name, "its position must not read rates")
+            rows = np.hstack([np.zeros((c_pos.shape[0], half)), c_pos[:, :half]])
         else:
             out = plant.output(name)
             if np.any(plant.d[out] != 0.0):

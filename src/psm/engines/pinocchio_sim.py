@@ -334,7 +334,7 @@ class Simulator:
                 local = (a0 + w1 * m2 - w2 * m1, a1 + w2 * m0 - w0 * m2, a2 + w0 * m1 - w1 * m0)
                 qr = (x, y, z, qw)
                 vel = sensor.velocity(rotate(qr, local), rotate(qr, (w0, w1, w2)))
-                m = sensor.step(k * dt, vel, self, q)
+                m = sensor.step(k * dt, vel, self, (q, v))
                 fa, fb, fc = ff = fine_force_values(controller(k * dt, m), k * dt)
                 forces.append(ff)
                 tau[f0] += fa
@@ -372,14 +372,21 @@ class Simulator:
         return qs, vs, forces, worst, ended
 
     # -- a step's measurement, computed when the controller reads it (timedomain.Pose) --
-    def pose(self, q: Array) -> tuple[Sequence[float], Sequence[float], Sequence[float]]:
-        """Base-origin position, support orientation and platform orientation of ``q``."""
-        p, qr, _, _, qp = self._world(q, np.zeros(6))
+    def pose(
+        self, state: tuple[Array, Array]
+    ) -> tuple[Sequence[float], Sequence[float], Sequence[float]]:
+        """Base-origin position, support orientation and platform orientation of the step's
+        state ``(q, v)``."""
+        p, qr, _, _, qp = self._world(state[0], np.zeros(6))
         return p, qr, qp
 
-    def fine(self, q: Array) -> Array:
-        """Fine displacements [m] of ``q``."""
-        return np.asarray(q[self.fine_q])
+    def fine(self, state: tuple[Array, Array]) -> Array:
+        """Fine displacements [m] of the step's state ``(q, v)``."""
+        return np.asarray(state[0][self.fine_q])
+
+    def fine_velocity(self, state: tuple[Array, Array]) -> Array:
+        """Fine-leg rates [m/s] of the step's state ``(q, v)``."""
+        return np.asarray(state[1][self.fine_v])
 
     def _check(self, q: Array, v: Array, t: float) -> float:
         if not (np.all(np.isfinite(q)) and np.all(np.isfinite(v))):

@@ -247,7 +247,7 @@ def _run(
             v = (lin[0] + ang[1] * arm[2] - ang[2] * arm[1],
                  lin[1] + ang[2] * arm[0] - ang[0] * arm[2],
                  lin[2] + ang[0] * arm[1] - ang[1] * arm[0])  # fmt: skip
-            m = step.measure(k * dt, origin, orn, v, ang, r.plat[k], q[fine_cols])
+            m = step.measure(k * dt, origin, orn, v, ang, r.plat[k], q[fine_cols], qd[fine_cols])
             fine_force[k] = check_fine_forces(controller(k * dt, m), k * dt)
         tau = -stiff * (q - ref) - damp * qd
         tau[fine_cols] += fine_force[k]

@@ -59,7 +59,10 @@ class Measurement:
     when the controller reads it: the paper's controller reads the base acceleration
     alone, so a step's pose and platform rotation are then never computed."""
 
-    __slots__ = ("_acceleration", "_base", "_fine", "_platform", "_source", "_t", "_velocity")
+    __slots__ = (
+        "_acceleration", "_base", "_fine", "_fine_velocity", "_platform", "_source", "_t",
+        "_velocity",
+    )  # fmt: skip
 
     def __init__(
         self,
@@ -69,6 +72,7 @@ class Measurement:
         base_acceleration: ArrayLike,  # (6,) [m/s^2, rad/s^2]
         platform: ArrayLike,  # (3,) [rad]
         fine: ArrayLike,  # (3,) [m]
+        fine_velocity: ArrayLike | None = None,  # (3,) [m/s], if measured
     ) -> None:
         self._t = t
         self._base: Array | None = np.asarray(base, dtype=float)
@@ -76,6 +80,9 @@ class Measurement:
         self._acceleration: Array | list[float] = np.asarray(base_acceleration, dtype=float)
         self._platform: Array | None = np.asarray(platform, dtype=float)
         self._fine: Array | None = np.asarray(fine, dtype=float)
+        self._fine_velocity: Array | None = (
+            None if fine_velocity is None else np.asarray(fine_velocity, dtype=float)
+        )
         self._source: tuple[StepSensor, Pose, Any] | None = None
 
     @classmethod
@@ -91,7 +98,7 @@ class Measurement:
         :class:`Pose` and the engine's state of the step) when read."""
         m = cls.__new__(cls)
         m._t, m._velocity, m._acceleration, m._source = t, velocity, acceleration, source
-        m._base = m._platform = m._fine = None
+        m._base = m._platform = m._fine = m._fine_velocity = None
         return m
 
     @property
@@ -134,6 +141,16 @@ class Measurement:
             self._fine = pose.fine(state)
         return self._fine
 
+    @property
+    def fine_velocity(self) -> Array:
+        """Fine-leg relative velocities (3,) [m/s]."""
+        if self._fine_velocity is None:
+            if self._source is None:
+                raise ParameterError("measurement", "fine_velocity", "not measured here")
+            _, pose, state = self._source
+            self._fine_velocity = np.asarray(pose.fine_velocity(state), dtype=float)
+        return self._fine_velocity
+
     def _step_source(self) -> tuple[StepSensor, Pose, Any]:
         if self._source is None:  # only of_step leaves a quantity to compute
             raise RuntimeError("a measurement without its quantities has no source")
@@ -161,6 +178,8 @@ class Pose(Protocol):
     def pose(self, state: Any) -> tuple[Sequence[float], Sequence[float], Sequence[float]]: ...
 
     def fine(self, state: Any) -> Array: ...
+
+    def fine_velocity(self, state: Any) -> Array: ...
 
 
 #: ``controller(t, measurement) -> fine forces`` (3 values [N]) acting over the next step.
@@ -456,10 +475,12 @@ class StepSensor:
         w: Sequence[float],
         q_platform: Sequence[float],
         fine: Array,
+        fine_velocity: Array | None = None,
     ) -> Measurement:
         """The measurement at ``t`` from world quantities as in
         :meth:`StartFrame.base_and_platform` (:meth:`step` with them as its state)."""
-        return self.step(t, self.velocity(v, w), _GIVEN, (p, q_support, q_platform, fine))
+        state = (p, q_support, q_platform, fine, fine_velocity)
+        return self.step(t, self.velocity(v, w), _GIVEN, state)
 
 
 class _Given:
@@ -470,6 +491,11 @@ class _Given:
 
     def fine(self, state: Any) -> Array:
         return np.asarray(state[3], dtype=float)
+
+    def fine_velocity(self, state: Any) -> Array:
+        if state[4] is None:
+            raise ParameterError("measurement", "fine_velocity", "not measured here")
+        return np.asarray(state[4], dtype=float)
 
 
 _GIVEN = _Given()

@@ -1,0 +1,120 @@
+"""The fine legs' relative velocity measured in both engines (Measurement.fine_velocity)
+and a controller reading it in the loop: the reading against the engines' own positions,
+the runs against Pinocchio's linearization closed with the same discrete controller, and
+PyBullet against Pinocchio."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from psm.control import loop as cl
+from psm.control.base import FORCES, Controller, DiscreteStateSpace, LinearController
+from psm.engines.pybullet import PyBulletModel
+from psm.engines.pybullet_dynamics import run
+from psm.errors import ParameterError
+from psm.model.support import body_com_in_base
+from psm.signals.excitation import at_base_origin
+from psm.signals.timedomain import Measurement
+from psm.validation import runs
+from psm.validation.context import Context
+from psm.validation.dynamics_cases import pose_case, state_space
+
+RPY = (8.5, 0.0, 0.0)
+DT = 1e-4
+N = 2000  # 0.2 s
+C_DVF = 700.0  # [N*s/m], about psm.control.dvf's design on the reference
+AMPLITUDE = 0.01
+
+
+class Recorder(Controller):
+    """Reads fine and fine_velocity every step, applies ``inner``'s forces."""
+
+    reads = (("fine_velocity", 3),)
+
+    def __init__(self, inner: Controller) -> None:
+        self.inner, self.dt = inner, inner.dt
+        self.fine: list[np.ndarray] = []
+        self.rate: list[np.ndarray] = []
+
+    def reset(self) -> None:
+        self.inner.reset()
+
+    def step(self, m: object) -> np.ndarray:
+        self.fine.append(np.array(m.fine))  # type: ignore[attr-defined]
+        self.rate.append(np.array(m.fine_velocity))  # type: ignore[attr-defined]
+        return np.asarray(self.inner.step(m))
+
+
+def _dvf() -> LinearController:
+    r = DiscreteStateSpace(np.zeros((0, 0)), np.zeros((0, 3)), np.zeros((3, 0)),
+                           -C_DVF * np.eye(3), DT, (("fine_velocity", 3),), FORCES)  # fmt: skip
+    return LinearController(r)
+
+
+@pytest.fixture(scope="module")
+def ctx(reference, tmp_path_factory):
+    return Context(design=reference, out_dir=tmp_path_factory.mktemp("o"), quick=True,
+                   verbose=False)  # fmt: skip
+
+
+@pytest.fixture(scope="module")
+def wrench(ctx):
+    return AMPLITUDE * runs.excitation(ctx, RPY).wrench[:N]
+
+
+@pytest.fixture(scope="module")
+def pinocchio_run(ctx, wrench):
+    rec = Recorder(_dvf())
+    point = body_com_in_base(ctx.design)
+    h = runs.simulator(ctx, RPY).run(wrench, dt=DT, controller=rec, point=point)
+    return h, rec
+
+
+def _rel(a, b):
+    return float(np.sqrt(np.mean((a - b) ** 2)) / np.sqrt(np.mean(b**2)))
+
+
+def test_fine_velocity_is_the_rate_of_the_fine_displacement(pinocchio_run):
+    """Semi-implicit Euler: ``d_(k+1) = d_k + dt v_(k+1)`` for a slide, so the measured
+    rate at step k+1 is the displacement's difference over step k, to the round-off of a
+    difference of displacements ~1e-5 m apart (1e-9 of the rate's peak)."""
+    _, rec = pinocchio_run
+    fine, rate = np.array(rec.fine), np.array(rec.rate)
+    diff = np.diff(fine, axis=0) / DT
+    np.testing.assert_allclose(rate[1:], diff, rtol=0, atol=1e-9 * np.abs(rate).max())
+
+
+def test_pinocchio_with_dvf_meets_its_linearization(ctx, wrench, pinocchio_run):
+    """The Pinocchio run with F = -c d_f' against Pinocchio's linearization closed with the
+    same discrete controller and stepped by the same integrator (psm.control.loop), at 1 %
+    of the design's wrench: what remains is the amplitude-dependent part, 2e-3 of the
+    response at full amplitude for the feedforward runs and proportional to the amplitude
+    (results: feedforward.exact_gains), so 2e-5 here; 5e-5 bounds it (measured 4e-7)."""
+    h, _ = pinocchio_run
+    ss = state_space(ctx, pose_case(ctx, ctx.design, RPY))
+    u = at_base_origin(wrench, body_com_in_base(ctx.design))
+    theta, _ = cl.simulate_discrete_loop(cl.discrete_loop(ss, _dvf(), DT), u)
+    assert np.abs(h.fine_force).max() > 0.0
+    assert _rel(h.platform, theta) < 5e-5, _rel(h.platform, theta)
+
+
+def test_pybullet_with_dvf_meets_pinocchio(ctx):
+    """PyBullet's run of the same loop at the design's full wrench against Pinocchio's,
+    each controller reading the fine velocity from its own engine's state: the engines'
+    agreement of the feedforward runs in results (1.6e-7 to 8.5e-7 relative, PyBullet's
+    closure solver and its held joints); 5e-6 (measured 5.6e-8)."""
+    w = runs.excitation(ctx, RPY).wrench[:N]
+    point = body_com_in_base(ctx.design)
+    h = runs.simulator(ctx, RPY).run(w, dt=DT, controller=_dvf(), point=point)
+    job = runs._passive_job(ctx, RPY)
+    with PyBulletModel(job.urdf, fixed_support=False) as model:
+        hb = run(model, job.coarse, w, dt=DT, settle_damping=job.settle_damping,
+                 controller=Recorder(_dvf()), point=job.point)  # fmt: skip
+    assert _rel(hb.platform, h.platform) < 5e-6, _rel(hb.platform, h.platform)
+
+
+def test_a_measurement_without_the_fine_velocity_says_so():
+    z6, z3 = np.zeros(6), np.zeros(3)
+    with pytest.raises(ParameterError, match="fine_velocity"):
+        _ = Measurement(0.0, z6, z6, z6, z3, z3).fine_velocity
