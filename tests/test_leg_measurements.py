@@ -118,3 +118,53 @@ def test_a_measurement_without_the_fine_velocity_says_so():
     z6, z3 = np.zeros(6), np.zeros(3)
     with pytest.raises(ParameterError, match="fine_velocity"):
         _ = Measurement(0.0, z6, z6, z6, z3, z3).fine_velocity
+
+
+@pytest.fixture(scope="module")
+def iff_design(ctx):
+    from psm.control import iff
+
+    return iff.design(pose_case(ctx, ctx.design, RPY).exact)
+
+
+def test_discrete_iff_damps_as_designed(ctx, iff_design):
+    """The engines' IFF (bilinear, the force sensor from the previous force and the
+    sampled strut) in the analytic model's stepped loop: the fine-leg modes' least
+    damping is the continuous design's (0.2) to the discretization at 4-6 Hz and 1e-4 s
+    (w dt < 4e-3: the bilinear map and the step's hold and latency move the poles by
+    ~w dt relative; 1e-2 of the damping; measured 0.2003)."""
+    from psm.control import decentralized as dc
+    from psm.model.sensors import sensed_realization
+
+    model = pose_case(ctx, ctx.design, RPY).exact
+    ss = sensed_realization(model)
+    phi, *_ = cl.discrete_loop(ss, iff_design.controller(model, DT), DT)
+    z = np.linalg.eigvals(phi).astype(complex)
+    s = np.log(z[np.abs(z) > 0.0]) / DT  # the acceleration's and buffer's states sit at 0
+    w = np.abs(dc.fine_modes(model))
+    near = s[(s.imag > 0) & (np.abs(s) > 0.5 * w.min()) & (np.abs(s) < 2 * w.max())]
+    zeta = float(np.min(-near.real / np.abs(near)))
+    assert zeta == pytest.approx(dc.DAMPING, rel=1e-2), zeta
+
+
+def test_engines_with_iff_meet_the_linear_loop(ctx, wrench, iff_design):
+    """Pinocchio with the IFF at 1 % of the wrench against its linearization closed with
+    the same controller (bound as for DVF: 5e-5), and PyBullet against Pinocchio at 1 %
+    (PyBullet's absolute floor weighs 100 times more than at full amplitude: 5e-5).
+    Measured 2.7e-7 and 5.1e-6."""
+    model = pose_case(ctx, ctx.design, RPY).exact
+    point = body_com_in_base(ctx.design)
+    h = runs.simulator(ctx, RPY).run(wrench, dt=DT, controller=iff_design.controller(model, DT),
+                                     point=point)  # fmt: skip
+    ss = state_space(ctx, pose_case(ctx, ctx.design, RPY))
+    u = at_base_origin(wrench, point)
+    theta, _ = cl.simulate_discrete_loop(
+        cl.discrete_loop(ss, iff_design.controller(model, DT), DT), u
+    )
+    assert np.abs(h.fine_force).max() > 0.0
+    assert _rel(h.platform, theta) < 5e-5, _rel(h.platform, theta)
+    job = runs._passive_job(ctx, RPY)
+    with PyBulletModel(job.urdf, fixed_support=False) as pb_model:
+        hb = run(pb_model, job.coarse, wrench, dt=DT, settle_damping=job.settle_damping,
+                 controller=iff_design.controller(model, DT), point=job.point)  # fmt: skip
+    assert _rel(hb.platform, h.platform) < 5e-5, _rel(hb.platform, h.platform)

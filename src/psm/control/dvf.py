@@ -24,6 +24,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from psm.control import decentralized as dc
+from psm.control.base import FORCES, DiscreteStateSpace, LinearController
 from psm.control.decentralized import DAMPING
 from psm.errors import ParameterError
 from psm.model.dynamics import LinearModel
@@ -50,6 +51,15 @@ class Dvf:
 
     def transmissibility(self, model: LinearModel, freq_hz: ArrayLike) -> CArray:
         return dc.transmissibility(model, self.state_space(), MEASURED, freq_hz)
+
+    def controller(self, dt: float) -> LinearController:
+        """The DVF in the engines' loop at the step ``dt`` [s]: ``F_k = -c d_k'`` on the
+        sampled fine velocity (static: no discretization)."""
+        r = DiscreteStateSpace(
+            np.zeros((0, 0)), np.zeros((0, 3)), np.zeros((3, 0)), -self.c * np.eye(3), dt,
+            ((MEASURED, 3),), FORCES,
+        )  # fmt: skip
+        return LinearController(r)
 
 
 def state_space(c: float) -> StateSpace:

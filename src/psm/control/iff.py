@@ -31,8 +31,10 @@ from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
+from scipy.signal import cont2discrete
 
 from psm.control import decentralized as dc
+from psm.control.base import FORCES, DiscreteStateSpace, LinearController
 from psm.control.decentralized import DAMPING
 from psm.errors import ParameterError
 from psm.model.dynamics import LinearModel
@@ -61,6 +63,26 @@ class Iff:
 
     def transmissibility(self, model: LinearModel, freq_hz: ArrayLike) -> CArray:
         return dc.transmissibility(model, self.state_space(), MEASURED, freq_hz)
+
+    def controller(self, model: LinearModel, dt: float) -> LinearController:
+        """The IFF in the engines' loop at the step ``dt`` [s]: ``-g/(s + omega_i)``
+        discretized by the bilinear transform, fed the force sensor as the engines'
+        measurement gives it, ``F_s,k = F_(k-1) - K_f d_k - C_f d_k'`` (the force the
+        strut carried just before this step's command: the previous output, held, less
+        the strut's spring and damper at the sampled ``fine`` and ``fine_velocity``; the
+        controller's forces act undelayed). States: the filter's, then ``F_(k-1)``."""
+        ad, bd, cd, dd, _ = cont2discrete(
+            (-self.omega_i * np.eye(3), np.eye(3), -self.g * np.eye(3), np.zeros((3, 3))),
+            dt, method="bilinear",
+        )  # fmt: skip
+        k, c = model.k_f, model.c_f
+        a = np.block([[ad, bd], [cd, dd]])
+        b = np.block([[-bd @ k, -bd @ c], [-dd @ k, -dd @ c]])
+        r = DiscreteStateSpace(
+            a, b, np.hstack([cd, dd]), np.hstack([-dd @ k, -dd @ c]), dt,
+            (("fine", 3), ("fine_velocity", 3)), FORCES,
+        )  # fmt: skip
+        return LinearController(r)
 
 
 def state_space(g: float, omega_i: float) -> StateSpace:
