@@ -56,11 +56,70 @@ def output_folder(out: str, option: str = "--out") -> Path:
 def cmd_validate(args: argparse.Namespace) -> int:
     from psm.validation.runner import main_validate
 
-    design = _design(args.design)
+    design = with_controller(_design(args.design), args.controller)
     out = output_folder(args.out)
     return main_validate(
         design, out, quick=args.quick, only=args.only, workers=args.workers, address=args.scheduler
     )
+
+
+# -- a user's controller (issue 16): --controller package.module:factory ----------------
+def with_controller(design: Design, spec: str | None) -> Design:
+    """``design`` with its ``[control] controller`` replaced by ``spec`` (``None``: as it
+    is); the factory is imported now, so that a name that does not import fails before a
+    run starts (:class:`~psm.errors.ControllerError`)."""
+    from dataclasses import replace
+
+    from psm.control.user import load_factory
+
+    name = spec if spec is not None else design.control.controller
+    if name is not None:
+        load_factory(name)
+    if spec is None:
+        return design
+    return replace(design, control=replace(design.control, controller=spec))
+
+
+def add_controller_option(p: argparse.ArgumentParser) -> None:
+    p.add_argument(
+        "--controller",
+        metavar="MODULE:FACTORY",
+        help="a user's controller in place of the paper's feedforward in the control "
+        "claims (overrides the design's [control] controller; docs/design-format.md)",
+    )
+
+
+def cmd_export(args: argparse.Namespace) -> int:
+    """The plant and the closed loop as named state-space models (psm.control.export)."""
+    from psm.control import export
+
+    design = with_controller(_design(args.design), args.controller)
+    out = output_folder(args.out)
+    rpy = tuple(float(x) for x in args.rpy)
+    models = [
+        export.plant(design, rpy, args.model),
+        export.closed_loop(design, rpy, design.control.controller, args.model),
+    ]
+    for m in models:
+        for path in export.write(m, out):
+            print(path)
+        print(f"  {m.name}: {m.description}; {m.a.shape[0]} states")
+    return 0
+
+
+def add_export_parser(sub: Any, with_design: Any) -> None:
+    p = with_design(sub("export", "write the plant and the closed loop as state-space models"))
+    p.add_argument("--out", default="export", metavar="DIR", help="folder (default: export)")
+    p.add_argument(
+        "--rpy", nargs=3, type=float, default=(0.0, 0.0, 0.0), metavar=("R", "P", "Y"),
+        help="platform orientation [deg] (default: 0 0 0)",
+    )  # fmt: skip
+    p.add_argument("--model", choices=("exact", "appendix-a"), default="exact")
+    add_controller_option(p)
+    p.set_defaults(func=cmd_export)
+
+
+# -- end of the user's controller block ------------------------------------------------
 
 
 def cmd_urdf(args: argparse.Namespace) -> int:
@@ -269,7 +328,9 @@ def build_parser() -> argparse.ArgumentParser:
         help="an existing Dask scheduler, e.g. tcp://HOST:8786 (started with `dask "
         "scheduler` and `dask worker`); its workers need psm installed",
     )
+    add_controller_option(p)
     p.set_defaults(func=cmd_validate)
+    add_export_parser(add, with_design)
 
     p = with_design(add("urdf", "regenerate the URDF files"))
     p.add_argument("--out", default="urdf", metavar="DIR", help="folder (default: urdf)")

@@ -14,6 +14,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from psm.control import feedforward as ff
+from psm.control import loop as cl
 from psm.model import transmissibility as tr
 from psm.model.rotations import skew
 from psm.model.support import body_com_in_base
@@ -124,7 +125,11 @@ def predictions(ctx: Context, kind: str = "paper") -> dict[str, dict[Rpy, jitter
         length = runs.record_length(ctx, kind) * (1.0 - settle_fraction(ctx))
         theta0, _ = tr.wrench_response(case.exact, f)
         out["passive"][rpy] = jitter.predict_rms(f, jitter.output_psd(theta0 @ t, psd), length)
-        k = ff.sampled_controller(runs.controller(ctx, rpy, kind), f)
+        ctrl = runs.controller(ctx, rpy, kind)
+        if isinstance(ctrl, ff.DiscreteFeedforward):
+            k = ff.sampled_controller(ctrl, f)
+        else:  # a user's controller, from its realization
+            k = cl.sampled_response(ctrl, f)
         theta, _ = ff.closed_loop_wrench_response(case.exact, k, f)
         out["active"][rpy] = jitter.predict_rms(f, jitter.output_psd(theta @ t, psd), length)
     return out
@@ -235,17 +240,18 @@ def _closure_term(ctx: Context, runs_: list[TimeHistory], rms: float) -> float:
 def _linear_loop(ctx: Context, rpy: Rpy, kind: str) -> tuple[Array, Array]:
     h = runs.controlled_run(ctx, "pinocchio", rpy, kind)
     ss = state_space(ctx, pose_case(ctx, ctx.design, rpy))
-    loop_ = ff.discrete_loop(ss, runs.controller(ctx, rpy, kind), h.dt)
+    loop_ = cl.discrete_loop(ss, runs.controller(ctx, rpy, kind), h.dt)
     w = runs.excitation(ctx, rpy).wrench[: h.samples]
-    return ff.simulate_discrete_loop(loop_, at_base_origin(w, body_com_in_base(ctx.design)))
+    return cl.simulate_discrete_loop(loop_, at_base_origin(w, body_com_in_base(ctx.design)))
 
 
 def linear_loop_need(ctx: Context, rpy: Rpy, kind: str) -> Need:
     """Pinocchio's linearization closed with the discrete controller ``kind`` as the
-    engines step it (:func:`psm.control.feedforward.discrete_loop`), driven by the same wrench,
+    engines step it (:func:`psm.control.loop.discrete_loop`), driven by the same wrench,
     over the Pinocchio run's length: platform rotation and base motion after each step."""
+    label = f"linear loop at {rpy} deg, {runs.controller_label(ctx, kind)}"
     return Need(
-        "analytic", _linear_loop, (rpy, kind), f"linear loop at {rpy} deg, {kind} feedforward",
+        "analytic", _linear_loop, (rpy, kind), label,
         deps=(runs.controlled(ctx, "pinocchio", rpy, kind),),
     )  # fmt: skip
 
