@@ -10,7 +10,7 @@ import sys
 from pathlib import Path
 
 SRC = Path(__file__).resolve().parents[1] / "src" / "psm"
-ENGINES = {"pinocchio", "pybullet", "pybullet_data"}
+ENGINES = {"pinocchio", "pybullet", "pybullet_data", "mujoco"}
 #: The folders that are not the analytic core: the engines, the validation, data.
 NOT_CORE = {"engines", "validation", "designs", "_data", "__pycache__"}
 #: The folders of the analytic core (with the top-level modules): no engine, no validation
@@ -53,7 +53,7 @@ def test_each_adapter_imports_only_its_engine():
     for path in (SRC / "engines").glob("*.py"):
         if path.name == "__init__.py":
             continue
-        own = "pinocchio" if path.name.startswith("pinocchio") else "pybullet"
+        own = next(e for e in ("pinocchio", "pybullet", "mujoco") if path.name.startswith(e))
         imports = _imports(path)
         others = {n.split(".")[0] for n in imports} & (ENGINES - {own, "pybullet_data"})
         assert not others, f"{path.name} imports {others}"
@@ -64,7 +64,7 @@ def test_each_adapter_imports_only_its_engine():
 def test_importing_the_package_loads_no_engine():
     code = (
         "import sys, psm, psm.model.dynamics, psm.model.transmissibility, psm.model.calibration; "
-        "print(sorted(m for m in ('pinocchio', 'pybullet') if m in sys.modules))"
+        "print(sorted(m for m in ('pinocchio', 'pybullet', 'mujoco') if m in sys.modules))"
     )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert out.stdout.strip() == "[]"
