@@ -496,6 +496,34 @@ class MujocoModel:
         return s.T @ self.tree_mass_matrix(qpos) @ s, labels
 
 
+@dataclass(frozen=True)
+class SettledPose:
+    """Platform pose in the base frame B where MuJoCo's dynamics came to rest."""
+
+    t: Array  # [m]
+    r: Array  # P->B
+    fine: Array  # fine slide positions [m]
+    closure_error: float  # [m]
+    steps: int
+
+
+def settled_pose(
+    urdf_path: str | Path, coarse: Array, *, dt: float, fine_damping: float
+) -> SettledPose:
+    """The pose the platform rests in with the support module fixed, the coarse legs
+    locked at ``coarse`` [m] and the fine legs on their springs (damped by
+    ``fine_damping`` [N*s/m] while settling): Newton on MuJoCo's kinematics (fine legs at
+    their springs' rest) gives the start, :meth:`MujocoModel.settle` lets the soft
+    closures, springs and dampers come to rest from there."""
+    mm = MujocoModel(
+        urdf_path, fixed_support=True, locked_coarse=coarse, dt=dt, fine_damping=fine_damping
+    )
+    rest = np.array([mm.springs[j].reference for j in mm.fine_slides])
+    state = mm.settle(mm.solve_closed_loop(rest).qpos)
+    t, r = mm.platform_pose(state.qpos)
+    return SettledPose(t, r, mm.slide_positions(state.qpos), state.closure_error, state.iterations)
+
+
 def mass_matrix(
     urdf_path: str | Path,
     joint_positions: dict[str, float],

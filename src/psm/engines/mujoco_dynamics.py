@@ -299,8 +299,11 @@ def _run(
         ql, vl = qs[k + 1].tolist(), vs[k + 1].tolist()
         if (k + 1) % CHECK_EVERY == 0 or k == n - 1:
             worst = max(worst, _check(mm, qs[k + 1], (k + 1) * dt))
+        fine = (ql[fq[0]], ql[fq[1]], ql[fq[2]])
+        if max(abs(fine[0]), abs(fine[1]), abs(fine[2])) > limit:  # MuJoCo's cause first
+            check_warnings(d, f"run at t = {(k + 1) * dt:.4f} s")
         ended = stroke_reached(
-            (ql[fq[0]], ql[fq[1]], ql[fq[2]]),
+            fine,
             limit,
             (k + 1) * dt,
             stop=stop_on_stroke,
