@@ -12,15 +12,16 @@ from psm.validation.runner import CLAIMS, run
 
 #: Claim ids of the sections "Kinematics and workspace", "Dynamics and transmissibility"
 #: and "Feedforward isolation" of the claims list, with the sources it names for each
-#: (A analytic, P Pinocchio, B PyBullet).
-SOURCES = {"A": "analytic", "P": "pinocchio", "B": "pybullet"}
+#: (A analytic, P Pinocchio, B PyBullet, M MuJoCo: installed by the dev extra).
+SOURCES = {"A": "analytic", "P": "pinocchio", "B": "pybullet", "M": "mujoco"}
 REQUIRED = {
     "kinematics.jacobian_fd": "A",
     "kinematics.schur_identity": "A",
     "kinematics.conditioning": "A",
     "kinematics.fk_pinocchio": "AP",
+    "kinematics.fk_mujoco": "AM",
     **{
-        f"workspace.{ax}_{side}_deg": "APB"
+        f"workspace.{ax}_{side}_deg": "APBM"
         for ax in ("roll", "pitch", "yaw")
         for side in ("min", "max")
     },
@@ -29,6 +30,7 @@ REQUIRED = {
     "adjustment.fine_residual_m": "AP",
     "adjustment.gradient_vs_newton": "A",
     "harness.mass_matrix_engines": "PB",
+    "harness.mass_matrix_mujoco": "PM",
     "dynamics.appendix_a_ideal": "AP",
     "dynamics.appendix_a_error": "AP",
     "dynamics.effective_mass": "AP",
@@ -63,7 +65,9 @@ REQUIRED = {
 #: is then null): every other claim has a number from every source it names.
 REFERENCE = {
     "kinematics.fk_pinocchio": "analytic",
+    "kinematics.fk_mujoco": "analytic",
     "harness.mass_matrix_engines": "pinocchio",
+    "harness.mass_matrix_mujoco": "pinocchio",
     "dynamics.appendix_a_ideal": "pinocchio",
     "dynamics.appendix_a_error": "pinocchio",
     "dynamics.effective_mass": "pinocchio",

@@ -529,19 +529,28 @@ def mass_matrix(
     joint_positions: dict[str, float],
     *,
     free_base: bool,
+    base_position: Array | None = None,
+    base_rotation: Array | None = None,
     order: list[str] | None = None,
 ) -> tuple[Array, list[str]]:
     """``mj_fullM`` of any URDF in psm's convention (as :func:`psm.engines.pinocchio.
-    mass_matrix`): for a free base the root's ``[v; omega]`` in its own frame (the root at
-    the world origin, identity orientation, where MuJoCo's world-axes linear velocity is
-    the same), then the joints in ``order`` (default MuJoCo's), each at
-    ``joint_positions[name]`` (default 0)."""
+    mass_matrix`): for a free base the root's ``[v; omega]`` in its own frame (MuJoCo's
+    free joint has the linear velocity in world axes, ``v_world = R v``, the angular one
+    in local axes), then the joints in ``order`` (default MuJoCo's), each at
+    ``joint_positions[name]`` (default 0). Geometry is dropped before compiling: the
+    inertias are the file's ``<inertial>`` elements, and meshes need not resolve."""
     mj = require()
     try:
         spec = mj.MjSpec.from_file(str(urdf_path))
     except ValueError as exc:
         raise UrdfError(f"MuJoCo cannot load {urdf_path}: {exc}") from None
     spec.option.gravity = [0.0, 0.0, 0.0]
+    spec.compiler.inertiafromgeom = mj.mjtInertiaFromGeom.mjINERTIAFROMGEOM_FALSE
+    for geom in list(spec.geoms):
+        spec.delete(geom)
+    for mesh in list(spec.meshes):
+        spec.delete(mesh)
+    rot = np.eye(3) if base_rotation is None else np.asarray(base_rotation, dtype=float)
     if free_base:
         root = spec.worldbody.first_body()
         root.add_freejoint(name="psm_root")
@@ -554,8 +563,12 @@ def mass_matrix(
     for k in range(m.njnt):
         name = m.joint(k).name
         if name == "psm_root":
+            pos = np.zeros(3) if base_position is None else np.asarray(base_position, dtype=float)
+            adr = m.jnt_qposadr[k]
+            d.qpos[adr : adr + 3] = pos
+            d.qpos[adr + 3 : adr + 7] = _quat_wxyz(rot)
             continue
-        if m.jnt_type[k] not in (mj.mjtJoint.mjJNT_HINGE, mj.mjtJoint.mjJNT_SLIDE):
+        if int(m.jnt_type[k]) not in (int(mj.mjtJoint.mjJNT_HINGE), int(mj.mjtJoint.mjJNT_SLIDE)):
             raise UrdfError(f"{Path(urdf_path).name}: joint {name!r} is not 1-DOF")
         d.qpos[m.jnt_qposadr[k]] = joint_positions.get(name, 0.0)
     mj.mj_forward(m, d)
@@ -564,10 +577,15 @@ def mass_matrix(
     order = names if order is None else order
     missing = sorted(set(order) - set(names))
     if missing:
-        raise UrdfError(f"{Path(urdf_path).name} has no 1-DOF joints {missing}")
+        raise EngineError(ENGINE, f"{Path(urdf_path).name} has no 1-DOF joints {missing}")
     nb = 6 if free_base else 0
-    idx = list(range(nb)) + [int(m.jnt_dofadr[names_index(m, nm)]) for nm in order]
-    return np.asarray(full[np.ix_(idx, idx)]), list(order)
+    t = np.zeros((m.nv, nb + len(order)))
+    if free_base:
+        t[:3, :3] = rot  # world-axes linear velocity from the local one
+        t[3:6, 3:6] = np.eye(3)
+    for col, name in enumerate(order):
+        t[int(m.jnt_dofadr[names_index(m, name)]), nb + col] = 1.0
+    return t.T @ full @ t, list(order)
 
 
 def names_index(m: Any, name: str) -> int:

@@ -15,9 +15,9 @@ from psm.model.kinematics import (
 )
 from psm.model.rotations import exp_so3, rotation_angle_between
 from psm.model.workspace import stroke_samples
-from psm.validation import figures
+from psm.validation import figures, three_way
 from psm.validation.context import Context
-from psm.validation.gates import Record, agreement_record, paper_record
+from psm.validation.gates import Record, agreement_record, not_judged_record, paper_record
 
 Array = NDArray[np.float64]
 
@@ -182,4 +182,51 @@ def fk_pinocchio(ctx: Context) -> Record:
             "samples": len(d),
             "residual_m": {"analytic": fk.residual, "pinocchio": max(closure)},
         },
+    )
+
+
+def _pose_distance(a: tuple[Array, Array], b: tuple[Array, Array]) -> float:
+    """Largest of the position [m] and rotation [rad] differences of two poses."""
+    return max(float(np.linalg.norm(a[0] - b[0])), float(rotation_angle_between(a[1], b[1])))
+
+
+def fk_mujoco(ctx: Context) -> Record:
+    """MuJoCo's closed-loop configurations (Newton on MuJoCo's own kinematics and
+    closure Jacobian, :mod:`psm.engines.mujoco`) against the analytic poses, and the
+    three-way comparison with Pinocchio's."""
+    gate = ctx.gates["kinematics.fk_mujoco"]
+    if not three_way.mujoco_installed():
+        return not_judged_record(gate, values={"analytic": None, "mujoco": None},
+                                 detail=three_way.NOT_INSTALLED)  # fmt: skip
+    from psm.engines.mujoco import MujocoModel
+
+    d = fk_samples(ctx)
+    fk = forward_kinematics(ctx.geometry, d)
+    mm = MujocoModel(ctx.urdf_path, fixed_support=True)
+    pin = ctx.pinocchio
+    ctx.progress(f"MuJoCo closed-loop configurations of {len(d)} actuator sets")
+    worst: dict[str, float] = {}
+    closure = []
+    for i, di in enumerate(d):
+        state = mm.solve_closed_loop(di)
+        closure.append(state.closure_error)
+        poses = {
+            "analytic": (fk.pose.t[i], fk.pose.r[i]),
+            "pinocchio": pin.platform_pose(pin.solve_closed_loop(di).q),
+            "mujoco": mm.platform_pose(state.qpos),
+        }
+        for pair, value in three_way.pairwise(poses, _pose_distance).items():
+            worst[pair] = max(worst.get(pair, 0.0), value)
+    dev = worst["analytic - mujoco"]
+    three = {"pairwise": worst, "odd_one_out": three_way.odd_of_pairs(worst, gate.tolerance or 0.0)}
+    return agreement_record(
+        gate,
+        values={"analytic": None, "mujoco": dev},
+        reference="analytic",
+        deviation=dev,
+        source="mujoco",
+        detail=f"{len(d)} actuator sets (those of kinematics.fk_pinocchio): MuJoCo's platform "
+        f"pose against the analytic one differs by at most {dev:.1e} (m or rad, the larger); "
+        f"MuJoCo closure {max(closure):.1e} m; " + three_way.describe(three, "m or rad"),
+        extra={"samples": len(d), "closure_m": max(closure), "three_way": three},
     )

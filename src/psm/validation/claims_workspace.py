@@ -10,7 +10,7 @@ from psm.model.adjustment import adjust
 from psm.model.rotations import rpy_from_rotation
 from psm.model.workspace import AXES, coarse_boundary_grid
 from psm.paper import TABLE1_DEG, TEST_ORIENTATIONS_DEG
-from psm.validation import figures
+from psm.validation import figures, three_way
 from psm.validation.context import Context
 from psm.validation.gates import Record, agreement_part, paper_record
 
@@ -43,6 +43,31 @@ def pybullet_extremes(ctx: Context) -> dict[str, Array]:
     return out
 
 
+def mujoco_extremes(ctx: Context) -> dict[str, Array] | None:
+    """MuJoCo's roll, pitch, yaw [rad] where it settles at the analytic traversal's two
+    extreme points of each angle (support fixed, coarse legs locked, fine legs on their
+    springs: :func:`psm.engines.mujoco.settled_pose`), as :func:`pybullet_extremes`; None
+    when MuJoCo is not installed."""
+    if not three_way.mujoco_installed():
+        return None
+    from psm.engines.mujoco import settled_pose
+
+    ws, dt = ctx.workspace, ctx.design.disturbance.time_step
+    out = {}
+    for ax, (imin, imax) in ws.extreme_indices().items():
+        out[ax] = np.array(
+            [
+                rpy_from_rotation(
+                    settled_pose(
+                        ctx.urdf_path, ws.coarse[i], dt=dt, fine_damping=ctx.settle_damping
+                    ).r
+                )
+                for i in (imin, imax)
+            ]
+        )
+    return out
+
+
 def workspace_limits(ctx: Context) -> list[Record]:
     ws = ctx.workspace
     limits_a = ws.limits_deg()
@@ -55,15 +80,29 @@ def workspace_limits(ctx: Context) -> list[Record]:
     limits_b = {
         ax: (float(v[0, k]), float(v[1, k])) for k, (ax, v) in enumerate(extremes_b.items())
     }
+    rad_m = mujoco_extremes(ctx)
+    extremes_m = None if rad_m is None else {ax: np.degrees(v) for ax, v in rad_m.items()}
+    limits_m = (
+        None
+        if extremes_m is None
+        else {ax: (float(v[0, k]), float(v[1, k])) for k, (ax, v) in enumerate(extremes_m.items())}
+    )
     path, rel = ctx.figure_path("workspace.png")
-    figures.workspace(np.degrees(ws.rpy), deg_p, extremes_b, TABLE1_DEG, path)
+    figures.workspace(np.degrees(ws.rpy), deg_p, extremes_b, TABLE1_DEG, path, extremes_m)
     records = []
     for ax in AXES:
         for j, side in enumerate(("min", "max")):
             gate = ctx.gates[f"workspace.{ax}_{side}_deg"]
             paper = TABLE1_DEG[ax][j]
             a, p, b = limits_a[ax][j], limits_p[ax][j], limits_b[ax][j]
-            dev = {"pinocchio": abs(p - a), "pybullet": abs(b - a)}
+            m = None if limits_m is None else limits_m[ax][j]
+            dev = {
+                "pinocchio": abs(p - a),
+                "pybullet": abs(b - a),
+                "mujoco": None if m is None else abs(m - a),
+            }
+            engines = {"pinocchio": p, "pybullet": b} | ({} if m is None else {"mujoco": m})
+            three = three_way.summary(engines, min(gate.agreement_tolerance.values()))
             residual = a - paper
             tol = gate.paper_tol()
             reproduced = abs(residual) <= tol
@@ -71,21 +110,31 @@ def workspace_limits(ctx: Context) -> list[Record]:
                 paper_record(
                     gate,
                     paper=paper,
-                    values={"analytic": a, "pinocchio": p, "pybullet": b},
+                    values={"analytic": a, "pinocchio": p, "pybullet": b, "mujoco": m},
                     tolerance=tol,
                     reproduced=reproduced,
                     detail=f"{ax} {side} {a:.4f} deg against Table 1 {paper} deg (residual "
                     f"{residual:+.4f} deg): a calibration target of the reference geometry, "
                     f"not an independent reproduction; Pinocchio traversed the boundary "
-                    f"itself, PyBullet settled at the analytic extreme point",
+                    f"itself, PyBullet and MuJoCo settled at the analytic extreme point",
                     figure=rel,
                     agreement=agreement_part(
                         gate,
                         dev,
                         f"|pinocchio - analytic| {dev['pinocchio']:.1e} deg, "
-                        f"|pybullet - analytic| {dev['pybullet']:.1e} deg",
+                        f"|pybullet - analytic| {dev['pybullet']:.1e} deg, "
+                        + (
+                            three_way.NOT_INSTALLED
+                            if m is None
+                            else f"|mujoco - analytic| {abs(m - a):.1e} deg; "
+                            + three_way.describe(three, "deg")
+                        ),
                     ),
-                    extra={"residual_deg": residual, "grid_points": len(ws.coarse)},
+                    extra={
+                        "residual_deg": residual,
+                        "grid_points": len(ws.coarse),
+                        "three_way": three,
+                    },
                 )
             )
     return records

@@ -30,6 +30,7 @@ STYLE: dict[str, dict[str, Any]] = {
     "analytic": {"color": "#1f77b4", "marker": "o", "label": "analytic (psm)"},
     "pinocchio": {"color": "#ff7f0e", "marker": "s", "label": "Pinocchio"},
     "pybullet": {"color": "#2ca02c", "marker": "^", "label": "PyBullet"},
+    "mujoco": {"color": "#d62728", "marker": "x", "label": "MuJoCo"},
 }
 AXES = ("roll", "pitch", "yaw")
 PLANES = ((0, 1), (1, 2), (2, 0))
@@ -52,10 +53,12 @@ def workspace(
     extremes_pybullet: dict[str, Array],
     table1: dict[str, tuple[float, float]],
     path: Path,
+    extremes_mujoco: dict[str, Array] | None = None,
 ) -> Figure:
     """Workspace envelope [deg]: 3-D cloud and its three planar projections, with the
-    Table 1 limits as a dashed box, Pinocchio's traversal and PyBullet at the extremes
-    (``extremes_pybullet[axis]``: the (min, max) points of that angle, shape (2, 3))."""
+    Table 1 limits as a dashed box, Pinocchio's traversal and PyBullet (and MuJoCo, when
+    given) at the extremes (``extremes_pybullet[axis]``: the (min, max) points of that
+    angle, shape (2, 3))."""
     fig = plt.figure(figsize=(12, 10))
     ax3 = fig.add_subplot(2, 2, 1, projection="3d")
     a = rpy_analytic
@@ -109,6 +112,18 @@ def workspace(
             color=STYLE["pybullet"]["color"],
             label=STYLE["pybullet"]["label"] + " (at the extremes)",
         )
+        if extremes_mujoco is not None:
+            pts_m = np.vstack([extremes_mujoco[AXES[k]] for k in (i, j)])
+            ax.plot(
+                pts_m[:, i],
+                pts_m[:, j],
+                linestyle="none",
+                marker="x",
+                markersize=9,
+                markeredgewidth=1.2,
+                color=STYLE["mujoco"]["color"],
+                label=STYLE["mujoco"]["label"] + " (at the extremes)",
+            )
         ax.add_patch(
             plt.Rectangle(
                 (lo[i], lo[j]),

@@ -384,6 +384,22 @@ def agreement_record(
     )
 
 
+def not_judged_record(gate: Gate, *, values: dict[str, Any], detail: str, **fields: Any) -> Record:
+    """An agreement record with nothing to judge (e.g. an optional engine not installed):
+    status ``not judged``, the reason in its detail; the CI gate does not fail on it."""
+    return Record(
+        id=gate.id,
+        kind="agreement",
+        unit=gate.unit,
+        paper=None,
+        values=values,
+        tolerance=gate.tolerance,
+        status="not judged",
+        detail=detail,
+        **fields,
+    )
+
+
 def paper_record(
     gate: Gate,
     *,

@@ -1,0 +1,110 @@
+"""The MuJoCo agreement gates fail when MuJoCo's side is perturbed beyond the gate's
+tolerance (and pass unperturbed), as tests/test_gates_foundation.py does for the others;
+and the three-way summary names the odd one out only when it stands apart.
+
+Each test perturbs what the claim reads from the MuJoCo adapter only; the docstring
+derives the size of the perturbation against the tolerance of ``validation/gates.toml``.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+pytest.importorskip("mujoco")
+
+from psm.engines import mujoco as mj_engine
+from psm.model.rotations import rotation_base_from_platform, rpy_from_rotation
+from psm.validation import claims_harness as ch
+from psm.validation import claims_kinematics as ck
+from psm.validation import claims_workspace as cw
+from psm.validation import three_way
+from psm.validation.context import Context
+
+
+@pytest.fixture(scope="module")
+def ctx(tmp_path_factory, reference):
+    c = Context(design=reference, out_dir=tmp_path_factory.mktemp("mujoco_gates"), quick=True,
+                verbose=False)  # fmt: skip
+    yield c
+    c.close()
+
+
+def test_fk_mujoco_fails_on_a_shifted_engine_pose(ctx, monkeypatch):
+    """MuJoCo's platform origin read 1e-10 m off along x: the difference is 1e-10 m,
+    ten times the 1e-11 tolerance (unperturbed ~1e-14)."""
+    before = ck.fk_mujoco(ctx)
+    assert before.status == "pass"
+    real = mj_engine.MujocoModel.platform_pose
+
+    def shifted(self, qpos):
+        t, r = real(self, qpos)
+        return t + np.array([1e-10, 0.0, 0.0]), r
+
+    monkeypatch.setattr(mj_engine.MujocoModel, "platform_pose", shifted)
+    after = ck.fk_mujoco(ctx)
+    assert after.status == "fail" and after.gate_failed()
+    assert after.values["mujoco"] == pytest.approx(1e-10, rel=1e-3)
+    # the three-way comparison names MuJoCo: Pinocchio and the analytic pose agree to 1e-14
+    assert after.extra["three_way"]["odd_one_out"] == "mujoco"
+
+
+def test_workspace_limits_fail_on_a_tilted_mujoco(ctx, monkeypatch):
+    """MuJoCo's settled rotations with roll, pitch and yaw each larger by 1e-8 rad
+    (5.7e-7 deg, 14 times the 4.1e-8 deg tolerance): each of the six limits moves by it
+    (unperturbed ~1e-13 deg), the MuJoCo part fails, the others are untouched."""
+    before = {r.id: r for r in cw.workspace_limits(ctx)}
+    assert all(r.agreement["status"] == "pass" for r in before.values())
+    real = mj_engine.settled_pose
+
+    def tilted(*args, **kw):
+        s = real(*args, **kw)
+        r = rotation_base_from_platform(rpy_from_rotation(s.r) + 1e-8)
+        return mj_engine.SettledPose(s.t, r, s.fine, s.closure_error, s.steps)
+
+    monkeypatch.setattr(mj_engine, "settled_pose", tilted)
+    after = cw.workspace_limits(ctx)
+    for rec in after:
+        assert rec.agreement["status"] == "fail" and rec.gate_failed(), rec.id
+        dev = rec.agreement["deviation"]
+        assert dev["mujoco"] == pytest.approx(np.degrees(1e-8), rel=1e-2)
+        assert dev["pinocchio"] < 4.1e-8 and dev["pybullet"] < 4.1e-6
+        assert rec.extra["three_way"]["odd_one_out"] == "mujoco"
+
+
+def test_harness_mujoco_fails_on_a_scaled_mass_matrix(ctx, monkeypatch):
+    """MuJoCo's mass matrices 1e-10 relative too large: 1e-10 of the largest entry,
+    100 times the 1e-12 tolerance (unperturbed up to 9e-15)."""
+    assert ch.mass_matrix_mujoco(ctx).status == "pass"
+    real = mj_engine.mass_matrix
+
+    def scaled(*args, **kw):
+        m, names = real(*args, **kw)
+        return m * (1 + 1e-10), names
+
+    monkeypatch.setattr(mj_engine, "mass_matrix", scaled)
+    after = ch.mass_matrix_mujoco(ctx)
+    assert after.status == "fail" and after.gate_failed()
+    assert after.values["mujoco"] == pytest.approx(1e-10, rel=1e-2)
+
+
+def test_not_installed_is_not_judged(ctx, monkeypatch):
+    """Without MuJoCo its claims are ``not judged`` (nothing fails) and say why."""
+    monkeypatch.setattr(three_way, "mujoco_installed", lambda: False)
+    for record in (ck.fk_mujoco(ctx), ch.mass_matrix_mujoco(ctx)):
+        assert record.status == "not judged" and not record.gate_failed()
+        assert "not installed" in record.detail
+    for rec in cw.workspace_limits(ctx):
+        assert rec.values["mujoco"] is None
+        assert rec.agreement["status"] == "not judged" and not rec.gate_failed()
+
+
+def test_odd_one_out():
+    # two agree to 1e-9, the third is 1e-6 away: it is the odd one out
+    values = {"pinocchio": 1.0, "pybullet": 1.0 + 1e-9, "mujoco": 1.0 + 1e-6}
+    assert three_way.summary(values, floor=1e-8)["odd_one_out"] == "mujoco"
+    # below the floor (every source within its method) nobody is odd
+    assert three_way.summary(values, floor=1e-5)["odd_one_out"] is None
+    # evenly spread: nobody stands apart
+    spread = {"a": 0.0, "b": 1e-6, "c": 2e-6}
+    assert three_way.summary(spread, floor=0.0)["odd_one_out"] is None
