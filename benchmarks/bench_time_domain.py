@@ -10,6 +10,10 @@
   design's disturbance (:func:`psm.signals.excitation.support_wrench`, stream 0), against one bare
   ``constraintDynamics`` call at the same configuration.
 
+- MuJoCo: bare ``mj_step`` on the released model (support free, coarse legs locked) and
+  ``mujoco_dynamics.run`` passive, with the trivial controller and with the paper's
+  controller.
+
 A run's cost per step is taken from two record lengths, ``(T(N2) - T(N1)) / (N2 - N1)``,
 so that settling and set-up drop out. Reference design at (0, 0, 0) deg, the design's
 time step. Run: ``python benchmarks/bench_time_domain.py``; prints a Markdown table
@@ -19,6 +23,7 @@ time step. Run: ``python benchmarks/bench_time_domain.py``; prints a Markdown ta
 from __future__ import annotations
 
 import argparse
+import importlib.util
 import sys
 import tempfile
 import time
@@ -163,10 +168,56 @@ def pinocchio_rows(
     ]
 
 
+def mujoco_rows(
+    design: Design, urdf: Path, coarse: np.ndarray, dt: float, repeats: int
+) -> list[tuple[str, str]]:
+    import mujoco
+
+    from psm.engines.mujoco import MujocoModel
+    from psm.engines.mujoco_dynamics import run
+
+    mm = MujocoModel(urdf, fixed_support=False, locked_coarse=coarse, dt=dt)
+    qpos = mm.solve_closed_loop(np.zeros(3)).qpos
+    n1, n2 = 2000, 12000
+
+    def case(build: Callable[[], object] | None) -> float:
+        def one(n: int) -> None:
+            ctrl = None if build is None else build()
+            run(mm, qpos, np.zeros((n, 6)), controller=ctrl)  # type: ignore[arg-type]
+
+        return per_step(one, n1, n2, repeats)
+
+    passive = case(None)
+    with_ctrl = case(lambda: zero_controller)
+    paper = case(paper_controller(design, False))
+    m, d = mm.model, mm.data
+
+    def bare() -> None:
+        mujoco.mj_resetData(m, d)
+        d.qpos[:] = qpos
+        for _ in range(n2 - n1):
+            mujoco.mj_step(m, d)
+
+    step = median_time(bare, repeats) / (n2 - n1)
+    return [
+        ("MuJoCo, bare mj_step (same model)", f"{step * 1e6:.1f} us ({1 / step:,.0f} steps/s)"),
+        ("MuJoCo, run(), passive, per step", f"{passive * 1e6:.1f} us ({passive / step:.2f}x)"),
+        (
+            "MuJoCo, run(), trivial controller callback, per step",
+            f"{with_ctrl * 1e6:.1f} us ({with_ctrl / step:.2f}x)",
+        ),
+        (
+            "MuJoCo, run(), the paper's controller, per step",
+            f"{paper * 1e6:.1f} us ({paper / step:.2f}x)",
+        ),
+    ]
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--repeats", type=int, default=3)
     parser.add_argument("--pinocchio-only", action="store_true", help="skip PyBullet's rows")
+    parser.add_argument("--mujoco-only", action="store_true", help="MuJoCo's rows alone")
     args = parser.parse_args(argv)
     design = reference_design()
     coarse = appendix_a_model(design, np.zeros(3)).coarse
@@ -174,9 +225,11 @@ def main(argv: list[str] | None = None) -> int:
     with tempfile.TemporaryDirectory() as tmp:
         urdf = write_urdf(design, Path(tmp) / "ref.urdf")
         t0 = time.perf_counter()
-        rows = pinocchio_rows(design, urdf, coarse, dt, args.repeats)
-        if not args.pinocchio_only:
+        rows = [] if args.mujoco_only else pinocchio_rows(design, urdf, coarse, dt, args.repeats)
+        if not (args.pinocchio_only or args.mujoco_only):
             rows += pybullet_rows(urdf, coarse, dt, args.repeats)
+        if not args.pinocchio_only and importlib.util.find_spec("mujoco") is not None:
+            rows += mujoco_rows(design, urdf, coarse, dt, args.repeats)
     print_table(rows)
     print(f"\n({time.perf_counter() - t0:.0f} s in all, dt = {dt:g} s, median of {args.repeats})")
     return 0

@@ -108,3 +108,26 @@ def test_odd_one_out():
     # evenly spread: nobody stands apart
     spread = {"a": 0.0, "b": 1e-6, "c": 2e-6}
     assert three_way.summary(spread, floor=0.0)["odd_one_out"] is None
+
+
+def test_time_response_fails_on_a_scaled_mujoco_run(ctx):
+    """MuJoCo's run with its base motion 1 % too large: its normalized RMS difference
+    from the reference becomes ~1e-2 in the base groups, against a bound D + N + S of
+    ~2e-3 (D ~1.5e-3 the integrator, N ~2e-4, S = 1e-4): ratio ~5, the gate (1) fails;
+    unperturbed it passes."""
+    from dataclasses import replace
+
+    from perturb import overridden
+    from psm.validation import claims_time as cti
+    from psm.validation import runs
+
+    before = cti.time_response_engines(ctx)
+    assert before.status == "pass", before.detail
+    rpy = cti.orientations(ctx)[0]
+    need = runs.passive(ctx, "mujoco", rpy)
+    h = ctx.result(need)
+    with overridden(ctx, need, replace(h, base=1.01 * h.base)):
+        after = cti.time_response_engines(ctx)
+    assert after.status == "fail" and after.gate_failed()
+    assert after.values["mujoco"] > 2.0
+    assert after.extra["three_way"]["odd_one_out"] == "mujoco"

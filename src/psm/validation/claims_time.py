@@ -41,7 +41,7 @@ from scipy import signal
 
 from psm.paper import TEST_ORIENTATIONS_DEG
 from psm.signals.timedomain import TimeHistory
-from psm.validation import figures, figures_time, runs
+from psm.validation import figures, figures_time, runs, three_way
 from psm.validation.context import Context
 from psm.validation.gates import Record, agreement_record
 from psm.validation.work import Need
@@ -58,6 +58,11 @@ GROUPS: dict[str, tuple[Callable[[Any], Array], bool]] = {
 ENGINES = ("pinocchio", "pybullet")
 
 
+def engines() -> tuple[str, ...]:
+    """The engines compared: Pinocchio, PyBullet and MuJoCo when it is installed."""
+    return (*ENGINES, "mujoco") if three_way.mujoco_installed() else ENGINES
+
+
 def nrms(a: Array, b: Array) -> float:
     """``||a - b|| / ||b||`` over every sample and channel."""
     return float(np.sqrt(np.sum((a - b) ** 2) / np.sum(b**2)))
@@ -68,7 +73,21 @@ def closure_bounds() -> dict[str, float]:
     from psm.engines.pinocchio_sim import CLOSURE_BOUND as PINOCCHIO
     from psm.engines.pybullet import CLOSURE_BOUND as PYBULLET
 
-    return {"pinocchio": PINOCCHIO, "pybullet": PYBULLET}
+    out = {"pinocchio": PINOCCHIO, "pybullet": PYBULLET}
+    if three_way.mujoco_installed():
+        from psm.engines.mujoco import RUN_CLOSURE_BOUND
+
+        out["mujoco"] = RUN_CLOSURE_BOUND
+    return out
+
+
+def softness() -> float:
+    """MuJoCo's soft closures realize a share ``d`` (solimp) of each reference
+    acceleration: its reduced dynamics are off by at most ``1 - d`` relative (a mode
+    shift measured at 2e-5 of the frequency, tests/test_mujoco.py)."""
+    from psm.engines.mujoco import SOLIMP
+
+    return 1.0 - SOLIMP[0]
 
 
 def orientations(ctx: Context) -> tuple[tuple[float, float, float], ...]:
@@ -80,7 +99,7 @@ def needs(ctx: Context) -> list[Need]:
     linearization by both methods; each engine's noise floor."""
     out: list[Need] = []
     for rpy in orientations(ctx):
-        out += [runs.passive(ctx, e, rpy) for e in runs.ENGINES]
+        out += [runs.passive(ctx, e, rpy) for e in engines()]
         out += [runs.pinocchio_small(ctx, rpy)]
         out += [runs.linear(ctx, rpy, m) for m in ("zoh", "semi-implicit euler")]
     return out + [runs.noise_floor(ctx, e) for e in runs.ENGINES]
@@ -90,10 +109,7 @@ def compare(ctx: Context, rpy_deg: tuple[float, float, float]) -> dict[str, dict
     """Per output group: deviations, bounds and their parts (module docstring)."""
     ref = runs.linear_run(ctx, rpy_deg, "zoh")
     euler = runs.linear_run(ctx, rpy_deg, "semi-implicit euler")
-    hist: dict[str, TimeHistory] = {
-        "pinocchio": runs.pinocchio_run(ctx, rpy_deg),
-        "pybullet": runs.pybullet_run(ctx, rpy_deg),
-    }
+    hist: dict[str, TimeHistory] = {e: runs.passive_run(ctx, e, rpy_deg) for e in engines()}
     small = runs.pinocchio_small_run(ctx, rpy_deg)
     a = runs.small_amplitude(ctx)
     radius = float(np.min(np.linalg.norm(ctx.design.platform_points, axis=1)))
@@ -108,11 +124,22 @@ def compare(ctx: Context, rpy_deg: tuple[float, float, float]) -> dict[str, dict
             "D": nrms(get(euler), y_ref),
             "N": float(np.sqrt(np.sum(nonlinear**2) / np.sum(y_ref**2))) / (1.0 - a),
         }
-        for e in ENGINES:
+        for e in hist:
             row[f"K_{e}"] = closure[e] / radius / rms if is_platform else 0.0
+            if e == "mujoco":
+                row["S_mujoco"] = softness()
             row[f"dev_{e}"] = nrms(get(hist[e]), y_ref)
-            row[f"bound_{e}"] = row["D"] + row["N"] + row[f"K_{e}"]
+            row[f"bound_{e}"] = row["D"] + row["N"] + row[f"K_{e}"] + row.get(f"S_{e}", 0.0)
             row[f"ratio_{e}"] = row[f"dev_{e}"] / row[f"bound_{e}"]
+        if "mujoco" in hist:  # MuJoCo against Pinocchio: the same integrator
+            row["dev_mujoco_pinocchio"] = nrms(get(hist["mujoco"]), get(hist["pinocchio"]))
+            row["bound_mujoco_pinocchio"] = (
+                row["N"] + row["K_mujoco"] + row["K_pinocchio"] + row["S_mujoco"]
+            )
+            row["ratio_mujoco_pinocchio"] = (
+                row["dev_mujoco_pinocchio"] / row["bound_mujoco_pinocchio"]
+            )
+            row["dev_mujoco_pybullet"] = nrms(get(hist["mujoco"]), get(hist["pybullet"]))
         row["dev_pybullet_pinocchio"] = nrms(get(hist["pybullet"]), get(hist["pinocchio"]))
         row["bound_pybullet_pinocchio"] = row["N"] + row["K_pybullet"] + row["K_pinocchio"]
         row["ratio_pybullet_pinocchio"] = (
@@ -189,12 +216,41 @@ def _floors(ctx: Context) -> dict[str, dict[str, float]]:
     return out
 
 
+def _mujoco_part(
+    ctx: Context, per: dict[str, dict[str, dict[str, float]]], worst: dict[str, float]
+) -> dict[str, Any]:
+    """MuJoCo's share of the record: its detail, closure, integrator and the three-way
+    comparison of the engines (worst normalized RMS difference of each pair over every
+    orientation and group; odd one out above the smallest N)."""
+    if "mujoco" not in engines():
+        return {"detail": three_way.NOT_INSTALLED, "three_way": None, "closure": {},
+                "integrator": {}}  # fmt: skip
+    rows = [row for groups in per.values() for row in groups.values()]
+    pairs = {
+        "pinocchio - pybullet": max(r["dev_pybullet_pinocchio"] for r in rows),
+        "pinocchio - mujoco": max(r["dev_mujoco_pinocchio"] for r in rows),
+        "pybullet - mujoco": max(r["dev_mujoco_pybullet"] for r in rows),
+    }
+    floor = min(r["N"] for r in rows)
+    three = {"pairwise": pairs, "odd_one_out": three_way.odd_of_pairs(pairs, floor)}
+    runs_m = [runs.passive_run(ctx, "mujoco", r) for r in orientations(ctx)]
+    return {
+        "detail": f"{runs_m[0].describe()}: largest ratio to its bound (D + N + K + S, S = "
+        f"1 - d = {softness():.0e} for the soft closures) {worst['mujoco']:.2f}, against "
+        f"Pinocchio {worst['mujoco_pinocchio']:.1e}; " + three_way.describe(three, ""),
+        "three_way": three,
+        "closure": {"mujoco": max(h.closure_error for h in runs_m)},
+        "integrator": {"mujoco": runs_m[0].integrator},
+    }
+
+
 def time_response_engines(ctx: Context) -> Record:
     gate = ctx.gates["dynamics.time_response_engines"]
     per = {str(rpy): compare(ctx, rpy) for rpy in orientations(ctx)}
     worst = {
         key: max(row[f"ratio_{key}"] for groups in per.values() for row in groups.values())
-        for key in (*ENGINES, "pybullet_pinocchio")
+        for key in (*engines(), "pybullet_pinocchio")
+        + (("mujoco_pinocchio",) if "mujoco" in engines() else ())
     }
     shared = max(
         row["dev_pybullet_pinocchio"] / row["N"]
@@ -215,9 +271,15 @@ def time_response_engines(ctx: Context) -> Record:
             for k, row in g.items()
         )
 
+    mj = _mujoco_part(ctx, per, worst)
     return agreement_record(
         gate,
-        values={"analytic": None, "pinocchio": worst["pinocchio"], "pybullet": worst["pybullet"]},
+        values={
+            "analytic": None,
+            "pinocchio": worst["pinocchio"],
+            "pybullet": worst["pybullet"],
+            "mujoco": worst.get("mujoco"),
+        },
         reference="analytic",
         deviation=max(worst.values()),
         figure=figure,
@@ -234,8 +296,9 @@ def time_response_engines(ctx: Context) -> Record:
         f"engines have the same nonlinearity. Noise "
         f"floor with no input ({floors['pybullet']['seconds']:g} s): platform rotation RMS "
         f"Pinocchio {floors['pinocchio']['platform_rms_rad']:.1e} rad, PyBullet "
-        f"{floors['pybullet']['platform_rms_rad']:.1e} rad",
+        f"{floors['pybullet']['platform_rms_rad']:.1e} rad; " + mj["detail"],
         extra={
+            "three_way": mj["three_way"],
             "per_orientation": per,
             "worst_ratio": worst,
             "shared_nonlinear_fraction": shared,
@@ -245,9 +308,14 @@ def time_response_engines(ctx: Context) -> Record:
                     runs.pinocchio_run(ctx, r).closure_error for r in orientations(ctx)
                 ),
                 "pybullet": max(runs.pybullet_run(ctx, r).closure_error for r in orientations(ctx)),
+                **mj["closure"],
             },
             "record": {
-                "integrators": {"pinocchio": p.integrator, "pybullet": h.integrator},
+                "integrators": {
+                    "pinocchio": p.integrator,
+                    "pybullet": h.integrator,
+                    **mj["integrator"],
+                },
                 "dt_s": h.dt,
                 "latency_s": h.latency,
                 "duration_s": h.duration,

@@ -8,7 +8,7 @@ from typing import Any
 
 from psm.validation.gates import Gate, Record
 
-SOURCES = ("analytic", "pinocchio", "pybullet")
+SOURCES = ("analytic", "pinocchio", "pybullet", "mujoco")
 SECTIONS = (
     ("kinematics", "Kinematics (paper Sec. 2.2, Eq. 1-13)"),
     ("workspace", "Workspace (paper Sec. 4.1, Table 1, Fig. 6)"),
@@ -77,6 +77,7 @@ HEADER = [
     "analytic",
     "Pinocchio",
     "PyBullet",
+    "MuJoCo",
     "unit",
     "tolerance",
 ]

@@ -93,6 +93,7 @@ ENV_PACKAGES = (
     "matplotlib",
     "pin",
     "pybullet",
+    "mujoco",
     "yourdfpy",
     "example-robot-data",
     "lxml",
@@ -252,7 +253,7 @@ def run(
 
 def summary_table(result: RunResult) -> str:
     rows: list[tuple[str, ...]] = [
-        ("claim", "kind", "status", "gate", "analytic", "pinocchio", "pybullet", "paper")
+        ("claim", "kind", "status", "gate", "analytic", "pinocchio", "pybullet", "mujoco", "paper")
     ]
     for r in result.records:
 
@@ -272,7 +273,7 @@ def summary_table(result: RunResult) -> str:
                 "FAIL" if r.gate_failed() else "ok",
                 *(
                     "reference" if r.reference == s else fmt(r.values.get(s))
-                    for s in ("analytic", "pinocchio", "pybullet")
+                    for s in ("analytic", "pinocchio", "pybullet", "mujoco")
                 ),
                 fmt(r.paper),
             )

@@ -35,6 +35,9 @@ Rpy = tuple[float, float, float]
 
 #: The time-domain engines.
 ENGINES = ("pinocchio", "pybullet")
+#: Engines with passive runs: MuJoCo's (optional, issue 17) serve
+#: dynamics.time_response_engines only so far.
+PASSIVE_ENGINES = (*ENGINES, "mujoco")
 #: Length of the runs with no input at all (each engine's noise floor) [s]: 10^4 steps.
 NOISE_FLOOR_SECONDS = 1.0
 #: The gate whose ``small_amplitude`` is the amplitude of the second Pinocchio runs.
@@ -156,18 +159,34 @@ def simulator(ctx: Context, rpy_deg: Rpy) -> Simulator:
     return Simulator(case.pin, case.q)
 
 
+def _mujoco_passive(ctx: Context, rpy_deg: Rpy) -> TimeHistory:
+    """MuJoCo's run of the orientation's wrench: support free, coarse legs locked at the
+    analytic lengths, fine legs at rest on their springs (Newton on MuJoCo's kinematics),
+    the design's time step."""
+    from psm.engines import mujoco_dynamics as md
+    from psm.engines.mujoco import MujocoModel
+
+    w = excitation(ctx, rpy_deg)
+    coarse = pose_case(ctx, ctx.design, rpy_deg).analytic.coarse
+    mm = MujocoModel(ctx.urdf_path, fixed_support=False, locked_coarse=coarse, dt=w.dt)
+    qpos = mm.solve_closed_loop(np.zeros(3)).qpos
+    return md.run(mm, qpos, w.wrench, point=body_com_in_base(ctx.design))
+
+
 def _passive(ctx: Context, engine: str, rpy_deg: Rpy, amplitude: float) -> TimeHistory:
     if engine == "pybullet":
         return run_pybullet_job(_passive_job(ctx, rpy_deg))
+    if engine == "mujoco":
+        return _mujoco_passive(ctx, rpy_deg)
     w = excitation(ctx, rpy_deg)
     wrench = w.wrench if amplitude == 1.0 else amplitude * w.wrench
     return simulator(ctx, rpy_deg).run(wrench, dt=w.dt, point=body_com_in_base(ctx.design))
 
 
 def passive(ctx: Context, engine: str, rpy_deg: Rpy, amplitude: float = 1.0) -> Need:
-    """The orientation's support-wrench history in ``engine`` (``pybullet`` or
-    ``pinocchio``), times ``amplitude`` (Pinocchio only)."""
-    if engine not in ENGINES or (engine == "pybullet" and amplitude != 1.0):
+    """The orientation's support-wrench history in ``engine`` (``pybullet``,
+    ``pinocchio`` or ``mujoco``), times ``amplitude`` (Pinocchio only)."""
+    if engine not in PASSIVE_ENGINES or (engine != "pinocchio" and amplitude != 1.0):
         raise ValueError(f"no passive run of {engine!r} at amplitude {amplitude:g}")
     scale = "" if amplitude == 1.0 else f", {amplitude:g} of the amplitude"
     return Need(
