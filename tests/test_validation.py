@@ -41,7 +41,7 @@ REQUIRED = {
     "transmissibility.feedthrough": "AP",
     "transmissibility.mobile_base_factor": "AP",
     "transmissibility.plant_engines": "AP",
-    "dynamics.time_response_engines": "APB",
+    "dynamics.time_response_engines": "APBM",
     "feedforward.ideal_exact": "A",
     "feedforward.max_attenuation_db": "APB",
     "feedforward.amplification_100_700hz_db": "APB",
