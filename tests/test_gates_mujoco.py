@@ -131,3 +131,26 @@ def test_time_response_fails_on_a_scaled_mujoco_run(ctx):
     assert after.status == "fail" and after.gate_failed()
     assert after.values["mujoco"] > 2.0
     assert after.extra["three_way"]["odd_one_out"] == "mujoco"
+
+
+def test_engines_db_fails_on_a_scaled_mujoco_run(ctx):
+    """MuJoCo's platform rotation 20 % too large: every identified singular value of
+    G_P rises by 20 log10(1.2) = 1.6 dB, beyond its bound (the H1 random error of a
+    0.99-coherent point, ~0.1-0.3 dB, plus the integrator's and the soft closures' biases,
+    ~1e-2 dB): the ratio exceeds 1 and the gate fails; unperturbed it passes."""
+    from dataclasses import replace
+
+    from perturb import overridden
+    from psm.validation import claims_transmissibility as ctr
+    from psm.validation import runs
+
+    before = ctr.engines_db(ctx)
+    assert before.status == "pass", before.detail
+    assert before.extra["mujoco"]["ratio"] <= 1.0
+    rpy = ctr.pybullet_orientations(ctx)[0]
+    need = runs.passive(ctx, "mujoco", rpy)
+    h = ctx.result(need)
+    with overridden(ctx, need, replace(h, platform=1.2 * h.platform)):
+        after = ctr.engines_db(ctx)
+    assert after.status == "fail" and after.gate_failed()
+    assert after.values["mujoco"] == pytest.approx(20 * np.log10(1.2), rel=0.05)

@@ -36,7 +36,7 @@ REQUIRED = {
     "dynamics.effective_mass": "AP",
     "dynamics.exact_kinetic_energy": "AP",
     "transmissibility.dc_gain_db": "APB",
-    "transmissibility.engines_db": "APB",
+    "transmissibility.engines_db": "APBM",
     "transmissibility.support_mode_invariance": "AP",
     "transmissibility.feedthrough": "AP",
     "transmissibility.mobile_base_factor": "AP",

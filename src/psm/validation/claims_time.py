@@ -154,11 +154,11 @@ def _figure_row(ctx: Context, rpy_deg: tuple[float, float, float]) -> figures_ti
     euler = runs.linear_run(ctx, rpy_deg, "semi-implicit euler")
     p, b = runs.pinocchio_run(ctx, rpy_deg), runs.pybullet_run(ctx, rpy_deg)
     small = runs.pinocchio_small_run(ctx, rpy_deg)
-    rel = {
-        s: h.relative_platform[:, 0]
-        for s, h in (("analytic", ref), ("pinocchio", p), ("pybullet", b))
-    }
-    base = {s: h.base[:, 0] for s, h in (("analytic", ref), ("pinocchio", p), ("pybullet", b))}
+    sources: list[tuple[str, Any]] = [("analytic", ref), ("pinocchio", p), ("pybullet", b)]
+    if "mujoco" in engines():
+        sources.append(("mujoco", runs.passive_run(ctx, "mujoco", rpy_deg)))
+    rel = {s: h.relative_platform[:, 0] for s, h in sources}
+    base = {s: h.base[:, 0] for s, h in sources}
     n = p.samples
     fs = 1.0 / p.dt
     nperseg = min(n, round(fs))
@@ -191,6 +191,18 @@ def _figure_row(ctx: Context, rpy_deg: tuple[float, float, float]) -> figures_ti
             "#d62728",
             linewidth=0.8,
         ),
+    ) + (
+        (
+            spectrum(
+                "MuJoCo - Pinocchio",
+                asd(rel["mujoco"] - rel["pinocchio"]),
+                figures.STYLE["mujoco"]["color"],
+                "--",
+                linewidth=0.8,
+            ),
+        )
+        if "mujoco" in rel
+        else ()
     )
     mid = n // 2
     return figures_time.TimeResponseRow(

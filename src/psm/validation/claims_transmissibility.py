@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import itertools
 from dataclasses import dataclass, replace
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -16,7 +17,7 @@ from psm.model.support import scaled_support
 from psm.paper import TEST_ORIENTATIONS_DEG
 from psm.signals.statespace import StateSpace
 from psm.signals.timedomain import TimeHistory
-from psm.validation import figures_frequency, runs
+from psm.validation import figures_frequency, runs, three_way
 from psm.validation.context import Context
 from psm.validation.durations import DIFFERENCES, segment_seconds
 from psm.validation.dynamics_cases import pose_case, state_space
@@ -209,8 +210,63 @@ def dc_gain(ctx: Context) -> Record:
 
 
 def engines_db_needs(ctx: Context) -> list[Need]:
-    """PyBullet's passive runs, identified here."""
-    return [runs.passive(ctx, "pybullet", rpy) for rpy in pybullet_orientations(ctx)]
+    """PyBullet's (and MuJoCo's, when installed) passive runs, identified here."""
+    engines = ("pybullet", "mujoco") if three_way.mujoco_installed() else ("pybullet",)
+    return [runs.passive(ctx, e, rpy) for rpy in pybullet_orientations(ctx) for e in engines]
+
+
+def _mujoco_db(ctx: Context, coherence: float, alpha: float) -> dict[str, Any]:
+    """MuJoCo's share of ``engines_db``: ``G_P`` identified from its passive runs as
+    PyBullet's is (its own family of comparisons for the standard-error multiple), against
+    Pinocchio's linearization within the H1 bound plus the integrator's bias plus the soft
+    closures' ``(1 - d) / (2 zeta_min)`` (a mode shift of ``1 - d`` relative on the least
+    damped mode, in dB); and MuJoCo's own linearization (``mjd_transitionFD``) against
+    Pinocchio's stepped by the same semi-implicit Euler, within that soft-closure bias."""
+    from psm.engines import mujoco_dynamics as md
+    from psm.engines.mujoco import SOLIMP, MujocoModel
+
+    dt = ctx.design.disturbance.time_step
+    rows = []
+    for rpy in pybullet_orientations(ctx):
+        case = pose_case(ctx, ctx.design, rpy)
+        ss = state_space(ctx, case)
+        poles = ss.poles()
+        poles = poles[np.abs(poles) > 1e-6]
+        zeta = float(np.min(-poles.real / np.abs(poles)))
+        soft_db = float(tr.db(np.array(1.0 + (1.0 - SOLIMP[0]) / (2.0 * zeta))))
+        est = identify(ctx, runs.passive_run(ctx, "mujoco", rpy))
+        sv_m = tr.singular_values(est.h)
+        sv_pin = tr.singular_values(pd.transmissibility(ss, est.freq))
+        sv_se = tr.singular_values(stepped_transmissibility(ss, est.freq, dt))
+        mm = MujocoModel(ctx.urdf_path, fixed_support=False, locked_coarse=case.analytic.coarse,
+                         dt=dt)  # fmt: skip
+        lin = md.linearize(mm, mm.solve_closed_loop(np.zeros(3)).qpos)
+        f = grid(ctx)
+        sv_lin = tr.singular_values(md.transmissibility(lin, f))
+        sv_lin_pin = tr.singular_values(stepped_transmissibility(ss, f, dt))
+        rows.append((est, sv_m, sv_pin, np.abs(tr.db(sv_se) - tr.db(sv_pin)), soft_db,
+                     float(np.max(np.abs(tr.db(sv_lin) - tr.db(sv_lin_pin))))))  # fmt: skip
+    n_compared = 3 * sum(int(h1_bound_db(r[0], r[1], coherence)[0].sum()) for r in rows)
+    k_sigma = sigmas(n_compared, alpha)
+    ratio, dev, judged_n, lin_ratio = 0.0, 0.0, 0, 0.0
+    for est, sv_m, sv_pin, integ, soft_db, lin_db in rows:
+        judged, bound = h1_bound_db(est, sv_m, coherence, k_sigma)
+        bound = bound + integ + soft_db
+        diff = np.abs(tr.db(sv_m) - tr.db(sv_pin))
+        judged_n += int(judged.sum())
+        if judged.any():
+            ratio = max(ratio, float(np.max(diff[judged] / bound[judged])))
+            dev = max(dev, float(np.max(diff[judged])))
+        lin_ratio = max(lin_ratio, lin_db / soft_db)
+    return {
+        "dev_db": dev if judged_n else None,
+        "ratio": max(ratio, lin_ratio),
+        "identified_ratio": ratio,
+        "linearization_db": max(r[5] for r in rows),
+        "linearization_ratio": lin_ratio,
+        "soft_db": max(r[4] for r in rows),
+        "judged": judged_n,
+    }
 
 
 def engines_db(ctx: Context) -> Record:
@@ -250,6 +306,9 @@ def engines_db(ctx: Context) -> Record:
     ok = agreement_status(dev_e, tol_e) == "pass" and (
         nothing or agreement_status(ratio, gate.param("bound_ratio")) == "pass"
     )
+    mj = _mujoco_db(ctx, coherence, alpha) if three_way.mujoco_installed() else None
+    if mj is not None:
+        ok = ok and agreement_status(mj["ratio"], gate.param("bound_ratio")) == "pass"
     status = ("not judged" if nothing else "pass") if ok else "fail"
     segments = min(c.pybullet.averages for c in with_b if c.pybullet is not None)
     path, figure = ctx.figure_path("transmissibility.png")
@@ -259,7 +318,12 @@ def engines_db(ctx: Context) -> Record:
         kind="agreement",
         unit="dB",
         paper=None,
-        values={"analytic": dev_e, "pinocchio": None, "pybullet": dev_b},
+        values={
+            "analytic": dev_e,
+            "pinocchio": None,
+            "pybullet": dev_b,
+            "mujoco": None if mj is None else mj["dev_db"],
+        },
         reference="pinocchio",
         tolerance=tol_e,
         status=status,
@@ -281,9 +345,20 @@ def engines_db(ctx: Context) -> Record:
         f"comparisons) plus the bias of the engines' semi-implicit Euler, computed on the "
         f"linear model (up to {max_bias:.1e} dB); "
         f"Appendix A (finding) differs by up to {dev_a:.2f} dB, at the suspension "
-        f"resonances",
+        f"resonances; "
+        + (
+            three_way.NOT_INSTALLED
+            if mj is None
+            else f"MuJoCo identified the same way at {mj['judged']} points: up to "
+            f"{mj['dev_db'] or 0.0:.3f} dB, {mj['identified_ratio']:.2f} of its bound (the "
+            f"same parts plus the soft closures' {mj['soft_db']:.1e} dB); MuJoCo's own "
+            f"linearization (mjd_transitionFD) against Pinocchio's stepped by the same Euler: "
+            f"{mj['linearization_db']:.1e} dB, {mj['linearization_ratio']:.2f} of that soft-"
+            f"closure bias"
+        ),
         figure=figure,
         extra={
+            "mujoco": mj,
             "pybullet_bound_ratio": ratio,
             "appendix_a_db": dev_a,
             "pybullet_points_judged": judged_n,

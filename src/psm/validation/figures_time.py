@@ -55,11 +55,15 @@ class TimeResponseRow:
 def time_response(rows: Sequence[TimeResponseRow], path: Path) -> Figure:
     """Time histories of one seeded support-wrench run in each source, and the spectrum
     of their differences, one row per orientation."""
-    colors = {"analytic": "0.2", **{k: STYLE[k]["color"] for k in ("pinocchio", "pybullet")}}
+    colors = {
+        "analytic": "0.2",
+        **{k: STYLE[k]["color"] for k in ("pinocchio", "pybullet", "mujoco")},
+    }
     labels = {
         "analytic": "linearization, exact discretization (reference)",
         "pinocchio": "Pinocchio simulator",
         "pybullet": "PyBullet",
+        "mujoco": "MuJoCo",
     }
     fig, axes = plt.subplots(len(rows), 3, figsize=(16, 3.3 * len(rows)), squeeze=False)
     for ax_row, row in zip(axes, rows, strict=True):
