@@ -153,4 +153,32 @@ def test_engines_db_fails_on_a_scaled_mujoco_run(ctx):
     with overridden(ctx, need, replace(h, platform=1.2 * h.platform)):
         after = ctr.engines_db(ctx)
     assert after.status == "fail" and after.gate_failed()
-    assert after.values["mujoco"] == pytest.approx(20 * np.log10(1.2), rel=0.05)
+    # the shift adds to the unperturbed difference (the H1 estimate's own, up to 0.32 dB)
+    assert abs(after.values["mujoco"] - 20 * np.log10(1.2)) <= before.values["mujoco"] + 1e-9
+
+
+def test_adjustment_fails_on_a_tilted_mujoco(ctx, monkeypatch):
+    """MuJoCo's settled rotations along the test paths turned by 1e-8 rad in roll, pitch
+    and yaw (5.7e-7 deg, 14 times the 4.1e-8 deg tolerance; unperturbed ~3e-13 deg): the
+    agreement part fails for MuJoCo alone."""
+    from perturb import drop, restored
+    from psm.validation import claims_adjustment as ca
+
+    before = ca.error_max(ctx)
+    assert before.agreement["status"] == "pass"
+    real = mj_engine.settled_pose
+
+    def tilted(*args, **kw):
+        s = real(*args, **kw)
+        r = rotation_base_from_platform(rpy_from_rotation(s.r) + 1e-8)
+        return mj_engine.SettledPose(s.t, r, s.fine, s.closure_error, s.steps)
+
+    with restored(ctx):
+        for i in range(len(ctx.trajectories)):
+            ctx.inputs.pop(ca.reached(ctx, i, "mujoco").key(ctx.config), None)
+        drop(ctx, ca._runs)
+        monkeypatch.setattr(mj_engine, "settled_pose", tilted)
+        after = ca.error_max(ctx)
+    assert after.agreement["status"] == "fail" and after.gate_failed()
+    dev = after.agreement["deviation"]
+    assert dev["mujoco"] > 4.1e-8 and dev["pinocchio"] < 4.1e-8 and dev["pybullet"] < 4.1e-6

@@ -26,7 +26,7 @@ REQUIRED = {
         for side in ("min", "max")
     },
     "workspace.test_orientations_reachable": "A",
-    "adjustment.error_max_deg": "APB",
+    "adjustment.error_max_deg": "APBM",
     "adjustment.fine_residual_m": "AP",
     "adjustment.gradient_vs_newton": "A",
     "harness.mass_matrix_engines": "PB",

@@ -16,7 +16,7 @@ from psm.model.rotations import (
 )
 from psm.model.trajectories import Trajectory
 from psm.paper import ADJUSTMENT_EPS, ADJUSTMENT_ERROR_DEG
-from psm.validation import figures
+from psm.validation import figures, three_way
 from psm.validation.context import Context
 from psm.validation.gates import Record, agreement_part, agreement_record, paper_record
 from psm.validation.work import Need, memoized
@@ -43,6 +43,11 @@ def _angle_errors(target_rpy: Array, rotations: Array) -> Array:
 ENGINES = ("pinocchio", "pybullet")
 
 
+def engines() -> tuple[str, ...]:
+    """:data:`ENGINES`, and MuJoCo when it is installed."""
+    return (*ENGINES, "mujoco") if three_way.mujoco_installed() else ENGINES
+
+
 @memoized
 def _lengths(ctx: Context, index: int) -> tuple[list[Adjustment], Array]:
     """Newton's adjustments along test path ``index`` and the six lengths they command
@@ -59,6 +64,16 @@ def _reached(ctx: Context, index: int, engine: str) -> Array:
     d = _lengths(ctx, index)[1]
     if engine == "pinocchio":
         return np.array([ctx.pinocchio.platform_pose(q)[1] for q in ctx.pinocchio.solve_path(d)])
+    if engine == "mujoco":  # settled target after target, as PyBullet (support fixed)
+        from psm.engines.mujoco import settled_pose
+
+        dt = ctx.design.disturbance.time_step
+        return np.array(
+            [
+                settled_pose(ctx.urdf_path, di[:3], dt=dt, fine_damping=ctx.settle_damping).r
+                for di in d
+            ]
+        )
     with ctx.fixed_pybullet() as model:
         return np.array([model.settle(di[:3], damping=ctx.settle_damping).r for di in d])
 
@@ -73,8 +88,8 @@ def reached(ctx: Context, index: int, engine: str) -> Need:
 
 
 def needs(ctx: Context) -> list[Need]:
-    """Every test path in both engines."""
-    return [reached(ctx, i, e) for i in range(len(ctx.trajectories)) for e in ENGINES]
+    """Every test path in every engine."""
+    return [reached(ctx, i, e) for i in range(len(ctx.trajectories)) for e in engines()]
 
 
 @memoized
@@ -84,7 +99,7 @@ def _runs(ctx: Context) -> list[PathRun]:
     for i, traj in enumerate(ctx.trajectories):
         adj, d = _lengths(ctx, i)
         rotations = {"analytic": forward_kinematics(g, d).pose.r}
-        rotations.update({e: ctx.result(reached(ctx, i, e)) for e in ENGINES})
+        rotations.update({e: ctx.result(reached(ctx, i, e)) for e in engines()})
         errors = {s: _angle_errors(traj.rpy, r) for s, r in rotations.items()}
         runs.append(PathRun(traj, adj, rotations, errors))
     return runs
@@ -93,18 +108,18 @@ def _runs(ctx: Context) -> list[PathRun]:
 def error_max(ctx: Context) -> Record:
     gate = ctx.gates["adjustment.error_max_deg"]
     runs = _runs(ctx)
-    worst = {
-        s: float(max(r.errors_deg[s].max() for r in runs))
-        for s in ("analytic", "pinocchio", "pybullet")
-    }
-    dev = {
+    worst = {s: float(max(r.errors_deg[s].max() for r in runs)) for s in ("analytic", *engines())}
+    dev: dict[str, float | None] = {
         s: float(
             np.degrees(
                 max(rotation_angle_between(r.reached[s], r.reached["analytic"]).max() for r in runs)
             )
         )
-        for s in ("pinocchio", "pybullet")
+        for s in engines()
     }
+    if "mujoco" not in dev:
+        dev["mujoco"] = None
+    three = _three_way(runs, min(gate.agreement_tolerance.values()))
     bound = ADJUSTMENT_ERROR_DEG
     failing = [s for s, v in worst.items() if not v < bound]
     # The paper's own stopping rule: gradient descent to eps = 1e-6 m; its coarse lengths
@@ -132,7 +147,7 @@ def error_max(ctx: Context) -> Record:
     return paper_record(
         gate,
         paper=bound,
-        values=worst,
+        values={**worst, "mujoco": worst.get("mujoco")},
         tolerance=bound,
         reproduced=not failing,
         detail=f"{n} targets on 3 quadrilaterals and a random walk, Newton to 1e-14 m: worst "
@@ -146,9 +161,16 @@ def error_max(ctx: Context) -> Record:
             gate,
             dev,
             f"reached orientation: |pinocchio - analytic| {dev['pinocchio']:.1e} deg, "
-            f"|pybullet - analytic| {dev['pybullet']:.1e} deg",
+            f"|pybullet - analytic| {dev['pybullet']:.1e} deg, "
+            + (
+                three_way.NOT_INSTALLED
+                if three is None
+                else f"|mujoco - analytic| {dev['mujoco']:.1e} deg; "
+                + three_way.describe(three, "deg")
+            ),
         ),
         extra={
+            "three_way": three,
             "targets": n,
             "gradient_eps_1e-6_error_deg": grad_err,
             "paths": {
@@ -157,6 +179,22 @@ def error_max(ctx: Context) -> Record:
             },
         },
     )
+
+
+def _three_way(runs: list[PathRun], floor: float) -> dict[str, object] | None:
+    """The engines' pairwise differences of the reached orientations [deg] (worst over
+    every target) and the odd one out; None without MuJoCo."""
+    names = engines()
+    if "mujoco" not in names:
+        return None
+    pairs = {
+        f"{a} - {b}": float(
+            np.degrees(max(rotation_angle_between(r.reached[a], r.reached[b]).max() for r in runs))
+        )
+        for i, a in enumerate(names)
+        for b in names[i + 1 :]
+    }
+    return {"pairwise": pairs, "odd_one_out": three_way.odd_of_pairs(pairs, floor)}
 
 
 def _all_targets(ctx: Context) -> Array:

@@ -172,7 +172,7 @@ def adjustment(paths: Sequence[AdjustmentPath], bound: float, path: Path) -> Fig
         target = run.target_deg
         ax = row[0]
         ax.plot(target[:, i], target[:, j], "-", color="0.6", linewidth=3, label="target", zorder=1)
-        for source in ("analytic", "pinocchio", "pybullet"):
+        for source in [s for s in STYLE if s in run.reached_deg]:
             reached = run.reached_deg[source]
             st = STYLE[source]
             ax.plot(
@@ -192,7 +192,7 @@ def adjustment(paths: Sequence[AdjustmentPath], bound: float, path: Path) -> Fig
         ax.legend(fontsize=7)
         ax = row[1]
         k = np.arange(len(target))
-        for source in ("analytic", "pinocchio", "pybullet"):
+        for source in [s for s in STYLE if s in run.error_deg]:
             st = STYLE[source]
             err = np.maximum(run.error_deg[source], LOG_FLOOR)
             ax.semilogy(
