@@ -39,9 +39,11 @@ hard-constraint engines:
   0.9-0.95 leaves a 5-10 % compliance in the loop).
 - Newton solver, tolerance 1e-12, 200 iterations, dense Jacobians.
 
-What they leave is measured (:func:`closure_residual` in a run; tests/test_mujoco.py):
-at rest the closures stay at the Newton projection's ~1e-16 m; under the reference
-disturbance the soft constraints open by the bound :data:`RUN_CLOSURE_BOUND`.
+What they leave is measured (:meth:`MujocoModel.closure_residual` in a run;
+tests/test_mujoco.py): at rest the closures stay at the Newton projection's ~1e-16 m;
+under the reference disturbance the soft constraints open by 8.6e-13 m, refused above
+:data:`RUN_CLOSURE_BOUND`; the reduced dynamics move by at most ``1 - d`` (modes measured
+within 2e-5 of Pinocchio's).
 
 MuJoCo's warnings (``mjWARN_*``: bad qacc, instability, solver limits) are counted in
 ``MjData.warning``; every check reads them and raises :class:`~psm.errors.EngineError`
@@ -88,10 +90,10 @@ SOLVER = (1e-12, 200)
 #: MuJoCo's own closure Jacobian reaches ~1e-16 m, 1e-10 m as Pinocchio's bound.
 CLOSURE_BOUND = 1e-10
 NEWTON_TOL = 1e-14
-#: Largest closure error [m] of a time-domain state. A soft closure under a load f opens
-#: by about ``(1 - d) / d`` of what a hard one resists plus the reference dynamics' lag
-#: ``r ~ timeconst^2 a``; measured over the reference disturbance runs: ~1e-11 m;
-#: 1e-8 m is PyBullet's bound (tests/test_mujoco.py measures it).
+#: Largest closure error [m] of a time-domain state. A soft closure under load opens by
+#: what its reference dynamics (time constant 2 dt) lag behind; measured 8.6e-13 m over a
+#: 4 s reference disturbance run and 0.5 s of a 50 N / 20 N*m random wrench; 1e-8 m is
+#: PyBullet's bound (tests/test_mujoco.py checks a run stays below it).
 RUN_CLOSURE_BOUND = 1e-8
 #: Settling: velocities below this [m/s or rad/s] count as rest; at most this long [s].
 SETTLE_SPEED = 1e-12
@@ -148,8 +150,8 @@ class MujocoModel:
 
     ``fixed_support`` fixes the support module to the world; ``locked_coarse`` (3 lengths
     [m]) removes the coarse slides at those lengths; ``dt`` [s] is the time step (the
-    design's for a run; the closures' time constant follows it); ``stiff_fine`` adds the
-    ``damping`` given [N*s/m] to the fine slides (settling).
+    design's for a run; the closures' time constant follows it); ``fine_damping``
+    [N*s/m] replaces the fine slides' damping (settling).
     """
 
     def __init__(
