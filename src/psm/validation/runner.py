@@ -50,12 +50,14 @@ CLAIMS: tuple[Claim, ...] = (
     Claim(("kinematics.schur_identity",), kin.schur_identity),
     Claim(("kinematics.conditioning",), kin.conditioning),
     Claim(("kinematics.fk_pinocchio",), kin.fk_pinocchio),
+    Claim(("kinematics.fk_mujoco",), kin.fk_mujoco),
     Claim(WORKSPACE_IDS, ws.workspace_limits),
     Claim(("workspace.test_orientations_reachable",), ws.orientations_reachable),
     Claim(("adjustment.error_max_deg",), adj.error_max, adj.needs),
     Claim(("adjustment.fine_residual_m",), adj.fine_residual),
     Claim(("adjustment.gradient_vs_newton",), adj.gradient_vs_newton),
     Claim(("harness.mass_matrix_engines",), har.mass_matrix_engines),
+    Claim(("harness.mass_matrix_mujoco",), har.mass_matrix_mujoco),
     Claim(("dynamics.appendix_a_ideal",), dyn.appendix_a_ideal),
     Claim(("dynamics.appendix_a_error",), dyn.appendix_a_error),
     Claim(("dynamics.effective_mass",), dyn.effective_mass),
@@ -91,6 +93,7 @@ ENV_PACKAGES = (
     "matplotlib",
     "pin",
     "pybullet",
+    "mujoco",
     "yourdfpy",
     "example-robot-data",
     "lxml",
@@ -254,7 +257,7 @@ def run(
 
 def summary_table(result: RunResult) -> str:
     rows: list[tuple[str, ...]] = [
-        ("claim", "kind", "status", "gate", "analytic", "pinocchio", "pybullet", "paper")
+        ("claim", "kind", "status", "gate", "analytic", "pinocchio", "pybullet", "mujoco", "paper")
     ]
     for r in result.records:
 
@@ -274,7 +277,7 @@ def summary_table(result: RunResult) -> str:
                 "FAIL" if r.gate_failed() else "ok",
                 *(
                     "reference" if r.reference == s else fmt(r.values.get(s))
-                    for s in ("analytic", "pinocchio", "pybullet")
+                    for s in ("analytic", "pinocchio", "pybullet", "mujoco")
                 ),
                 fmt(r.paper),
             )

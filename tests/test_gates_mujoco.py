@@ -1,0 +1,184 @@
+"""The MuJoCo agreement gates fail when MuJoCo's side is perturbed beyond the gate's
+tolerance (and pass unperturbed), as tests/test_gates_foundation.py does for the others;
+and the three-way summary names the odd one out only when it stands apart.
+
+Each test perturbs what the claim reads from the MuJoCo adapter only; the docstring
+derives the size of the perturbation against the tolerance of ``validation/gates.toml``.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+pytest.importorskip("mujoco")
+
+from psm.engines import mujoco as mj_engine
+from psm.model.rotations import rotation_base_from_platform, rpy_from_rotation
+from psm.validation import claims_harness as ch
+from psm.validation import claims_kinematics as ck
+from psm.validation import claims_workspace as cw
+from psm.validation import three_way
+from psm.validation.context import Context
+
+
+@pytest.fixture(scope="module")
+def ctx(tmp_path_factory, reference):
+    c = Context(design=reference, out_dir=tmp_path_factory.mktemp("mujoco_gates"), quick=True,
+                verbose=False)  # fmt: skip
+    yield c
+    c.close()
+
+
+def test_fk_mujoco_fails_on_a_shifted_engine_pose(ctx, monkeypatch):
+    """MuJoCo's platform origin read 1e-10 m off along x: the difference is 1e-10 m,
+    ten times the 1e-11 tolerance (unperturbed ~1e-14)."""
+    before = ck.fk_mujoco(ctx)
+    assert before.status == "pass"
+    real = mj_engine.MujocoModel.platform_pose
+
+    def shifted(self, qpos):
+        t, r = real(self, qpos)
+        return t + np.array([1e-10, 0.0, 0.0]), r
+
+    monkeypatch.setattr(mj_engine.MujocoModel, "platform_pose", shifted)
+    after = ck.fk_mujoco(ctx)
+    assert after.status == "fail" and after.gate_failed()
+    assert after.values["mujoco"] == pytest.approx(1e-10, rel=1e-3)
+    # the three-way comparison names MuJoCo: Pinocchio and the analytic pose agree to 1e-14
+    assert after.extra["three_way"]["odd_one_out"] == "mujoco"
+
+
+def test_workspace_limits_fail_on_a_tilted_mujoco(ctx, monkeypatch):
+    """MuJoCo's settled rotations with roll, pitch and yaw each larger by 1e-8 rad
+    (5.7e-7 deg, 14 times the 4.1e-8 deg tolerance): each of the six limits moves by it
+    (unperturbed ~1e-13 deg), the MuJoCo part fails, the others are untouched."""
+    before = {r.id: r for r in cw.workspace_limits(ctx)}
+    assert all(r.agreement["status"] == "pass" for r in before.values())
+    real = mj_engine.settled_pose
+
+    def tilted(*args, **kw):
+        s = real(*args, **kw)
+        r = rotation_base_from_platform(rpy_from_rotation(s.r) + 1e-8)
+        return mj_engine.SettledPose(s.t, r, s.fine, s.closure_error, s.steps)
+
+    monkeypatch.setattr(mj_engine, "settled_pose", tilted)
+    after = cw.workspace_limits(ctx)
+    for rec in after:
+        assert rec.agreement["status"] == "fail" and rec.gate_failed(), rec.id
+        dev = rec.agreement["deviation"]
+        assert dev["mujoco"] == pytest.approx(np.degrees(1e-8), rel=1e-2)
+        assert dev["pinocchio"] < 4.1e-8 and dev["pybullet"] < 4.1e-6
+        assert rec.extra["three_way"]["odd_one_out"] == "mujoco"
+
+
+def test_harness_mujoco_fails_on_a_scaled_mass_matrix(ctx, monkeypatch):
+    """MuJoCo's mass matrices 1e-10 relative too large: 1e-10 of the largest entry,
+    100 times the 1e-12 tolerance (unperturbed up to 9e-15)."""
+    assert ch.mass_matrix_mujoco(ctx).status == "pass"
+    real = mj_engine.mass_matrix
+
+    def scaled(*args, **kw):
+        m, names = real(*args, **kw)
+        return m * (1 + 1e-10), names
+
+    monkeypatch.setattr(mj_engine, "mass_matrix", scaled)
+    after = ch.mass_matrix_mujoco(ctx)
+    assert after.status == "fail" and after.gate_failed()
+    assert after.values["mujoco"] == pytest.approx(1e-10, rel=1e-2)
+
+
+def test_not_installed_is_not_judged(ctx, monkeypatch):
+    """Without MuJoCo its claims are ``not judged`` (nothing fails) and say why."""
+    monkeypatch.setattr(three_way, "mujoco_installed", lambda: False)
+    for record in (ck.fk_mujoco(ctx), ch.mass_matrix_mujoco(ctx)):
+        assert record.status == "not judged" and not record.gate_failed()
+        assert "not installed" in record.detail
+    for rec in cw.workspace_limits(ctx):
+        assert rec.values["mujoco"] is None
+        assert rec.agreement["status"] == "not judged" and not rec.gate_failed()
+
+
+def test_odd_one_out():
+    # two agree to 1e-9, the third is 1e-6 away: it is the odd one out
+    values = {"pinocchio": 1.0, "pybullet": 1.0 + 1e-9, "mujoco": 1.0 + 1e-6}
+    assert three_way.summary(values, floor=1e-8)["odd_one_out"] == "mujoco"
+    # below the floor (every source within its method) nobody is odd
+    assert three_way.summary(values, floor=1e-5)["odd_one_out"] is None
+    # evenly spread: nobody stands apart
+    spread = {"a": 0.0, "b": 1e-6, "c": 2e-6}
+    assert three_way.summary(spread, floor=0.0)["odd_one_out"] is None
+
+
+def test_time_response_fails_on_a_scaled_mujoco_run(ctx):
+    """MuJoCo's run with its base motion 1 % too large: its normalized RMS difference
+    from the reference becomes ~1e-2 in the base groups, against a bound D + N + S of
+    ~2e-3 (D ~1.5e-3 the integrator, N ~2e-4, S = 1e-4): ratio ~5, the gate (1) fails;
+    unperturbed it passes."""
+    from dataclasses import replace
+
+    from perturb import overridden
+    from psm.validation import claims_time as cti
+    from psm.validation import runs
+
+    before = cti.time_response_engines(ctx)
+    assert before.status == "pass", before.detail
+    rpy = cti.orientations(ctx)[0]
+    need = runs.passive(ctx, "mujoco", rpy)
+    h = ctx.result(need)
+    with overridden(ctx, need, replace(h, base=1.01 * h.base)):
+        after = cti.time_response_engines(ctx)
+    assert after.status == "fail" and after.gate_failed()
+    assert after.values["mujoco"] > 2.0
+    assert after.extra["three_way"]["odd_one_out"] == "mujoco"
+
+
+def test_engines_db_fails_on_a_scaled_mujoco_run(ctx):
+    """MuJoCo's platform rotation 20 % too large: every identified singular value of
+    G_P rises by 20 log10(1.2) = 1.6 dB, beyond its bound (the H1 random error of a
+    0.99-coherent point, ~0.1-0.3 dB, plus the integrator's and the soft closures' biases,
+    ~1e-2 dB): the ratio exceeds 1 and the gate fails; unperturbed it passes."""
+    from dataclasses import replace
+
+    from perturb import overridden
+    from psm.validation import claims_transmissibility as ctr
+    from psm.validation import runs
+
+    before = ctr.engines_db(ctx)
+    assert before.status == "pass", before.detail
+    assert before.extra["mujoco"]["ratio"] <= 1.0
+    rpy = ctr.pybullet_orientations(ctx)[0]
+    need = runs.passive(ctx, "mujoco", rpy)
+    h = ctx.result(need)
+    with overridden(ctx, need, replace(h, platform=1.2 * h.platform)):
+        after = ctr.engines_db(ctx)
+    assert after.status == "fail" and after.gate_failed()
+    # the shift adds to the unperturbed difference (the H1 estimate's own, up to 0.32 dB)
+    assert abs(after.values["mujoco"] - 20 * np.log10(1.2)) <= before.values["mujoco"] + 1e-9
+
+
+def test_adjustment_fails_on_a_tilted_mujoco(ctx, monkeypatch):
+    """MuJoCo's settled rotations along the test paths turned by 1e-8 rad in roll, pitch
+    and yaw (5.7e-7 deg, 14 times the 4.1e-8 deg tolerance; unperturbed ~3e-13 deg): the
+    agreement part fails for MuJoCo alone."""
+    from perturb import drop, restored
+    from psm.validation import claims_adjustment as ca
+
+    before = ca.error_max(ctx)
+    assert before.agreement["status"] == "pass"
+    real = mj_engine.settled_pose
+
+    def tilted(*args, **kw):
+        s = real(*args, **kw)
+        r = rotation_base_from_platform(rpy_from_rotation(s.r) + 1e-8)
+        return mj_engine.SettledPose(s.t, r, s.fine, s.closure_error, s.steps)
+
+    with restored(ctx):
+        for i in range(len(ctx.trajectories)):
+            ctx.inputs.pop(ca.reached(ctx, i, "mujoco").key(ctx.config), None)
+        drop(ctx, ca._runs)
+        monkeypatch.setattr(mj_engine, "settled_pose", tilted)
+        after = ca.error_max(ctx)
+    assert after.agreement["status"] == "fail" and after.gate_failed()
+    dev = after.agreement["deviation"]
+    assert dev["mujoco"] > 4.1e-8 and dev["pinocchio"] < 4.1e-8 and dev["pybullet"] < 4.1e-6
