@@ -175,6 +175,7 @@ class _Frames:
         self.q_place = _wxyz_to_xyzw(m.body_quat[plat])
         self.ball = mm.q_index("platform_ball")
         self.fine_q = [mm.q_index(j) for j in mm.fine_slides]
+        self.fine_v = [mm.v_index(j) for j in mm.fine_slides]
 
     def world(self, q: Sequence[float], v: Sequence[float]) -> tuple[Sequence[float], ...]:
         """Base-origin position, support orientation, base-origin velocity and angular
@@ -191,14 +192,20 @@ class _Frames:
         q_p = _quat_mul(_quat_mul(qr, self.q_place), _wxyz_to_xyzw(q[b : b + 4]))
         return p, qr, vel, rotate(qr, (w0, w1, w2)), q_p
 
-    # the Pose protocol of psm.signals.timedomain
-    def pose(self, q: Array) -> tuple[Sequence[float], Sequence[float], Sequence[float]]:
-        ql = q.tolist()
-        p, qr, _, _, qp = self.world(ql, [0.0] * 6)
+    # the Pose protocol of psm.signals.timedomain; a step's state is ``(qpos, qvel)``
+    def pose(
+        self, state: tuple[Array, Array]
+    ) -> tuple[Sequence[float], Sequence[float], Sequence[float]]:
+        p, qr, _, _, qp = self.world(state[0].tolist(), [0.0] * 6)
         return p, qr, qp
 
-    def fine(self, q: Array) -> Array:
-        return np.asarray(q[self.fine_q])
+    def fine(self, state: tuple[Array, Array]) -> Array:
+        """Fine displacements [m] of the step's state."""
+        return np.asarray(state[0][self.fine_q])
+
+    def fine_velocity(self, state: tuple[Array, Array]) -> Array:
+        """Fine-leg rates [m/s] of the step's state."""
+        return np.asarray(state[1][self.fine_v])
 
 
 def _quat_mul(a: Sequence[float], b: Sequence[float]) -> tuple[float, float, float, float]:
@@ -282,7 +289,7 @@ def _run(
     for k in range(n):
         if sensor is not None and controller is not None:
             _, _, vel_w, om_w, _ = frames.world(ql, vl)
-            meas = sensor.step(k * dt, sensor.velocity(vel_w, om_w), frames, qs[k])
+            meas = sensor.step(k * dt, sensor.velocity(vel_w, om_w), frames, (qs[k], vs[k]))
             ff = fine_force_values(controller(k * dt, meas), k * dt)
             forces.append(ff)
             d.ctrl[fine_act] = ff
