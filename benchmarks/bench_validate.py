@@ -12,11 +12,14 @@ an upper bound on Dask's scheduling cost), beside the round trip of one empty ta
 same cluster. Every mode's results.json is compared byte for byte with the first's.
 
 ``--against REV`` runs REV's ``psm validate`` (its own default scheduling) from a
-temporary ``git worktree`` with this environment's packages (PYTHONPATH to its src/),
-and measures its CPU as the children's CPU of the process (os.wait4).
+temporary copy of its ``src/`` (``git archive``) with this environment's packages
+(PYTHONPATH to it), first, before this tree's modes, and measures its CPU as that of the
+process and all its descendants (os.wait4); each mode's CPU is then given as a ratio to
+it. The machine's load average is printed before and after: compare CPU, not wall, on a
+shared machine.
 
-Run: ``python benchmarks/bench_validate.py [--quick] [--modes 1,2,external]
-[--against main]``. Speed is reported, never asserted.
+Run: ``python benchmarks/bench_validate.py [--quick] [--modes 0,1,2,external]
+[--against REV] [--json FILE]``. Speed is reported, never asserted.
 """
 
 from __future__ import annotations
@@ -126,6 +129,7 @@ def run_mode(mode: str, quick: bool, out: Path) -> dict[str, Any]:
         "cpu": cpu + (t["cpu_seconds"] if mode == "external" else 0.0),
         "critical": t["critical_path_seconds"],
         "floor": t["floor_seconds"],
+        "client": t["client_cpu_seconds"],
         "tasks": n_tasks,
         "overhead": (workers * t["wall_seconds"] - task_seconds) / n_tasks if workers else 0.0,
         "round_trip": trip,
@@ -135,18 +139,18 @@ def run_mode(mode: str, quick: bool, out: Path) -> dict[str, Any]:
 
 
 def run_against(rev: str, quick: bool, out: Path) -> dict[str, Any]:
-    tree = Path(tempfile.mkdtemp(prefix="psm-against-")) / "tree"
-    subprocess.run(["git", "-C", str(ROOT), "worktree", "add", "-q", "--detach", str(tree), rev],
-                   check=True)  # fmt: skip
+    tree = Path(tempfile.mkdtemp(prefix="psm-against-"))
     try:
+        archive = subprocess.run(["git", "-C", str(ROOT), "archive", rev, "src"],
+                                 check=True, capture_output=True).stdout  # fmt: skip
+        subprocess.run(["tar", "-x", "-C", str(tree)], input=archive, check=True)
         env = dict(os.environ, PYTHONPATH=str(tree / "src"))
         code = "import sys; from psm.cli import main; sys.exit(main())"
         flags = ["--quick"] if quick else []
         wall, cpu, rc = _timed([sys.executable, "-c", code, "validate", *flags,
                                 "--out", str(out)], env)  # fmt: skip
     finally:
-        subprocess.run(["git", "-C", str(ROOT), "worktree", "remove", "--force", str(tree)],
-                       check=False)  # fmt: skip
+        shutil.rmtree(tree, ignore_errors=True)
     return {"mode": f"{rev} (its default)", "exit": rc, "wall": wall, "cpu": cpu}
 
 
@@ -155,39 +159,49 @@ def main() -> None:
     ap.add_argument("--quick", action="store_true")
     ap.add_argument("--modes", default="1,2,external")
     ap.add_argument("--against", default=None, help="another commit, run in the same benchmark")
+    ap.add_argument("--json", default=None, help="also write the numbers to this file")
     args = ap.parse_args()
     base = Path(tempfile.mkdtemp(prefix="psm-bench-validate-"))
-    rows = []
-    for mode in args.modes.split(","):
-        print(f"running {mode} ...", file=sys.stderr, flush=True)
-        rows.append(run_mode(mode, args.quick, base / mode))
+    load = [os.getloadavg()]
     against = None
     if args.against:
         print(f"running {args.against} ...", file=sys.stderr, flush=True)
         against = run_against(args.against, args.quick, base / "against")
+    rows = []
+    for mode in args.modes.split(","):
+        print(f"running {mode} ...", file=sys.stderr, flush=True)
+        rows.append(run_mode(mode, args.quick, base / mode))
+    load.append(os.getloadavg())
     first = rows[0]["results"]
-    print(f"`psm validate{' --quick' if args.quick else ''}`, {os.cpu_count()} cores\n")
+    print(f"`psm validate{' --quick' if args.quick else ''}`, {os.cpu_count()} cores, load "
+          f"average (1, 5, 15 min) {', '.join(f'{x:.1f}' for x in load[0])} before, "
+          f"{', '.join(f'{x:.1f}' for x in load[1])} after\n")  # fmt: skip
     header = (
-        "| mode | wall [s] | CPU [s] | critical path [s] | floor [s] | wall / floor | tasks "
-        "| idle+overhead per task [s] | empty-task round trip [ms] | results.json |"
+        "| mode | wall [s] | CPU [s] | of it client [s] | CPU / against | critical path [s] "
+        "| floor [s] | wall / floor | tasks | idle+overhead per task [s] "
+        "| empty-task round trip [ms] | results.json |"
     )
     print(header)
-    print("|---|---|---|---|---|---|---|---|---|---|")
+    print("|---|---|---|---|---|---|---|---|---|---|---|---|")
+    if against is not None:
+        print(f"| {against['mode']} | {against['wall']:.0f} | {against['cpu']:.0f} | | 1 "
+              "| | | | | | | |")  # fmt: skip
     for r in rows:
         same = "same bytes" if r["results"] == first else "DIFFERS"
-        print(f"| {r['mode']} | {r['wall']:.0f} | {r['cpu']:.0f} | {r['critical']:.0f} | "
-              f"{r['floor']:.0f} | {r['wall'] / r['floor']:.2f} | {r['tasks']} | "
-              f"{r['overhead']:.2f} | {r['round_trip'] * 1e3:.1f} | {same} |")  # fmt: skip
+        ratio = f"{r['cpu'] / against['cpu']:.2f}" if against is not None else ""
+        print(f"| {r['mode']} | {r['wall']:.0f} | {r['cpu']:.0f} | {r['client']:.0f} | {ratio} "
+              f"| {r['critical']:.1f} | {r['floor']:.0f} | {r['wall'] / r['floor']:.2f} "
+              f"| {r['tasks']} | {r['overhead']:.2f} | {r['round_trip'] * 1e3:.1f} "
+              f"| {same} |")  # fmt: skip
     longest = max(rows, key=lambda r: r["critical"])["longest"]
     print(f"\nlongest task: {longest['label']} ({longest['seconds']:.1f} s)")
-    if against is not None:
-        r = rows[0]
-        print(f"\n{against['mode']}: wall {against['wall']:.0f} s, CPU {against['cpu']:.0f} s "
-              f"(exit {against['exit']}); this tree's mode {r['mode']}: CPU "
-              f"{r['cpu']:.0f} s = {r['cpu'] / against['cpu']:.2f}x")  # fmt: skip
-    for r in rows:
+    for r in [*rows, *([against] if against else [])]:
         if r["exit"]:
             print(f"mode {r['mode']}: exit {r['exit']}", file=sys.stderr)
+    if args.json:
+        keep = [{k: v for k, v in r.items() if k != "results"} for r in rows]
+        out = {"load": load, "against": against, "modes": keep, "quick": args.quick}
+        Path(args.json).write_text(json.dumps(out, indent=2) + "\n", encoding="utf-8")
 
 
 if __name__ == "__main__":

@@ -457,11 +457,22 @@ class PyBulletModel:
     def apply_springs(self, damping: dict[int, float]) -> None:
         """Spring and damper torques ``-k (q - q0) - c qd`` on every sprung joint for the
         next step, ``c`` from ``damping`` (joint index -> N*s/m or N*m*s/rad, default 0)."""
+        self._springs_step(self._spring_terms(damping))
+
+    def _spring_terms(
+        self, damping: dict[int, float]
+    ) -> tuple[list[int], list[tuple[float, float, float]]]:
+        """The sprung joints and their ``(k, q0, c)`` for :meth:`_springs_step`."""
         joints = [j for j, _, _ in self.spring_joints]
-        q, qd = self.joint_positions(joints)
-        forces = []
-        for (j, k, q0), qi, qdi in zip(self.spring_joints, q, qd, strict=True):
-            forces.append(-k * (qi - q0) - damping.get(j, 0.0) * qdi)
+        terms = [(k, q0, damping.get(j, 0.0)) for j, k, q0 in self.spring_joints]
+        return joints, terms
+
+    def _springs_step(self, springs: tuple[list[int], list[tuple[float, float, float]]]) -> None:
+        """:meth:`apply_springs` on terms made once (the per-step path: plain floats, the
+        same operations as ``-k (q - q0) - c qd`` on numpy scalars, so the same bits)."""
+        joints, terms = springs
+        states = pb.getJointStates(self.tree, joints, physicsClientId=self.client)
+        forces = [-k * (s[0] - q0) - c * s[1] for (k, q0, c), s in zip(terms, states, strict=True)]
         pb.setJointMotorControlArray(
             self.tree, joints, pb.TORQUE_CONTROL, forces=forces, physicsClientId=self.client
         )
@@ -496,16 +507,17 @@ class PyBulletModel:
 
     def _settle(self, coarse: Array, damping: float, check_every: float) -> SettledState:
         self.command_coarse(coarse)
-        extra = dict.fromkeys(self.fine_joints, damping)
+        springs = self._spring_terms(dict.fromkeys(self.fine_joints, damping))
+        client = self.client
         per_check = max(1, round(check_every / self.time_step))
         max_checks = int(SETTLE_MAX_TIME / check_every)
         _, previous = self.platform_pose()
         change = np.inf
         for _check in range(max_checks):
             for _ in range(per_check):
-                self.apply_springs(extra)
-                pb.stepSimulation(physicsClientId=self.client)
-                self.steps += 1
+                self._springs_step(springs)
+                pb.stepSimulation(physicsClientId=client)
+            self.steps += per_check
             t, r = self.platform_pose()
             if not np.all(np.isfinite(r)):
                 raise EngineError(ENGINE, "simulation diverged (non-finite platform pose)")

@@ -24,6 +24,7 @@ stroke (PyBullet holds it at the URDF's joint limit) ends the run, with an error
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import Any
 
@@ -71,16 +72,14 @@ class _Reading:
     payload: Array  # (N, n_payload) payload-joint positions
 
     @classmethod
-    def empty(cls, n: int, springs: int, payload: int) -> _Reading:
-        return cls(
-            np.empty((n, 3)),
-            np.empty((n, 4)),
-            np.empty((n, 3)),
-            np.empty((n, 3)),
-            np.empty((n, 4)),
-            np.empty((n, springs)),
-            np.empty((n, payload)),
-        )
+    def of(cls, rows: list[tuple[Any, ...]], springs: int, payload: int) -> _Reading:
+        """The readings of :func:`_read`, one row each (the values as PyBullet gave them)."""
+
+        def column(i: int, width: int) -> Array:
+            return np.array([row[i] for row in rows], dtype=float).reshape(len(rows), width)
+
+        return cls(column(0, 3), column(1, 4), column(2, 3), column(3, 3), column(4, 4),
+                   column(5, springs), column(7, payload))  # fmt: skip
 
 
 class _Sensor:
@@ -113,25 +112,23 @@ class _Sensor:
         return base, vel, plat, r.joints[rows][:, self.fine_columns]
 
 
-def _read(model: PyBulletModel, r: _Reading, k: int, joints: list[int]) -> tuple[Any, ...]:
-    """Store reading ``k``; return it as (position, orientation, linear and angular
-    velocity) tuples of the support module, the sprung joints' positions and rates, and
-    the payload joints' positions and rates."""
+def _read(model: PyBulletModel, joints: list[int]) -> tuple[Any, ...]:
+    """One reading, as PyBullet gives it (plain floats: the per-step path): the support
+    module's position, orientation, linear and angular velocity, the platform's
+    orientation (tuples), the sprung joints' positions and rates, and the payload joints'
+    positions and rates (lists)."""
     c = model.client
     pos, orn = pb.getBasePositionAndOrientation(model.tree, physicsClientId=c)
     lin, ang = pb.getBaseVelocity(model.tree, physicsClientId=c)
-    r.pos[k], r.orn[k], r.lin[k], r.ang[k] = pos, orn, lin, ang
     plat = pb.getBasePositionAndOrientation(model.platform, physicsClientId=c)[1]
-    r.plat[k] = plat
     states = pb.getJointStates(model.tree, joints, physicsClientId=c)
-    q = np.array([s[0] for s in states])
-    r.joints[k] = q
-    qp, qdp = np.zeros(0), np.zeros(0)
+    q, qd = [s[0] for s in states], [s[1] for s in states]
+    qp: list[float] = []
+    qdp: list[float] = []
     if model.payload_joints:
         pstates = pb.getJointStates(model.platform, model.payload_joints, physicsClientId=c)
-        qp, qdp = np.array([s[0] for s in pstates]), np.array([s[1] for s in pstates])
-        r.payload[k] = qp
-    return pos, orn, lin, ang, q, np.array([s[1] for s in states]), qp, qdp
+        qp, qdp = [s[0] for s in pstates], [s[1] for s in pstates]
+    return pos, orn, lin, ang, plat, q, qd, qp, qdp
 
 
 def run(
@@ -219,59 +216,70 @@ def _run(
 ) -> TimeHistory:
     c, tree = model.client, model.tree
     joints = [j for j, _, _ in model.spring_joints]
-    stiff = np.array([k for _, k, _ in model.spring_joints])
-    ref = np.array([q0 for _, _, q0 in model.spring_joints])
     payload = model.payload_joints
-    p_stiff = np.array([k for _, k, _ in model.payload_spring_joints])
-    p_ref = np.array([q0 for _, _, q0 in model.payload_spring_joints])
     damp, p_damp = _dampers(model, damping)
+    # per joint (k, q0, c): the torque -k (q - q0) - c qd in plain floats, the same
+    # operations as on numpy arrays (so the same bits), without numpy's per-call cost
+    springs = [(k, q0, cc) for (_, k, q0), cc in zip(model.spring_joints, damp.tolist(),
+                                                      strict=True)]  # fmt: skip
+    p_springs = [(k, q0, cc) for (_, k, q0), cc in zip(model.payload_spring_joints,
+                                                        p_damp.tolist(), strict=True)]  # fmt: skip
     fine_cols = [joints.index(j) for j in model.fine_joints]
+    i, j, l = fine_cols  # noqa: E741 - the three fine columns
     limit = model.fine_stroke_limit()
     n = len(w)
-    r = _Reading.empty(n + 1, len(joints), len(payload))
-    *_, q, qd, qp, qdp = _read(model, r, 0, joints)
-    sensor = _Sensor(model, r, fine_cols)
-    force_w = w[:, :3] @ sensor.start.r0.T
-    torque_w = w[:, 3:] @ sensor.start.r0.T
+    rows = [_read(model, joints)]
+    pos, orn, lin, ang, plat, q, qd, qp, qdp = rows[0]
+    sensor = _Sensor(model, _Reading.of(rows, len(joints), len(payload)), fine_cols)
+    force_w = (w[:, :3] @ sensor.start.r0.T).tolist()
+    torque_w = (w[:, 3:] @ sensor.start.r0.T).tolist()
     fine_force = np.zeros((n, 3))
+    zero = [0.0, 0.0, 0.0]
     step = StepSensor(sensor.start, sensor.v_start, dt)
     offset = tuple(float(x) for x in sensor.offset)
     lever = tuple(float(x) for x in sensor.point_offset(point))
-    pos, orn, lin, ang = r.pos[0], r.orn[0], r.lin[0], r.ang[0]
     worst, ended, done = 0.0, None, n
     for k in range(n):
         arm = rotate(orn, offset)
-        origin = [pos[0] + arm[0], pos[1] + arm[1], pos[2] + arm[2]]
         at = rotate(orn, lever)
+        ff = zero
         if controller is not None:
+            origin = [pos[0] + arm[0], pos[1] + arm[1], pos[2] + arm[2]]
             v = (lin[0] + ang[1] * arm[2] - ang[2] * arm[1],
                  lin[1] + ang[2] * arm[0] - ang[0] * arm[2],
                  lin[2] + ang[0] * arm[1] - ang[1] * arm[0])  # fmt: skip
-            m = step.measure(k * dt, origin, orn, v, ang, r.plat[k], q[fine_cols])
-            fine_force[k] = check_fine_forces(controller(k * dt, m), k * dt)
-        tau = -stiff * (q - ref) - damp * qd
-        tau[fine_cols] += fine_force[k]
-        pb.applyExternalForce(tree, -1, force_w[k].tolist(),
+            m = step.measure(k * dt, origin, orn, v, ang, plat, [q[i], q[j], q[l]])
+            forces = check_fine_forces(controller(k * dt, m), k * dt)
+            fine_force[k] = forces
+            ff = forces.tolist()
+        tau = _torques(springs, q, qd)
+        tau[i] += ff[0]
+        tau[j] += ff[1]
+        tau[l] += ff[2]
+        pb.applyExternalForce(tree, -1, force_w[k],
                               [pos[0] + at[0], pos[1] + at[1], pos[2] + at[2]],
                               pb.WORLD_FRAME, physicsClientId=c)  # fmt: skip
-        pb.applyExternalTorque(tree, -1, torque_w[k].tolist(), pb.WORLD_FRAME, physicsClientId=c)
-        pb.setJointMotorControlArray(tree, joints, pb.TORQUE_CONTROL, forces=tau.tolist(),
+        pb.applyExternalTorque(tree, -1, torque_w[k], pb.WORLD_FRAME, physicsClientId=c)
+        pb.setJointMotorControlArray(tree, joints, pb.TORQUE_CONTROL, forces=tau,
                                      physicsClientId=c)  # fmt: skip
         if payload:
-            tau_p = -p_stiff * (qp - p_ref) - p_damp * qdp
+            tau_p = _torques(p_springs, qp, qdp)
             pb.setJointMotorControlArray(model.platform, payload, pb.TORQUE_CONTROL,
-                                         forces=tau_p.tolist(), physicsClientId=c)  # fmt: skip
+                                         forces=tau_p, physicsClientId=c)  # fmt: skip
         pb.stepSimulation(physicsClientId=c)
-        pos, orn, lin, ang, q, qd, qp, qdp = _read(model, r, k + 1, joints)
+        reading = _read(model, joints)
+        rows.append(reading)
+        pos, orn, lin, ang, plat, q, qd, qp, qdp = reading
         if (k + 1) % CHECK_EVERY == 0 or k == n - 1:
-            worst = max(worst, _check(model, r, k + 1, dt))
+            worst = max(worst, _check(model, pos, plat, k + 1, dt))
         ended = stroke_reached(
-            q[fine_cols], limit, (k + 1) * dt, stop=stop_on_stroke, engine=ENGINE
+            (q[i], q[j], q[l]), limit, (k + 1) * dt, stop=stop_on_stroke, engine=ENGINE
         )
         if ended is not None:
-            worst = max(worst, _check(model, r, k + 1, dt))
+            worst = max(worst, _check(model, pos, plat, k + 1, dt))
             done = k + 1
             break
+    r = _Reading.of(rows, len(joints), len(payload))
     base, vel, plat, fine = sensor.motion(r, slice(1, done + 1))
     return TimeHistory(
         engine=ENGINE,
@@ -290,8 +298,17 @@ def _run(
     )
 
 
-def _check(model: PyBulletModel, r: _Reading, k: int, dt: float) -> float:
-    if not (np.all(np.isfinite(r.pos[k])) and np.all(np.isfinite(r.plat[k]))):
+def _torques(
+    springs: list[tuple[float, float, float]], q: list[float], qd: list[float]
+) -> list[float]:
+    """``-k (q - q0) - c qd`` per joint, ``springs`` its ``(k, q0, c)``, in plain floats."""
+    return [-k * (x - x0) - c * xd for (k, x0, c), x, xd in zip(springs, q, qd, strict=True)]
+
+
+def _check(model: PyBulletModel, pos: Any, plat: Any, k: int, dt: float) -> float:
+    """The largest closure error [m] at step ``k``, the support module's position and the
+    platform's orientation ``pos``, ``plat`` checked finite."""
+    if not (all(map(math.isfinite, pos)) and all(map(math.isfinite, plat))):
         raise EngineError(ENGINE, f"simulation diverged at t = {k * dt:.4f} s")
     err = model.closure_error()
     if err > CLOSURE_BOUND:

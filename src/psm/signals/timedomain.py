@@ -455,7 +455,7 @@ class StepSensor:
         v: Sequence[float],
         w: Sequence[float],
         q_platform: Sequence[float],
-        fine: Array,
+        fine: Array | Sequence[float],
     ) -> Measurement:
         """The measurement at ``t`` from world quantities as in
         :meth:`StartFrame.base_and_platform` (:meth:`step` with them as its state)."""
