@@ -208,6 +208,25 @@ def test_pybullet_controller_sees_what_is_recorded(urdf, coarse_home, reference)
         )
 
 
+def test_spring_torques_are_the_array_formula_bit_for_bit():
+    """The per-step springs and dampers in plain floats (settling and a run's loop) are
+    the same operations as ``-k (q - q0) - c qd`` on numpy arrays, element by element,
+    so the same bits (signed zeros included): a run's record does not move."""
+    rng = np.random.default_rng(3)
+    n = 200
+    k = rng.uniform(0.0, 5e4, n)
+    q0 = rng.normal(0.0, 1e-3, n)
+    c = np.where(rng.random(n) < 0.3, 0.0, rng.uniform(0.0, 300.0, n))
+    q = q0 + rng.normal(0.0, 1e-6, n)
+    q[:5] = q0[:5]  # springs at rest: zeros whose signs must agree
+    qd = rng.normal(0.0, 1e-3, n) * (rng.random(n) < 0.8)
+    qd[5:10] = -0.0
+    terms = list(zip(k.tolist(), q0.tolist(), c.tolist(), strict=True))
+    got = np.array(pb_engine.spring_torques(terms, q.tolist(), qd.tolist()))
+    want = -k * (q - q0) - c * qd
+    assert got.tobytes() == want.tobytes()
+
+
 def test_pybullet_force_at_a_point_is_force_and_torque_at_the_origin(urdf, coarse_home, reference):
     """A force at a point of the support module equals the same force at the base origin
     plus the torque point x force, to first order: the body-fixed lever turns with the

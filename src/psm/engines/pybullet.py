@@ -141,6 +141,15 @@ def _matrix_to_quat(r: Array) -> list[float]:
     return q
 
 
+def spring_torques(
+    terms: list[tuple[float, float, float]], q: list[float], qd: list[float]
+) -> list[float]:
+    """Spring and damper torques ``-k (q - q0) - c qd`` of joints with ``terms`` ``(k, q0,
+    c)`` at positions ``q`` and rates ``qd``, in plain floats: the per-step path, the same
+    operations (so the same bits) as on numpy arrays, without numpy's per-call cost."""
+    return [-k * (x - x0) - c * xd for (k, x0, c), x, xd in zip(terms, q, qd, strict=True)]
+
+
 @dataclass(frozen=True)
 class SettledState:
     """Platform pose in the base frame B after settling, and how it was reached."""
@@ -472,7 +481,7 @@ class PyBulletModel:
         same operations as ``-k (q - q0) - c qd`` on numpy scalars, so the same bits)."""
         joints, terms = springs
         states = pb.getJointStates(self.tree, joints, physicsClientId=self.client)
-        forces = [-k * (s[0] - q0) - c * s[1] for (k, q0, c), s in zip(terms, states, strict=True)]
+        forces = spring_torques(terms, [s[0] for s in states], [s[1] for s in states])
         pb.setJointMotorControlArray(
             self.tree, joints, pb.TORQUE_CONTROL, forces=forces, physicsClientId=self.client
         )

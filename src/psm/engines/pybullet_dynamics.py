@@ -31,7 +31,14 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from psm.engines.pybullet import CLOSURE_BOUND, ENGINE, PyBulletModel, engine_errors, pb
+from psm.engines.pybullet import (
+    CLOSURE_BOUND,
+    ENGINE,
+    PyBulletModel,
+    engine_errors,
+    pb,
+    spring_torques,
+)
 from psm.errors import EngineError
 from psm.model.rotations import exp_so3, log_so3
 from psm.signals.timedomain import (
@@ -218,8 +225,7 @@ def _run(
     joints = [j for j, _, _ in model.spring_joints]
     payload = model.payload_joints
     damp, p_damp = _dampers(model, damping)
-    # per joint (k, q0, c): the torque -k (q - q0) - c qd in plain floats, the same
-    # operations as on numpy arrays (so the same bits), without numpy's per-call cost
+    # per joint (k, q0, c) of its spring_torques, plain floats
     springs = [(k, q0, cc) for (_, k, q0), cc in zip(model.spring_joints, damp.tolist(),
                                                       strict=True)]  # fmt: skip
     p_springs = [(k, q0, cc) for (_, k, q0), cc in zip(model.payload_spring_joints,
@@ -252,7 +258,7 @@ def _run(
             forces = check_fine_forces(controller(k * dt, m), k * dt)
             fine_force[k] = forces
             ff = forces.tolist()
-        tau = _torques(springs, q, qd)
+        tau = spring_torques(springs, q, qd)
         tau[i] += ff[0]
         tau[j] += ff[1]
         tau[l] += ff[2]
@@ -263,7 +269,7 @@ def _run(
         pb.setJointMotorControlArray(tree, joints, pb.TORQUE_CONTROL, forces=tau,
                                      physicsClientId=c)  # fmt: skip
         if payload:
-            tau_p = _torques(p_springs, qp, qdp)
+            tau_p = spring_torques(p_springs, qp, qdp)
             pb.setJointMotorControlArray(model.platform, payload, pb.TORQUE_CONTROL,
                                          forces=tau_p, physicsClientId=c)  # fmt: skip
         pb.stepSimulation(physicsClientId=c)
@@ -296,13 +302,6 @@ def _run(
         ended=ended,
         payload_mode=r.payload[1 : done + 1].copy() if payload else None,
     )
-
-
-def _torques(
-    springs: list[tuple[float, float, float]], q: list[float], qd: list[float]
-) -> list[float]:
-    """``-k (q - q0) - c qd`` per joint, ``springs`` its ``(k, q0, c)``, in plain floats."""
-    return [-k * (x - x0) - c * xd for (k, x0, c), x, xd in zip(springs, q, qd, strict=True)]
 
 
 def _check(model: PyBulletModel, pos: Any, plat: Any, k: int, dt: float) -> float:
