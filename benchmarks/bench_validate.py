@@ -12,8 +12,8 @@ an upper bound on Dask's scheduling cost), beside the round trip of one empty ta
 same cluster. Every mode's results.json is compared byte for byte with the first's.
 
 ``--against REV`` runs REV's ``psm validate`` (its own default scheduling) from a
-temporary copy of its ``src/`` (``git archive``) with this environment's packages
-(PYTHONPATH to it), first, before this tree's modes, and measures its CPU as that of the
+temporary copy of its tree (``git archive``) with this environment's packages
+(PYTHONPATH to its ``src/``), first, before this tree's modes, and measures its CPU as that of the
 process and all its descendants (os.wait4); each mode's CPU is then given as a ratio to
 it. The machine's load average is printed before and after: compare CPU, not wall, on a
 shared machine.
@@ -141,7 +141,8 @@ def run_mode(mode: str, quick: bool, out: Path) -> dict[str, Any]:
 def run_against(rev: str, quick: bool, out: Path) -> dict[str, Any]:
     tree = Path(tempfile.mkdtemp(prefix="psm-against-"))
     try:
-        archive = subprocess.run(["git", "-C", str(ROOT), "archive", rev, "src"],
+        # the whole tree: a checkout reads its own validation/gates.toml, designs, ...
+        archive = subprocess.run(["git", "-C", str(ROOT), "archive", rev],
                                  check=True, capture_output=True).stdout  # fmt: skip
         subprocess.run(["tar", "-x", "-C", str(tree)], input=archive, check=True)
         env = dict(os.environ, PYTHONPATH=str(tree / "src"))
