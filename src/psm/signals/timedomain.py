@@ -474,8 +474,8 @@ class StepSensor:
         v: Sequence[float],
         w: Sequence[float],
         q_platform: Sequence[float],
-        fine: Array,
-        fine_velocity: Array | None = None,
+        fine: Array | Sequence[float],
+        fine_velocity: Array | Sequence[float] | None = None,
     ) -> Measurement:
         """The measurement at ``t`` from world quantities as in
         :meth:`StartFrame.base_and_platform` (:meth:`step` with them as its state)."""
