@@ -74,7 +74,12 @@ def test_linear_controller_steps_its_realization_as_dlsim():
 @pytest.mark.parametrize("ideal", [False, True])
 def test_feedforward_is_its_realization(reference, gains, ideal):
     """The paper's controller stepped as itself and as a LinearController of its
-    realization: the same products in the same order."""
+    realization: what this checks is LinearController's stepping, the read groups
+    concatenated in :attr:`LinearController.measured`'s order (``base``, ``base_velocity``,
+    ``base_acc`` for the ideal one) against the paper's own step, which forms the same
+    products. It is nearly a self-check (the realization is the paper's own matrices);
+    the independent check of the realization is
+    :func:`test_sampled_response_from_the_realization` (against the scalar zpk form)."""
     rng = np.random.default_rng(5)
     paper = ff.DiscreteFeedforward(gains, reference.control, DT, ideal=ideal)
     generic = LinearController(paper.realization())
@@ -95,16 +100,52 @@ def test_sampled_response_from_the_realization(reference, gains, ideal):
     np.testing.assert_allclose(got, want, rtol=0, atol=1e-12 * np.abs(want).max())
 
 
+def _hand_loop(ss, ctrl, w, delay):
+    """The engines' loop stepped by hand: semi-implicit Euler written out on the second-order
+    form (``v+ = v + dt (A_q q + A_v v + B_u u)``, ``q+ = q + dt v+``), the controller's own
+    :meth:`step` on a :class:`Measurement` of the sampled base, base velocity and the base
+    acceleration as the velocity difference over the previous step, its forces through a
+    queue of ``delay`` steps and held over the step. Platform rotation and base motion
+    after each step, and the largest velocity seen (for the round-off bound)."""
+    n = ss.a.shape[0] // 2
+    low, b_low = ss.a[n:], ss.b[n:]
+    c_th = ss.c[ss.output("platform")]
+    q, v, acc = np.zeros(n), np.zeros(n), np.zeros(6)
+    queue = [np.zeros(3)] * delay
+    out, v_max = np.empty((w.shape[0], 9)), 0.0
+    for k in range(w.shape[0]):
+        base = q[3:9]  # ss's base rows pick q_b (psm.model.stability.realization)
+        m = Measurement(k * DT, base, v[3:9], acc, c_th[:, :n] @ q, q[:3])
+        queue.append(np.asarray(ctrl.step(m), dtype=float))
+        f = queue.pop(0)
+        v_new = v + DT * (low @ np.concatenate([q, v]) + b_low @ np.concatenate([w[k], f]))
+        acc = (v_new[3:9] - v[3:9]) / DT
+        q, v = q + DT * v_new, v_new
+        v_max = max(v_max, float(np.abs(v).max()))
+        out[k, :3], out[k, 3:] = c_th[:, :n] @ q, q[3:9]
+    return out, v_max
+
+
 @pytest.mark.parametrize("ideal", [False, True])
-def test_discrete_loop_of_any_linear_controller(reference, gains, linear, ideal):
-    """The stepped loop of the paper's controller and of a generic controller with its
-    realization: the loop is built from the realization alone."""
+@pytest.mark.parametrize("delay", [0, 2])
+def test_discrete_loop_against_the_loop_stepped_by_hand(reference, gains, linear, ideal, delay):
+    """:func:`cl.discrete_loop` (the controller's realization assembled into one matrix)
+    against the loop stepped by hand (:func:`_hand_loop`: the plant's recursion written
+    out, the paper's controller stepping itself, a queue for the delay). They differ by
+    round-off: the same products summed in other orders over 400 steps of a ~90-state
+    loop, plus the hand loop's acceleration as a velocity difference (``eps |v| / dt``,
+    checked below 1e-14 of the acceleration's peak). Bound 1e-11 of each output's peak
+    (measured 2.3e-13 for the ideal controller, 5e-14 for the paper's; one step of delay
+    too many or too few gives 0.16 to 1)."""
     ss = st.realization(linear)
+    w = np.random.default_rng(7).normal(size=(400, 6))
     paper = ff.DiscreteFeedforward(gains, reference.control, DT, ideal=ideal)
-    want = cl.discrete_loop(ss, paper, DT, 2)
-    got = cl.discrete_loop(ss, LinearController(paper.realization()), DT, 2)
-    for g, w in zip(got, want, strict=True):
-        np.testing.assert_array_equal(g, w)
+    want, v_max = _hand_loop(ss, paper, w, delay)
+    got = np.hstack(cl.simulate_discrete_loop(cl.discrete_loop(ss, paper, DT, delay), w))
+    acc_peak = np.abs(np.diff(want[:, 3:], axis=0)).max() / DT**2
+    assert np.finfo(float).eps * v_max / DT < 1e-14 * acc_peak
+    err = np.abs(got - want).max(axis=0) / np.abs(want).max(axis=0)
+    assert np.all(err <= 1e-11), err
 
 
 def test_loop_of_a_damper_reading_the_velocity(linear):
@@ -140,14 +181,26 @@ def test_refusals():
 
 
 def test_wrappers_carry_the_interface(reference, gains):
+    """Kicked(Delayed(paper, 4), kick, 2) against the paper's forces ``p`` of a fresh
+    controller on the same measurements: zero for the 4 delay steps then ``p`` shifted by
+    4, plus the kick on the first 2 steps. The buffer passes the forces through unchanged
+    and the kick lands on exact zeros, so the comparison is exact; a reset restarts the
+    state, the buffer and the kick."""
+    kick = np.array([1.0, -0.5, 0.25])
     paper = ff.DiscreteFeedforward(gains, reference.control, DT)
-    ctrl = wr.Kicked(wr.Delayed(paper, 4), [1.0, 0.0, 0.0], 2)
+    ctrl = wr.Kicked(wr.Delayed(paper, 4), kick, 2)
     assert ctrl.dt == DT and ctrl.reads == paper.reads and ctrl.delay_steps == 4
     assert ctrl.latency == pytest.approx(4 * DT, rel=1e-15)
     assert ctrl.realization() is not None
     rng = np.random.default_rng(2)
     ms = _measurements(rng, 12)
+    fresh = ff.DiscreteFeedforward(gains, reference.control, DT)
+    p = np.array([fresh.step(m) for m in ms])
+    assert np.all(np.abs(p[: len(ms) - 4]).max(axis=1) > 0.0)  # a shift would show
+    want = np.vstack([np.zeros((4, 3)), p[:-4]])
+    want[:2] += kick
     first = np.array([ctrl.step(m) for m in ms])
+    np.testing.assert_array_equal(first, want)
     ctrl.reset()
     again = np.array([ctrl.step(m) for m in ms])
-    np.testing.assert_array_equal(first, again)  # reset: the controller state, buffer, kick
+    np.testing.assert_array_equal(again, want)

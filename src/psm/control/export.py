@@ -11,7 +11,9 @@ adjustment, :func:`psm.model.dynamics.appendix_a_model`):
 - ``closed_loop``: that plant with a controller in the loop as the engines step it
   (:func:`psm.control.loop.discrete_loop`: semi-implicit Euler at the engines' step, the
   acceleration measured over the previous step, the force held), the paper's feedforward
-  or a user's controller (:mod:`psm.control.user`): discrete at ``dt``, input ``wrench``,
+  or a user's controller (:mod:`psm.control.user`), with the controller's own latency
+  (``delay_steps``: a buffer of that many forces, states ``force_delay_j``, the oldest
+  last): discrete at ``dt``, input ``wrench``,
   outputs ``platform`` and ``base`` after each step, in the standard form ``z+ = A z + B
   w``, ``y = C z + D w`` (``C = C_post A``, ``D = C_post B`` of the loop's post-step
   output ``y_k = C_post z_(k+1)``).
@@ -129,10 +131,13 @@ def closed_loop(
     ctrl = controller_for(design, rpy_deg, factory)
     ss = st.realization(linear_model(design, rpy_deg, model))
     dt = design.disturbance.time_step
-    phi, gam, post, _ = cl.discrete_loop(ss, ctrl, dt)
-    m = phi.shape[0] - ss.a.shape[0] - 6
+    # the controller's own latency: its forces pass a buffer of delay_steps steps
+    delay = int(getattr(ctrl, "delay_steps", 0))
+    phi, gam, post, _ = cl.discrete_loop(ss, ctrl, dt, delay)
+    m = phi.shape[0] - ss.a.shape[0] - 6 - 3 * delay
     ctrl_states = tuple(f"controller_{k}" for k in range(m))
-    states = (*ss.states, *ctrl_states, *(f"acc_prev[{k}]" for k in range(6)))
+    buffer = tuple(f"force_delay_{j}[{k}]" for j in range(1, delay + 1) for k in range(3))
+    states = (*ss.states, *ctrl_states, *(f"acc_prev[{k}]" for k in range(6)), *buffer)
     who = "the paper's feedforward" if factory is None else factory
     return NamedModel(
         "closed_loop", phi, gam, post @ phi, post @ gam, dt,

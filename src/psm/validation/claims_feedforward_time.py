@@ -240,7 +240,9 @@ def _closure_term(ctx: Context, runs_: list[TimeHistory], rms: float) -> float:
 def _linear_loop(ctx: Context, rpy: Rpy, kind: str) -> tuple[Array, Array]:
     h = runs.controlled_run(ctx, "pinocchio", rpy, kind)
     ss = state_space(ctx, pose_case(ctx, ctx.design, rpy))
-    loop_ = cl.discrete_loop(ss, runs.controller(ctx, rpy, kind), h.dt)
+    ctrl = runs.controller(ctx, rpy, kind)
+    # the controller's own latency (a user's controller may have one) is part of the loop
+    loop_ = cl.discrete_loop(ss, ctrl, h.dt, int(getattr(ctrl, "delay_steps", 0)))
     w = runs.excitation(ctx, rpy).wrench[: h.samples]
     return cl.simulate_discrete_loop(loop_, at_base_origin(w, body_com_in_base(ctx.design)))
 
