@@ -71,6 +71,24 @@ def test_linear_controller_steps_its_realization_as_dlsim():
     np.testing.assert_allclose(ctrl.step(ms[0]), want[0], rtol=0, atol=1e-12 * np.abs(want).max())
 
 
+def test_linear_controller_delays_its_forces():
+    """``LinearController(r, 3)`` returns zeros for 3 steps, then the undelayed
+    controller's forces 3 steps late (the buffer passes them unchanged: exact), and its
+    loop is the undelayed loop with the buffer (:func:`cl.discrete_loop` with 3)."""
+    rng = np.random.default_rng(4)
+    r = _random_realization(rng, 4, (("base_acc", 6),))
+    ms = _measurements(rng, 20)
+    plain = LinearController(r)
+    p = np.array([plain.step(m) for m in ms])
+    late = LinearController(r, 3)
+    want = np.vstack([np.zeros((3, 3)), p[:-3]])
+    np.testing.assert_array_equal(np.array([late.step(m) for m in ms]), want)
+    late.reset()
+    np.testing.assert_array_equal(np.array([late.step(m) for m in ms]), want)
+    with pytest.raises(ParameterError, match="delay_steps"):
+        LinearController(r, -1)
+
+
 @pytest.mark.parametrize("ideal", [False, True])
 def test_feedforward_is_its_realization(reference, gains, ideal):
     """The paper's controller stepped as itself and as a LinearController of its

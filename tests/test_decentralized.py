@@ -4,12 +4,15 @@ built another way from Eq. 25."""
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 
 from psm.control import decentralized as dc
 from psm.control import dvf, iff
 from psm.errors import ParameterError
+from psm.model import stability as st
 from psm.model import transmissibility as tr
 from psm.model.dynamics import appendix_a_model
 from psm.model.kinetic import exact_model_at
@@ -75,15 +78,59 @@ def test_iff_is_the_strut_with_its_filtered_impedance(model):
     _close(iff.Iff(0.0, w_i).transmissibility(model, F), tr.g_p(model, F), 1e-9)
 
 
-@pytest.mark.parametrize("make", [iff.design, dvf.design])
-def test_designs_damp_the_fine_leg_modes(model, make):
-    """Each design gives its least damped fine-leg mode the target damping (Brent's
-    tolerance, 1e-6 relative in the gain: 1e-5 in the damping), and the resonant peak of
-    the passive 4.3 Hz modes falls accordingly: by at least 20 log10(0.2 / 0.0063) - 6 dB
-    (the peak scales as 1/zeta for a mode alone; 6 dB for the neighbouring modes and the
-    zeros' shift)."""
+def _dvf_poles(model, d):
+    """DVF closed: the passive plant with ``C_f + c E`` (Eq. 25 by
+    :func:`st.realization`, not the feedback path of :func:`dc.closed_loop`)."""
+    return np.linalg.eigvals(st.realization(model.with_damping(model.c_f[0, 0] + d.c)).a)
+
+
+def _iff_poles(model, d):
+    """IFF closed, assembled by hand from Eq. 25's ``M, C, K``: ``F_f = -g xi`` with
+    ``xi' = -w_i xi + F_s`` and the sensor ``F_s = F_f - K_f d_f - C_f d_f'``, so
+    ``xi' = -(w_i + g) xi - K_f d_f - C_f d_f'`` and ``M q'' + C q' + K q = -g E_f xi``
+    (the fine forces act on the first three coordinates, the support module free)."""
+    m, c, k = tr.mass_damping_stiffness(model)
+    n = m.shape[0]
+    mi = np.linalg.inv(m)
+    e_f = np.zeros((n, 3))
+    e_f[:3] = np.eye(3)
+    a = np.zeros((2 * n + 3, 2 * n + 3))
+    a[:n, n : 2 * n] = np.eye(n)
+    a[n : 2 * n, :n], a[n : 2 * n, n : 2 * n] = -mi @ k, -mi @ c
+    a[n : 2 * n, 2 * n :] = -d.g * mi @ e_f
+    a[2 * n :, :3], a[2 * n :, n : n + 3] = -model.k_f, -model.c_f
+    a[2 * n :, 2 * n :] = -(d.omega_i + d.g) * np.eye(3)
+    return np.linalg.eigvals(a)
+
+
+def _least_damping(model, poles):
+    """The smallest damping ratio of the oscillatory poles within (1/2, 2) times the band
+    of the passive fine-leg modes (the band of :func:`dc.least_damping`)."""
+    w = np.abs(dc.fine_modes(model))
+    p = poles[(poles.imag > 0) & (np.abs(poles) > 0.5 * w.min()) & (np.abs(poles) < 2 * w.max())]
+    return float(np.min(-p.real / np.abs(p)))
+
+
+@pytest.mark.parametrize(
+    ("make", "poles"), [(iff.design, _iff_poles), (dvf.design, _dvf_poles)], ids=["iff", "dvf"]
+)
+def test_designs_damp_the_fine_leg_modes(model, make, poles):
+    """Each design gives its least damped fine-leg mode the target damping, read from the
+    poles of the closed loop built another way (:func:`_dvf_poles`, :func:`_iff_poles`).
+    Brent's root is within 1e-6 relative in the gain (``rtol``; ``xtol`` 2e-12 absolute is
+    negligible at these gains), so the damping is within ``1e-6 |d ln zeta / d ln g|``
+    (the slope measured here by a 1 % step) of the target, plus eigenvalue round-off
+    (1e-12); the bound is twice that (slope 0.97 for both: 1.9e-6; measured 7.8e-8 IFF,
+    3.3e-10 DVF; a gain 1e-5 off gives 9.6e-6). The resonant peak of the passive 4.3 Hz modes falls
+    accordingly: by at least 20 log10(0.2 / 0.0063) - 6 dB (the peak scales as 1/zeta for
+    a mode alone; 6 dB for the neighbouring modes and the zeros' shift)."""
     d = make(model)
-    assert d.damping == pytest.approx(dc.DAMPING, rel=1e-5)
+    zeta = _least_damping(model, poles(model, d))
+    gain = "c" if make is dvf.design else "g"
+    up = _least_damping(model, poles(model, replace(d, **{gain: 1.01 * getattr(d, gain)})))
+    slope = abs(np.log(up / zeta) / np.log(1.01))
+    assert 0.0 < slope < 10.0, slope
+    assert zeta == pytest.approx(dc.DAMPING, rel=2 * (1e-6 * slope + 1e-12)), (zeta, slope)
     modes = dc.fine_modes(model)
     zeta0 = float(np.min(-modes.real / np.abs(modes)))
     f = np.abs(modes[np.argmin(np.abs(modes))]) / (2 * np.pi)

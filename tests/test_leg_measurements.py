@@ -103,15 +103,25 @@ def test_pybullet_with_dvf_meets_pinocchio(ctx):
     """PyBullet's run of the same loop at the design's full wrench against Pinocchio's,
     each controller reading the fine velocity from its own engine's state: the engines'
     agreement of the feedforward runs in results (1.6e-7 to 8.5e-7 relative, PyBullet's
-    closure solver and its held joints); 5e-6 (measured 5.6e-8)."""
+    closure solver and its held joints); 5e-6 (measured 5.6e-8). PyBullet's reading of
+    the fine velocity against its own displacements, as Pinocchio's
+    (:func:`test_fine_velocity_is_the_rate_of_the_fine_displacement`): its step is
+    semi-implicit Euler too, so the rate at step k+1 is the displacement difference over
+    step k, to the round-off of differences of displacements (``eps |d| / dt``, 5e-14 of
+    the rate's peak here); 1e-12 (measured 2.1e-14; the rate of the step before, 5e-2)."""
     w = runs.excitation(ctx, RPY).wrench[:N]
     point = body_com_in_base(ctx.design)
     h = runs.simulator(ctx, RPY).run(w, dt=DT, controller=_dvf(), point=point)
     job = runs._passive_job(ctx, RPY)
+    rec = Recorder(_dvf())
     with PyBulletModel(job.urdf, fixed_support=False) as model:
         hb = run(model, job.coarse, w, dt=DT, settle_damping=job.settle_damping,
-                 controller=Recorder(_dvf()), point=job.point)  # fmt: skip
+                 controller=rec, point=job.point)  # fmt: skip
     assert _rel(hb.platform, h.platform) < 5e-6, _rel(hb.platform, h.platform)
+    fine, rate = np.array(rec.fine), np.array(rec.rate)
+    assert fine.shape == (N, 3) and np.abs(rate).max() > 0.0
+    diff = np.diff(fine, axis=0) / DT
+    np.testing.assert_allclose(rate[1:], diff, rtol=0, atol=1e-12 * np.abs(rate).max())
 
 
 def test_a_measurement_without_the_fine_velocity_says_so():

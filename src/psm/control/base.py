@@ -22,6 +22,7 @@ A controller is also the engines' callback (:data:`psm.signals.timedomain.Contro
 from __future__ import annotations
 
 from abc import ABC, abstractmethod
+from collections import deque
 from dataclasses import dataclass
 
 import numpy as np
@@ -173,7 +174,11 @@ class Controller(ABC):
 
 class LinearController(Controller):
     """A controller that steps its :class:`DiscreteStateSpace` (inputs: measurement
-    groups of :data:`MEASUREMENTS`, outputs ``fine_force``), from rest."""
+    groups of :data:`MEASUREMENTS`, outputs ``fine_force``), from rest; with
+    ``delay_steps`` its forces leave through a first-in first-out buffer of that many
+    steps, zero until it fills (as :class:`psm.control.wrappers.Delayed`: the engines
+    apply what :meth:`step` returns, the analytic loop adds the buffer to the
+    realization)."""
 
     def __init__(self, realization: DiscreteStateSpace, delay_steps: int = 0) -> None:
         self.reads = check_reads(realization.inputs, "controller")
@@ -181,14 +186,18 @@ class LinearController(Controller):
             raise ParameterError("controller.outputs", realization.outputs, f"expected {FORCES}")
         self._realization = realization
         self.dt = realization.dt
+        if int(delay_steps) != delay_steps or delay_steps < 0:
+            raise ParameterError("delay_steps", delay_steps, "must be a whole number >= 0")
         self.delay_steps = int(delay_steps)
         self.a, self.b = realization.a, realization.b
         self.c, self.d = realization.c, realization.d
         self._attrs = tuple(MEASUREMENTS[name][1] for name, _ in self.reads)
         self.x = np.zeros(self.a.shape[0])
+        self._buffer: deque[Array] = deque([np.zeros(3)] * self.delay_steps)
 
     def reset(self) -> None:
         self.x[:] = 0.0
+        self._buffer = deque([np.zeros(3)] * self.delay_steps)
 
     def measured(self, m: object) -> Array:
         """The read groups of ``m``, concatenated in :attr:`reads` order."""
@@ -200,6 +209,9 @@ class LinearController(Controller):
         u = self.measured(m)
         f = self.c.dot(self.x) + self.d.dot(u)
         self.x = self.a.dot(self.x) + self.b.dot(u)
+        if self.delay_steps:
+            self._buffer.append(np.asarray(f))
+            return self._buffer.popleft()
         return np.asarray(f)
 
     def realization(self) -> DiscreteStateSpace:
