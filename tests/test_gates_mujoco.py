@@ -157,6 +157,45 @@ def test_engines_db_fails_on_a_scaled_mujoco_run(ctx):
     assert abs(after.values["mujoco"] - 20 * np.log10(1.2)) <= before.values["mujoco"] + 1e-9
 
 
+def test_engines_db_fails_on_a_scaled_mujoco_linearization(ctx, monkeypatch):
+    """MuJoCo's own linearization (``mjd_transitionFD``'s ``G_P``, what
+    :func:`psm.engines.mujoco_dynamics.transmissibility` gives the claim) 2 % too large:
+    each of its singular values rises by 20 log10(1.02) = 0.17 dB against Pinocchio's
+    stepped by the same Euler, twice the soft-closure bias it is judged by
+    (``soft_db`` = db(1 + (1 - d) / (2 zeta_min)) = 0.086 dB). Unperturbed the difference
+    is 0.067 dB (ratio 0.78), so even against it the shift leaves more than 0.105 dB, above
+    the bias: the linearization ratio exceeds 1 (measured 2.8) and the gate fails, while
+    the identified half (the runs, which never read that function) keeps its ratio."""
+    from perturb import restored
+    from psm.engines import mujoco_dynamics as md
+    from psm.validation import claims_transmissibility as ctr
+
+    before = ctr.engines_db(ctx)
+    assert before.status == "pass", before.detail
+    mj0 = before.extra["mujoco"]
+    assert mj0["linearization_ratio"] <= 1.0
+    shift = 20 * np.log10(1.02)
+    # the perturbation must clear the bound whatever the sign of the unperturbed difference
+    assert shift - mj0["linearization_db"] > mj0["soft_db"]
+    real = md.transmissibility
+
+    def scaled(*args, **kw):
+        return 1.02 * real(*args, **kw)
+
+    with restored(ctx), monkeypatch.context() as mp:
+        mp.setattr(md, "transmissibility", scaled)
+        after = ctr.engines_db(ctx)
+    assert after.status == "fail" and after.gate_failed()
+    mj = after.extra["mujoco"]
+    assert mj["linearization_ratio"] > 1.0
+    # the shift adds to the unperturbed difference (at most its size, either sign)
+    assert abs(mj["linearization_db"] - shift) <= mj0["linearization_db"] + 1e-9
+    # the identified half reads only the runs: the same computation again, to round-off
+    # of nothing (same inputs, same machine), 1e-12 relative for any summation order
+    assert mj["identified_ratio"] == pytest.approx(mj0["identified_ratio"], rel=1e-12)
+    assert after.values["mujoco"] == pytest.approx(before.values["mujoco"], rel=1e-12)
+
+
 def test_adjustment_fails_on_a_tilted_mujoco(ctx, monkeypatch):
     """MuJoCo's settled rotations along the test paths turned by 1e-8 rad in roll, pitch
     and yaw (5.7e-7 deg, 14 times the 4.1e-8 deg tolerance; unperturbed ~3e-13 deg): the
