@@ -91,10 +91,16 @@ def test_reduced_mass_matrix_equals_pinocchio(free_model, pin_model, pin_case):
 
 
 def test_equality_jacobian_is_the_closure_jacobian(free_model):
+    """MuJoCo's connect rows (``mj_jacDifPair``, common ancestors not skipped: ``mj_jac``
+    at the first site minus at the second, at their world positions) against ours
+    (``mj_jacSite`` at each site, subtracted): the same point Jacobians of the same
+    kinematics, so they differ only if MuJoCo sums or subtracts in another order (e.g. a
+    sparse path), a few ulp of the largest entry; measured equal bit for bit (MuJoCo 4.2)."""
     mm, qpos = free_model
-    np.testing.assert_allclose(
-        mm.equality_jacobian(qpos), mm.closure_jacobian(qpos), rtol=0, atol=1e-15
-    )
+    j_eq, j_closure = mm.equality_jacobian(qpos), mm.closure_jacobian(qpos)
+    # entries are unit axes and lever arms below 1 m (largest 1.0): 4 ulp of it
+    atol = 4 * np.finfo(float).eps * np.abs(j_closure).max()
+    np.testing.assert_allclose(j_eq, j_closure, rtol=0, atol=atol)
 
 
 def test_closed_and_settled_poses_match_forward_kinematics(urdf, geometry):
@@ -172,12 +178,15 @@ def test_run_matches_the_pinocchio_simulator(free_model, pin_model, pin_case):
 
 
 def test_controller_sees_what_is_recorded(free_model):
+    """The controller's view of step k is the record of step k - 1; its fine-leg rates
+    are the slides' ``qvel``, which MuJoCo's semi-implicit Euler integrates into the
+    positions: ``q_k = q_(k-1) + dt v_k``."""
     mm, qpos = free_model
     seen = []
 
     def controller(t, m):
-        seen.append((m.base.copy(), m.platform.copy(), m.fine.copy()))
-        return [1.0, -2.0, 0.5]
+        seen.append((m.base.copy(), m.platform.copy(), m.fine.copy(), m.fine_velocity.copy()))
+        return [1.0, -2.0, 0.5]  # [N] on the fine legs: their rates are not zero
 
     w = np.zeros((50, 6))
     w[:, 0] = 100.0
@@ -188,6 +197,19 @@ def test_controller_sees_what_is_recorded(free_model):
         np.testing.assert_allclose(seen[k][1], h.platform[k - 1], atol=1e-15)
         np.testing.assert_allclose(seen[k][2], h.fine[k - 1], atol=1e-15)
     np.testing.assert_allclose(h.fine_force, np.tile([1.0, -2.0, 0.5], (50, 1)))
+    # fine_velocity: step k sees the state (q_k, v_k) with q_k = q_(k-1) + dt v_k (mj_Euler:
+    # mj_integratePos adds dt qvel to a slide's qpos after the velocity update), q_k being
+    # h.fine[k - 1] and q_0 what step 0 saw. At rest at the start: exactly zero.
+    rate = np.array([s[3] for s in seen])
+    fine = np.vstack([seen[0][2], h.fine])  # q_0 .. q_50
+    np.testing.assert_array_equal(rate[0], 0.0)
+    diff = (fine[1:50] - fine[:49]) / h.dt  # (q_k - q_(k-1)) / dt for k = 1 .. 49
+    # round-off: the sum q_(k-1) + dt v_k rounds to eps/2 |q_k| (as does its fused form),
+    # dt v_k, the difference and the division each to eps/2 relative
+    eps = np.finfo(float).eps
+    atol = eps * np.abs(fine).max() / h.dt
+    np.testing.assert_allclose(rate[1:], diff, rtol=4 * eps, atol=atol)
+    assert np.abs(rate[1:]).max() > 1e6 * atol  # rates well above the round-off bound
 
 
 def test_bad_inputs_are_named_errors(urdf, free_model, tmp_path):
@@ -211,9 +233,11 @@ def test_bad_inputs_are_named_errors(urdf, free_model, tmp_path):
         mm.joint_id("nope")
 
 
-def test_mujoco_warnings_are_engine_errors(free_model):
+def test_mujoco_warnings_are_engine_errors(free_model, tmp_path, monkeypatch):
     """A wrench far beyond anything physical makes MuJoCo's accelerations non-finite or
     huge; MuJoCo warns (mjWARN_BADQACC) and resets; psm refuses the run, naming it."""
+    # MuJoCo appends each warning to MUJOCO_LOG.TXT in the working directory: not the repo's
+    monkeypatch.chdir(tmp_path)
     mm, qpos = free_model
     w = np.zeros((600, 6))
     w[:, 0] = 1e15  # [N]: 1e11 m/s^2 on the 9 t support module, beyond mjMAXVAL (1e10)
