@@ -1,10 +1,17 @@
-"""Shared fixtures. Hypothesis runs derandomized: the same inputs on every run."""
+"""Shared fixtures. Hypothesis runs derandomized: the same inputs on every run.
+
+With ``PSM_REQUIRE_OPTIONAL=1`` (set by .ci/run) the session refuses to start unless the
+optional packages the tests import with ``pytest.importorskip`` (:data:`OPTIONAL`) import:
+CI installs them (``.[dev]``), so there a skip of their tests would hide a breakage."""
 
 from __future__ import annotations
 
 import copy
+import importlib
 import json
+import os
 import tomllib
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -22,6 +29,38 @@ settings.register_profile(
     suppress_health_check=[HealthCheck.too_slow],
 )
 settings.load_profile("psm")
+
+#: What tests skip without (``pytest.importorskip``): tests/test_mujoco.py,
+#: tests/test_gates_mujoco.py (mujoco) and tests/test_export.py (control, python-control).
+OPTIONAL = ("mujoco", "control")
+REQUIRE_OPTIONAL = "PSM_REQUIRE_OPTIONAL"
+
+
+def missing_optional(names: Sequence[str], environ: Mapping[str, str]) -> str | None:
+    """Why the session must not start: with ``environ[REQUIRE_OPTIONAL] == "1"``, each of
+    ``names`` that does not import, with its error; None when all import or the variable
+    is not set."""
+    if environ.get(REQUIRE_OPTIONAL) != "1":
+        return None
+    errors = []
+    for name in names:
+        # importorskip skips on ModuleNotFoundError (pytest 9): any ImportError counts here
+        try:
+            importlib.import_module(name)
+        except ImportError as exc:
+            errors.append(f"{name}: {type(exc).__name__}: {exc}")
+    if not errors:
+        return None
+    return (
+        f"{REQUIRE_OPTIONAL}=1 but optional packages do not import, their tests would be "
+        "skipped: " + "; ".join(errors)
+    )
+
+
+def pytest_sessionstart(session: pytest.Session) -> None:
+    why = missing_optional(OPTIONAL, os.environ)
+    if why is not None:
+        raise pytest.UsageError(why)
 
 
 @pytest.fixture(scope="session")
