@@ -138,6 +138,97 @@ def test_sensitivity_plan_follows_the_budget():
 
 
 # --------------------------------------------------------------------------------------
+# the sensitivity analysis on made-up rows whose drivers are known
+
+TWO = (
+    '[[field]]\npath = "actuators.k_f"\ndistribution = "normal"\nsd = 0.05\nrelative = true\n'
+    '[[field]]\npath = "parts.payload.mass"\ndistribution = "uniform"\nhalf_width = 0.02\n'
+    "relative = true\n"
+)
+
+#: Each ranked metric of the made-up rows: (coordinate it depends on, offset, slope). Two
+#: depend on coordinate 0 only and two on coordinate 1 only, so a metric read from the
+#: wrong column is ranked wrong.
+SLOPES = {
+    "flown.max_attenuation_db": (0, 40.0, 10.0),
+    "flown.min_rejection_pct": (0, 90.0, 8.0),
+    "flown.amplification_db": (1, 5.0, 3.0),
+    "flown.min_delay_margin_s": (1, 0.1, 0.5),  # below MARGIN_CAP x 1 s: never capped
+}
+
+
+def _sensitivity(kind: str, size: int) -> dict:
+    """sweep_stats.sensitivity of a plan of ``kind`` on :data:`TWO`, each row's metrics
+    linear in one coordinate of its point (the plan's own points, as sweep_chunk draws
+    them)."""
+    tol = loads_tolerances(TWO, DESIGN)
+    plan = sweep_run.Plan(kind, "morris" if kind == "morris" else "sobol", 3, size)
+    x = sweep_run.plan_points(plan, tol.dimension, list(range(plan.row_count(tol.dimension))))
+    rows = [{"status": "ok", "loop_delay_s": 1.0,
+             **{m: a + b * float(u[j]) for m, (j, a, b) in SLOPES.items()}}
+            for u in x]  # fmt: skip
+    result = sweep_run.SweepResult(
+        rows=[], sensitivity_rows=rows, nominal={}, plan=sweep_run.Plan("main", "mc", 0, 1),
+        sensitivity=plan, tolerances=tol, cost={},
+    )  # fmt: skip
+    out = sweep_stats.sensitivity(result)
+    assert out["evaluations"] == len(rows) == plan.row_count(2)
+    for metric in sweep_stats.SENSITIVITY_METRICS:
+        assert out["metrics"][metric]["filled_failures"] == 0
+    return out
+
+
+def test_morris_ranks_the_only_driver_first():
+    """Morris on outputs ``a + b u_j``: every elementary effect of ``u_j`` is the slope
+    ``b`` (a step of the 4-level grid, 2/3, divided by itself; the top level kept below
+    1.0 by one ulp), so mu* is ``b`` to round-off; every effect of the other coordinate is
+    the difference of two outputs computed from the same ``u_j``, so its mu* is zero (1e-12
+    leaves room for round-off only)."""
+    out = _sensitivity("morris", 6)
+    assert out["method"] == "morris" and out["evaluations"] == 6 * 3
+    names = loads_tolerances(TWO, DESIGN).names
+    for metric, (j, _, b) in SLOPES.items():
+        first, other = out["metrics"][metric]["ranking"]
+        assert out["metrics"][metric]["score"] == "mu_star"
+        assert first["parameter"] == names[j] and other["parameter"] == names[1 - j], metric
+        assert first["score"] == pytest.approx(b, rel=1e-12), metric
+        assert other["score"] == pytest.approx(0.0, abs=1e-12), metric
+
+
+def test_sobol_ranks_the_only_driver_first():
+    """Saltelli's design and SALib's Sobol' estimators (Jansen's total order) on outputs
+    ``a + b u_j``: the total index of the other coordinate is a mean of squared differences
+    of outputs computed from the same ``u_j`` (its column swapped only), zero to round-off
+    (1e-12); that of ``u_j`` is 1 analytically (the output is a function of it alone), here
+    estimated from 64 base points: the estimator's standard error with independent points
+    is 0.15 (``sd((a - b)^2) / (2 var) / sqrt(64)`` for uniform ``a, b``), a scrambled
+    Sobol' sequence's is smaller (3e-3 measured); 0.3 is two of the former. And both
+    indices of ``u_j`` are the estimators' formulas on the design's rows (per base point:
+    A, AB_0, AB_1, B; outputs centred as SALib does): Jansen's ``mean((f_A - f_AB)^2) /
+    (2 var)`` and Saltelli's ``mean(f_B (f_AB - f_A)) / var``, to the round-off of means of
+    64 terms (rel 1e-9)."""
+    out = _sensitivity("saltelli", 64)
+    assert out["method"] == "sobol" and out["evaluations"] == 64 * 4
+    names = loads_tolerances(TWO, DESIGN).names
+    plan = sweep_run.Plan("saltelli", "sobol", 3, 64)
+    x = sweep_run.plan_points(plan, 2, list(range(64 * 4)))
+    for metric, (j, a, b) in SLOPES.items():
+        first, other = out["metrics"][metric]["ranking"]
+        assert out["metrics"][metric]["score"] == "ST"
+        assert first["parameter"] == names[j] and other["parameter"] == names[1 - j], metric
+        assert first["score"] == pytest.approx(1.0, abs=0.3), metric
+        assert first["S1"] == pytest.approx(1.0, abs=0.3), metric
+        y = a + b * x[:, j]
+        f = (y - y.mean()).reshape(64, 4)
+        fa, fab, fb = f[:, 0], f[:, 1 + j], f[:, 3]
+        var = np.var(np.r_[fa, fb])
+        assert first["score"] == pytest.approx(0.5 * np.mean((fa - fab) ** 2) / var, rel=1e-9)
+        assert first["S1"] == pytest.approx(np.mean(fb * (fab - fa)) / var, rel=1e-9)
+        assert other["score"] == pytest.approx(0.0, abs=1e-12), metric
+        assert other["S1"] == pytest.approx(0.0, abs=1e-12), metric
+
+
+# --------------------------------------------------------------------------------------
 # the unperturbed sample against the validation's claim path
 
 
@@ -230,7 +321,8 @@ def test_loop_errors_move_the_metrics(nominal):
 
 def test_specs_read_the_rows_limits():
     """Each spec at its limit passes and just beyond fails; the delay margin is judged
-    against the sample's own loop delay (a row needs no tolerance on it)."""
+    against the sample's own loop delay (a row needs no tolerance on it), and a case that
+    is unstable fails whatever its margin."""
     from psm.sweep import specs
 
     row = {"status": "ok", "flown.max_attenuation_db": 50.0, "flown.amplification_db": 9.0,
@@ -248,10 +340,28 @@ def test_specs_read_the_rows_limits():
         assert not v[name] and sum(v.values()) == 3, key
     assert not any(specs.verdicts({**row, "status": "DesignError"}).values())
 
+    def margin_ok(r):
+        return specs.verdicts(r)["stable_with_margin"]
+
+    # the same 0.04 s margins against a loop delay just above half of them: too short
+    assert not margin_ok({**row, "loop_delay_s": 0.02001})
+    # a shorter loop delay passes shorter margins (twice 5 ms is 10 ms, exactly in binary)
+    # and just above half of them fails: the limit moves with the row's own delay
+    short = {**row, "loop_delay_s": 0.005}
+    short.update({f"flown.{c.name}.delay_margin_s": 0.01 for c in SUPPORT_CASES})
+    assert margin_ok(short) and not margin_ok({**short, "loop_delay_s": 0.00501})
+    for c in SUPPORT_CASES:
+        # an unstable case fails with a margin ten times the limit, or none (no crossover)
+        for margin in (0.4, float("inf")):
+            r = {**row, f"flown.{c.name}.delay_margin_s": margin}
+            assert margin_ok(r), c.name
+            assert not margin_ok({**r, f"flown.{c.name}.stable": 0.0}), c.name
+        assert not margin_ok({**row, f"flown.{c.name}.delay_margin_s": 0.0399}), c.name
+
 
 def test_psm_sweep_writes_its_outputs(tmp_path):
     """End to end in process on a two-tolerance file: the table (Parquet and CSV, one row
-    per sample), sweep.json without NaN, Morris drivers, the figures and the report."""
+    per sample), sweep.json without NaN, a Morris ranking, the figures and the report."""
     import pyarrow.parquet as pq
 
     from psm.cli import main
@@ -273,7 +383,8 @@ def test_psm_sweep_writes_its_outputs(tmp_path):
     assert summary["sensitivity"]["method"] == "morris"
     assert summary["sensitivity"]["evaluations"] == 6  # 2 trajectories of D + 1 = 3
     ranked = summary["sensitivity"]["metrics"]["flown.max_attenuation_db"]["ranking"]
-    assert {r["parameter"] for r in ranked} == {"actuators.k_f", "parts.payload.mass"}
+    # each parameter ranked once (which one leads is the ranks_the_only_driver tests')
+    assert sorted(r["parameter"] for r in ranked) == ["actuators.k_f", "parts.payload.mass"]
     for name in ("metrics.png", "yield_convergence.png", "drivers.png",
                  "worst_transmissibility.png", "report.md"):  # fmt: skip
         assert (out / name).stat().st_size > 0, name
