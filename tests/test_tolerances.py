@@ -4,6 +4,8 @@ distributions."""
 
 from __future__ import annotations
 
+import tomllib
+
 import numpy as np
 import pytest
 from scipy import stats
@@ -30,20 +32,69 @@ def _field(path: str, rest: str) -> str:
 
 @pytest.mark.parametrize("name", SHIPPED_TOLERANCES)
 def test_shipped_tolerances_read(name):
+    """The centre of the hypercube is the nominal design (every distribution is symmetric):
+    a uniform draw is ``nominal + w (2 u - 1)``, exactly the nominal at u = 0.5; a normal
+    one ``nominal + w z`` with scipy's truncated-normal median ``z``, zero to the round-off
+    of its inversion (measured 0 at 3 sd, 2.8e-16 at 2 sd; bound 1e-14 of the width). No
+    loop error, no extra latency (drawn below its probability of 0.1)."""
     tol = loads_tolerances(shipped_tolerances_text(name), shipped_design_text(name))
     assert tol.dimension == len(set(tol.names)) > 40
-    # the centre of the hypercube is the nominal design (every distribution is symmetric)
-    d = tol.design(tol.draw(np.full(tol.dimension, 0.5)))
-    nominal = tol.design(tol.nominal_draw())
-    assert d.parts.payload.mass == pytest.approx(nominal.parts.payload.mass, rel=1e-15)
+    drawn = tol.draw(np.full(tol.dimension, 0.5))
+    assert drawn.fields.keys() == {f.path for f in tol.fields}
+    for f in tol.fields:
+        bound = 1e-14 * f.distribution.spread(f.nominal)
+        assert drawn.fields[f.path] == pytest.approx(f.nominal, abs=bound), f.path
+    assert tol.loop and drawn.loop.keys() == {lt.name for lt in tol.loop}
+    for lt in tol.loop:
+        bound = 1e-14 * lt.distribution.width
+        np.testing.assert_allclose(drawn.loop[lt.name], 0.0, atol=bound, err_msg=lt.name)
+    assert drawn.extra_latency == 0
+    tol.design(drawn)  # and it reads
+
+
+def _unreasoned(text: str) -> list[str]:
+    """The tolerance lines of a tolerance file without a reason: a [[field]]'s width line
+    (``sd`` or ``half_width``) with no comment on it, a [loop] entry with none on it or on
+    the line above. A width or a loop entry the lines do not show (another TOML layout)
+    is reported too, so the check cannot skip one."""
+    data = tomllib.loads(text)
+    lines = text.splitlines()
+    out: list[str] = []
+    widths = [ln for ln in lines if ln.startswith(("sd =", "half_width ="))]
+    out += [ln for ln in widths if "#" not in ln]
+    if len(widths) != len(data.get("field", [])):
+        out.append(f"{len(data.get('field', []))} [[field]] but {len(widths)} width lines")
+    seen: list[str] = []
+    section = None
+    for prev, ln in zip(["", *lines], lines, strict=False):
+        if ln.startswith("["):
+            section = ln.strip()
+        elif section == "[loop]" and ln.strip() and not ln.lstrip().startswith("#"):
+            seen.append(ln.split("=")[0].strip())
+            if "#" not in ln and not prev.lstrip().startswith("#"):
+                out.append(ln)
+    if sorted(seen) != sorted(data.get("loop", {})):
+        out.append(f"[loop] entries {sorted(data.get('loop', {}))}, lines of {sorted(seen)}")
+    return out
 
 
 def test_every_shipped_tolerance_has_a_reason():
-    """Each [[field]] of the shipped files carries a comment on its width line."""
+    """Each [[field]] of the shipped files carries a comment on its width line, each [loop]
+    entry one on the line above (or its own)."""
     for name in SHIPPED_TOLERANCES:
-        lines = shipped_tolerances_text(name).splitlines()
-        widths = [ln for ln in lines if ln.startswith(("sd =", "half_width ="))]
-        assert widths and all("#" in ln for ln in widths), name
+        text = shipped_tolerances_text(name)
+        assert "[loop]" in text and _unreasoned(text) == [], name
+        lines = text.splitlines()
+        # the check fails when a reason goes: each [loop] entry's, and a width line's
+        start = lines.index("[loop]")
+        reasons = [i for i in range(start, len(lines)) if lines[i].startswith("#")]
+        assert len(reasons) == len(tomllib.loads(text)["loop"]), name
+        for i in reasons:
+            entry = lines[i + 1]
+            assert _unreasoned("\n".join(lines[:i] + lines[i + 1 :])) == [entry], entry
+        w = next(i for i, ln in enumerate(lines) if ln.startswith(("sd =", "half_width =")))
+        cut = [*lines[:w], lines[w].split("#")[0].rstrip(), *lines[w + 1 :]]
+        assert _unreasoned("\n".join(cut)) == [cut[w]], name
 
 
 def test_unknown_field_is_refused_with_a_suggestion():
@@ -110,8 +161,6 @@ def test_unit_strings_and_named_entries_resolve():
 
 
 def _data():
-    import tomllib
-
     return tomllib.loads(REFERENCE)
 
 
