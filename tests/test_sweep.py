@@ -289,6 +289,32 @@ def test_unperturbed_rejection_is_the_parseval_prediction(ctx, nominal):
     np.testing.assert_allclose(ours_v, claimed, atol=sm.GRID_AGREEMENT_PCT)
 
 
+@pytest.mark.parametrize("index", [0, 1, 2])
+def test_sampled_rejection_on_the_sweep_grid(prepared, index):
+    """Three Monte Carlo draws of the shipped tolerances (seed 0, the first three points):
+    the rejection of the flown and of the redesigned controller, with the draw's loop
+    errors, on the sweep's refined grid against the fine PARSEVAL_GRID, within
+    sm.GRID_AGREEMENT_PCT (its comment says how it was measured)."""
+    from psm.control import feedforward as ff
+
+    tol, flown = prepared
+    draw = tol.draw(sampling.points("mc", 0, tol.dimension, [index])[0])
+    design = tol.design(draw)
+    assert design.parts.payload.mass != flown.design.parts.payload.mass  # a perturbed build
+    errors = sm.LoopErrors.of(draw, design.disturbance.time_step)
+    rpy = (0.0, 0.0, 0.0)
+    plant = sm.exact_plant(design, rpy)
+    fine_passive = sm.passive_rms(plant, design, sm.PARSEVAL_GRID)
+    ours_passive = sm.passive_rms(plant, design)
+    assert ours_passive.freq.size * 10 < sm.PARSEVAL_GRID.size  # a coarser grid indeed
+    for g in (flown.gains[rpy], ff.gains(plant, "exact")):
+        fine = sm.rejection_pct(plant, design, g, errors, fine_passive)
+        ours = sm.rejection_pct(plant, design, g, errors, ours_passive)
+        keys = [f"rejection_pct[{i}]" for i in (1, 2, 3)]
+        np.testing.assert_allclose([ours[k] for k in keys], [fine[k] for k in keys],
+                                   atol=sm.GRID_AGREEMENT_PCT)  # fmt: skip
+
+
 def test_unperturbed_stability_is_the_claims(ctx, nominal):
     """stability.cases and stability.delay_margin's ``exact`` source (the paper's loop on
     the exact plant of each case, psm.validation.stability_cases) against the sweep's:

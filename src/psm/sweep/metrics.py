@@ -220,9 +220,14 @@ def parseval_grid(plant: LinearModel) -> Array:
 SWEEP_PARSEVAL_POINTS = 2000
 
 #: Agreement [percentage points] of the rejection on :func:`parseval_grid` with the fine
-#: :data:`PARSEVAL_GRID`: measured at most 8e-4 on the nominal reference design and three
-#: random samples (tests/test_sweep.py), the trapezoidal rule's error between the
-#: resonance points.
+#: :data:`PARSEVAL_GRID` (the trapezoidal rule's error between the resonance points).
+#: Measured on the reference design at (0, 0, 0) deg, flown and redesigned controller,
+#: each with its draw's loop errors: 5.7e-4 on the nominal design; over the first 40
+#: Monte Carlo draws (seed 0) of its shipped tolerances a median of 3e-4 and at most
+#: 1.25e-3 (the next 1.1e-3). The factor 4 over that largest is headroom for the draws not
+#: measured: where a drawn mode falls between the fixed log-spaced base points moves the
+#: error, a sweep draws thousands of samples, and 40 draws show only a 1-in-40 tail.
+#: tests/test_sweep.py checks the nominal design and the first three of those draws.
 GRID_AGREEMENT_PCT = 0.005
 
 
