@@ -1,7 +1,8 @@
 """Timing of ``psm sweep`` (issue 15): the per-sample cost of each metric of
 :func:`psm.sweep.metrics.sample_metrics` on the shipped reference tolerances, against its
-floor (the batched solves the Parseval rejection needs: the dynamic stiffness of Eq. 25
-solved on the refined grid, with the matrices already built), and the sweep's throughput
+floor (the batched solve the Parseval rejection needs: the dynamic stiffness of Eq. 25
+solved on the refined grid for the fine forces and the support wrench, with the matrices
+already built), and the sweep's throughput
 in this process and on a local cluster of 1 and 2 workers (``psm.validation.sweep_run``,
 chunks of samples as Dask tasks). From the measured costs: what 10^4 samples take here and
 on a 64-core cluster (per-sample CPU over the cores, plus Dask's overhead per task, taken
@@ -44,31 +45,36 @@ def parts(repeats: int) -> list[tuple[str, float]]:
     plant = sm.exact_plant(design, RPY)
     g = flown.gains[RPY]
     passive = sm.passive_rms(plant, design)
+    shared = sm.open_loop(plant)
     f = passive.freq
     m, c, k = tr.mass_damping_stiffness(plant)
     s = tr.laplace(f)
     dyn = s * s * m + s * c + k
-    rhs = np.zeros((m.shape[0], 6))
-    rhs[3:9] = np.eye(6)
+    rhs = np.zeros((m.shape[0], 9))
+    rhs[:9] = np.eye(9)
     rhs_b = np.broadcast_to(rhs, (f.size, *rhs.shape))
     case = SUPPORT_CASES[1]
     plant_c = sm.exact_plant(design, RPY, case)
     rows = [
         ("read the perturbed design", median_time(lambda: tol.design(draw), repeats)),
         ("exact plant at (0, 0, 0)", median_time(lambda: sm.exact_plant(design, RPY), repeats)),
-        ("attenuation, 400 points", median_time(
-            lambda: sm.attenuation_metrics(plant, g, flown.filters, err), repeats)),
+        ("attenuation: shared open loop, 400 points", median_time(
+            lambda: sm.open_loop(plant), repeats)),
+        ("attenuation, one controller", median_time(
+            lambda: sm.attenuation_metrics(plant, g, flown.filters, err, shared), repeats)),
         (f"Parseval passive, {f.size} points", median_time(
             lambda: sm.passive_rms(plant, design), repeats)),
         ("Parseval rejection, one controller", median_time(
-            lambda: sm.rejection_pct(plant, design, g, err, passive), repeats)),
-        (f"floor: one batched solve ({f.size} x {m.shape[0]}^2, 6 rhs)", median_time(
+            lambda: sm.rejection_pct(design, g, err, passive), repeats)),
+        (f"floor: one batched solve ({f.size} x {m.shape[0]}^2, 9 rhs)", median_time(
             lambda: np.linalg.solve(dyn, rhs_b), repeats)),
         ("stability of one case (Nyquist x2, margins)", median_time(
             lambda: sm.stability_metrics(plant_c, flown.case_gains[case.name], flown.filters,
                                          err, design.control.loop_delay), repeats)),
         ("workspace traversal", median_time(
             lambda: traverse_workspace(Geometry.from_design(design)), repeats)),
+        ("frequency-domain metrics, both controllers (frequency_metrics)", median_time(
+            lambda: sm.frequency_metrics(tol.design(draw), err, flown), repeats)),
         ("whole sample (sample_metrics)", median_time(
             lambda: sm.sample_metrics(design, draw, flown), max(1, repeats // 2))),
     ]  # fmt: skip
@@ -95,11 +101,8 @@ def main() -> None:
     rows = parts(args.repeats)
     print_table([(what, f"{t * 1e3:.1f} ms") for what, t in rows])
     per_sample = dict(rows)["whole sample (sample_metrics)"]
-    t = dict(rows)
-    # flown and redesigned: two attenuations and two rejections on one plant and passive
-    freq_only = (t["read the perturbed design"] + t["exact plant at (0, 0, 0)"]
-                 + 2 * t["attenuation, 400 points"] + rows[3][1]
-                 + 2 * t["Parseval rejection, one controller"])  # fmt: skip
+    # read the design, then flown and redesigned on one plant's shared solves
+    freq_only = dict(rows)["frequency-domain metrics, both controllers (frequency_metrics)"]
     print()
     runs = {}
     for workers in (0, 1, 2):

@@ -280,9 +280,10 @@ def test_unperturbed_rejection_is_the_parseval_prediction(ctx, nominal):
     claimed = 100.0 * (1.0 - pred["active"][rpy].rms / pred["passive"][rpy].rms)
     plant = sm.exact_plant(design, rpy)
     g = flown.gains[rpy]
-    fine = sm.rejection_pct(plant, design, g, sm.NO_ERRORS,
-                            sm.passive_rms(plant, design, sm.PARSEVAL_GRID))  # fmt: skip
-    ours = sm.rejection_pct(plant, design, g, sm.NO_ERRORS, sm.passive_rms(plant, design))
+    fine = sm.rejection_pct(
+        design, g, sm.NO_ERRORS, sm.passive_rms(plant, design, sm.PARSEVAL_GRID)
+    )
+    ours = sm.rejection_pct(design, g, sm.NO_ERRORS, sm.passive_rms(plant, design))
     fine_v = [fine[f"rejection_pct[{i}]"] for i in (1, 2, 3)]
     ours_v = [ours[f"rejection_pct[{i}]"] for i in (1, 2, 3)]
     np.testing.assert_allclose(fine_v, claimed, rtol=1e-10)
@@ -308,11 +309,54 @@ def test_sampled_rejection_on_the_sweep_grid(prepared, index):
     ours_passive = sm.passive_rms(plant, design)
     assert ours_passive.freq.size * 10 < sm.PARSEVAL_GRID.size  # a coarser grid indeed
     for g in (flown.gains[rpy], ff.gains(plant, "exact")):
-        fine = sm.rejection_pct(plant, design, g, errors, fine_passive)
-        ours = sm.rejection_pct(plant, design, g, errors, ours_passive)
+        fine = sm.rejection_pct(design, g, errors, fine_passive)
+        ours = sm.rejection_pct(design, g, errors, ours_passive)
         keys = [f"rejection_pct[{i}]" for i in (1, 2, 3)]
         np.testing.assert_allclose([ours[k] for k in keys], [fine[k] for k in keys],
                                    atol=sm.GRID_AGREEMENT_PCT)  # fmt: skip
+
+
+def test_shared_responses_are_the_feedforward_path(prepared):
+    """A perturbed draw (Monte Carlo seed 0, point 1) with its loop errors: the sweep's
+    shared solves (one full solve with nine right-hand sides, the push-through 3x3 loop,
+    the controller's scalar terms, the attenuation's shared open loop) against
+    psm.control.feedforward's own path (sampled_controller, closed_loop_wrench_response,
+    active_transmissibility, g_p) on the sweep's grids. Both are exact for the same
+    loop; they differ by the elimination order of well-posed solves: measured 5e-15
+    relative on the rejection and bit-identical attenuation; rtol 1e-11 bounds round-off
+    amplified by the ~1 % of the passive RMS the active one keeps."""
+    from psm.control import feedforward as ff
+    from psm.model import transmissibility as tr
+    from psm.signals import jitter
+
+    tol, flown = prepared
+    draw = tol.draw(sampling.points("mc", 0, tol.dimension, [1])[0])
+    design = tol.design(draw)
+    errors = sm.LoopErrors.of(draw, design.disturbance.time_step)
+    assert errors.extra_delay > 0.0 or not np.allclose(errors.sensor, np.eye(6))
+    rpy = (0.0, 0.0, 0.0)
+    plant = sm.exact_plant(design, rpy)
+    passive = sm.passive_rms(plant, design)
+    f = passive.freq
+    t = sm.wrench_at_com(design)
+    theta0, _ = tr.wrench_response(plant, f)
+    ref_passive = jitter.predict_rms(f, jitter.output_psd(theta0 @ t, passive.psd), 1.0).rms
+    np.testing.assert_allclose(passive.rms, ref_passive, rtol=1e-12)
+    shared = sm.open_loop(plant)
+    for g in (flown.gains[rpy], ff.gains(plant, "exact")):
+        ctrl = ff.DiscreteFeedforward(g, design.control, design.disturbance.time_step)
+        k = errors.apply(ff.sampled_controller(ctrl, f), f)
+        theta, _ = ff.closed_loop_wrench_response(plant, k, f)
+        active = jitter.predict_rms(f, jitter.output_psd(theta @ t, passive.psd), 1.0).rms
+        ours = sm.rejection_pct(design, g, errors, passive)
+        ref = 100.0 * (1.0 - active / ref_passive)
+        np.testing.assert_allclose([ours[f"rejection_pct[{i}]"] for i in (1, 2, 3)], ref,
+                                   rtol=1e-11)  # fmt: skip
+        fa = sm.ATTENUATION_GRID
+        ka = errors.apply(ff.k_we(g, flown.filters, fa), fa)
+        ref_att = ff.attenuation_db(ff.active_transmissibility(plant, ka, fa), tr.g_p(plant, fa))
+        _, att = sm.attenuation_curve(plant, g, flown.filters, errors, shared)
+        np.testing.assert_allclose(att, ref_att, rtol=1e-12, atol=1e-12)
 
 
 def test_unperturbed_stability_is_the_claims(ctx, nominal):

@@ -32,10 +32,12 @@ and the delay margin [s]; the workspace limits [deg] of the 2 mm traversal.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import lru_cache
 from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
+from scipy import signal
 from scipy.spatial.transform import Rotation
 
 from psm.control import feedforward as ff
@@ -51,7 +53,7 @@ from psm.model.support import body_com_in_base
 from psm.model.workspace import traverse_workspace
 from psm.paper import FEEDFORWARD_AMPLIFICATION_BAND_HZ, SUPPORT_CASES, SupportCase
 from psm.signals import jitter
-from psm.signals.excitation import SupportWrench, band_filter
+from psm.signals.excitation import band_filter, noise_gain
 
 Array = NDArray[np.float64]
 CArray = NDArray[np.complex128]
@@ -159,22 +161,57 @@ def _band(f: Array, att: Array, j: int) -> tuple[float, float]:
     return float(f[lo]), float(f[hi])
 
 
+@dataclass(frozen=True)
+class OpenLoop:
+    """What the attenuation of every controller on one plant shares, on one grid: ``G_P``
+    (Eq. 38), ``A - G_P C`` (Eq. 47-49, ``A, C`` of Eq. 43-44) and the passive
+    ``sigma_max(G_P)``, from the blocks of Eq. 30 as
+    :func:`psm.control.feedforward.active_transmissibility` computes them (the same
+    operations: the active transmissibility is the same to the last bit)."""
+
+    freq: Array
+    g: CArray  # (n, 3, 6)
+    a_gc: CArray  # (n, 3, 6)
+    passive_sv: Array  # (n,)
+
+
+def open_loop(plant: LinearModel, freq_hz: Array = ATTENUATION_GRID) -> OpenLoop:
+    """:class:`OpenLoop` of ``plant`` on ``freq_hz``."""
+    b = tr.blocks(plant, freq_hz)
+    g = plant.j_theta_b - plant.j_theta_f @ np.linalg.solve(b.u11, b.u12)  # Eq. 38
+    a, c = tr.plant_from_blocks(plant, b)
+    sv = tr.singular_values(g)[:, 0]
+    return OpenLoop(np.asarray(freq_hz, dtype=float), np.asarray(g), np.asarray(a - g @ c), sv)
+
+
 def attenuation_curve(
-    plant: LinearModel, g: ff.Gains, filters: ff.Filters, errors: LoopErrors
+    plant: LinearModel,
+    g: ff.Gains,
+    filters: ff.Filters,
+    errors: LoopErrors,
+    shared: OpenLoop | None = None,
 ) -> tuple[Array, Array]:
     """The attenuation [dB] on :data:`ATTENUATION_GRID` of the controller ``g`` (with
-    ``errors``) on ``plant``: negative is attenuation."""
-    f = ATTENUATION_GRID
+    ``errors``) on ``plant``: negative is attenuation. ``shared``: the plant's
+    :func:`open_loop` on that grid, computed once for several controllers."""
+    ol = open_loop(plant) if shared is None else shared
+    f = ol.freq
     k = errors.apply(ff.k_we(g, filters, f), f)
-    return f, ff.attenuation_db(ff.active_transmissibility(plant, k, f), tr.g_p(plant, f))
+    active = ol.g + ol.a_gc @ k  # Eq. 47-49, as active_transmissibility
+    return f, tr.db(tr.singular_values(active)[:, 0] / ol.passive_sv)
 
 
 def attenuation_metrics(
-    plant: LinearModel, g: ff.Gains, filters: ff.Filters, errors: LoopErrors
+    plant: LinearModel,
+    g: ff.Gains,
+    filters: ff.Filters,
+    errors: LoopErrors,
+    shared: OpenLoop | None = None,
 ) -> dict[str, float]:
     """Largest attenuation [dB], its frequency and band [Hz], and the largest value in
-    100-700 Hz [dB] of the controller ``g`` (with ``errors``) on ``plant``."""
-    f, att = attenuation_curve(plant, g, filters, errors)
+    100-700 Hz [dB] of the controller ``g`` (with ``errors``) on ``plant`` (``shared``:
+    :func:`attenuation_curve`)."""
+    f, att = attenuation_curve(plant, g, filters, errors, shared)
     j = int(np.argmin(att))
     lo, hi = _band(f, att, j)
     lo_b, hi_b = FEEDFORWARD_AMPLIFICATION_BAND_HZ
@@ -188,13 +225,24 @@ def attenuation_metrics(
     }
 
 
+@lru_cache(maxsize=8)
+def _band_shape(band: tuple[float, float], dt: float) -> tuple[Array, float]:
+    """The excitation's band-pass and its noise gain (the filter of
+    :class:`~psm.signals.excitation.SupportWrench`), kept per band and step: the noise
+    gain integrates 40 001 points."""
+    sos = band_filter(band, dt)
+    return sos, noise_gain(sos, dt)
+
+
 def wrench_psd(design: Design, freq_hz: Array) -> Array:
-    """One-sided PSD per axis of the design's support-wrench noise (n, 6)."""
+    """One-sided PSD per axis of the design's support-wrench noise (n, 6): the formula of
+    :meth:`psm.signals.excitation.SupportWrench.psd` with its filter and noise gain."""
     d = design.disturbance
     levels = np.array([d.force_rms] * 3 + [d.torque_rms] * 3)
-    w = SupportWrench(np.zeros((2, 6)), d.time_step, d.band, levels, d.seed, 0)
-    band_filter(d.band, d.time_step)  # the same filter the excitation uses
-    return w.psd(freq_hz)
+    sos, gain = _band_shape(tuple(map(float, d.band)), float(d.time_step))
+    _, h = signal.sosfreqz(sos, worN=np.asarray(freq_hz, dtype=float), fs=1.0 / d.time_step)
+    shape = 2.0 * d.time_step * np.abs(h) ** 2
+    return np.asarray((shape / gain**2)[:, None] * levels[None, :] ** 2)
 
 
 def wrench_at_com(design: Design) -> Array:
@@ -233,39 +281,94 @@ GRID_AGREEMENT_PCT = 0.005
 
 @dataclass(frozen=True)
 class Passive:
-    """What the rejection of every controller on one plant shares: the grid, the input
-    PSD, the map of the wrench to the base origin and the passive RMS per angle."""
+    """What the rejection of every controller on one plant shares, on one grid: the input
+    PSD, the passive platform rotation and base motion per wrench at the bus's centre of
+    mass (``theta0``, ``base0``), the plant ``A`` and ``C`` (Eq. 43-44), the sampled
+    controller's scalar responses (:func:`sampled_terms`) and the passive RMS per angle."""
 
     freq: Array
     psd: Array
-    at_com: Array
+    theta0: CArray  # (n, 3, 6)
+    base0: CArray  # (n, 6, 6)
+    a: CArray  # (n, 3, 3)
+    c: CArray  # (n, 6, 3)
+    terms: CArray  # (3, n, 1, 1)
     rms: Array
+
+
+def full_response(plant: LinearModel, freq_hz: Array) -> tuple[CArray, CArray, CArray, CArray]:
+    """Platform rotation and base motion per fine force (``A`` (n, 3, 3), ``C`` (n, 6,
+    3), Eq. 43-44) and per support wrench at the base origin (``theta0`` (n, 3, 6),
+    ``base0`` (n, 6, 6), :func:`psm.model.transmissibility.wrench_response`), from one
+    batched solve of the full dynamic stiffness ``s^2 M + s C + K`` of Eq. 25 in ``(d_f,
+    q_b, x_m)`` with nine right-hand sides: the fine forces act on ``d_f``, the wrench on
+    ``q_b``, and the array modes are in the solve rather than eliminated."""
+    s = tr.laplace(freq_hz)
+    m, c, k = tr.mass_damping_stiffness(plant)
+    rhs = np.zeros((m.shape[0], 9))
+    rhs[:9, :9] = np.eye(9)
+    x = np.linalg.solve(s * s * m + s * c + k, np.broadcast_to(rhs, (s.shape[0], *rhs.shape)))
+    theta = plant.j_theta_f @ x[:, :3] + plant.j_theta_b @ x[:, 3:9]
+    return (np.asarray(theta[:, :, :3]), np.asarray(x[:, 3:9, :3]),
+            np.asarray(theta[:, :, 3:]), np.asarray(x[:, 3:9, 3:]))  # fmt: skip
+
+
+def sampled_terms(design: Design, freq_hz: Array) -> CArray:
+    """The scalar responses ``w_dis, w_vel, w_acc`` (3, n, 1, 1) of the discrete
+    controller as an engine runs it (:func:`psm.control.feedforward.sampled_controller`):
+    ``K_eff = w_dis K_dis + w_vel K_vel + w_acc K_acc``, ``w = avg^2 s^2 (HP I^2, HP I,
+    M)`` with the digital filters, the trapezoidal integrator ``I`` and the step average
+    ``avg`` of the design's control at its time step; the gains enter linearly, so the
+    terms serve every controller of the sample."""
+    dt = design.disturbance.time_step
+    f = tr.check_frequencies(freq_hz)
+    w = 2 * np.pi * f * dt
+    z = np.exp(1j * w)
+    hp, lp = ff.discrete_filters(design.control, dt)
+    h_hp = signal.freqz_zpk(*hp, worN=w)[1]
+    h_m = signal.freqz_zpk(*lp, worN=w)[1]
+    integ = 0.5 * dt * (z + 1.0) / (z - 1.0)
+    s = tr.laplace(f)[:, 0, 0]
+    avg = (1.0 - np.exp(-s * dt)) / (s * dt)  # psm.control.loop.step_average
+    scale = avg * avg * s * s
+    out = np.array([h_hp * integ * integ, h_hp * integ, h_m]) * scale
+    return np.asarray(out[:, :, None, None])
 
 
 def passive_rms(plant: LinearModel, design: Design, freq_hz: Array | None = None) -> Passive:
     """Parseval's passive RMS per platform angle [rad] on ``freq_hz`` (default
     :func:`parseval_grid`) for the design's support-wrench noise at the bus's centre of
-    mass (``feedforward.rms_prediction``)."""
+    mass (``feedforward.rms_prediction``), with what each controller's rejection needs."""
     f = parseval_grid(plant) if freq_hz is None else np.asarray(freq_hz, dtype=float)
     psd = wrench_psd(design, f)
     t = wrench_at_com(design)
-    theta0, _ = tr.wrench_response(plant, f)
+    a, c, theta0, base0 = full_response(plant, f)
+    theta0, base0 = theta0 @ t, base0 @ t
     duration = design.disturbance.duration  # the spread, which the rejection does not use
-    rms = jitter.predict_rms(f, jitter.output_psd(theta0 @ t, psd), duration).rms
-    return Passive(f, psd, t, rms)
+    rms = jitter.predict_rms(f, jitter.output_psd(theta0, psd), duration).rms
+    return Passive(f, psd, np.asarray(theta0), np.asarray(base0), a, c,
+                   sampled_terms(design, f), rms)  # fmt: skip
 
 
 def rejection_pct(
-    plant: LinearModel, design: Design, g: ff.Gains, errors: LoopErrors, passive: Passive
+    design: Design, g: ff.Gains, errors: LoopErrors, passive: Passive
 ) -> dict[str, float]:
     """Parseval's RMS rejection per platform angle [%] of the sampled controller ``g``
-    (as the engines run it, :func:`psm.control.feedforward.sampled_controller`) on
-    ``plant``, against ``passive`` (:func:`passive_rms`, its grid)."""
+    (as the engines run it, :func:`sampled_terms`) with ``errors``, on the plant of
+    ``passive`` (:func:`passive_rms`, its grid).
+
+    With ``F_f = K Q_b`` the loop gives ``Q_b = Q_b0 + C u`` and ``theta = G_P Q_b + (A -
+    G_P C) K Q_b = theta0 + A u`` for the fine force ``u = K Q_b = (E - K C)^-1 K Q_b0``
+    (push-through of ``(E - C K)^-1``): one 3x3 solve per frequency for what
+    :func:`psm.control.feedforward.closed_loop_wrench_response` solves 6x6."""
     f = passive.freq
-    ctrl = ff.DiscreteFeedforward(g, design.control, design.disturbance.time_step)
-    k = errors.apply(ff.sampled_controller(ctrl, f), f)
-    theta, _ = ff.closed_loop_wrench_response(plant, k, f)
-    g_y = jitter.output_psd(theta @ passive.at_com, passive.psd)
+    s = tr.laplace(f)
+    delay = np.exp(-s * errors.extra_delay)
+    k = sum((delay * w) * (errors.force @ gx @ errors.sensor)
+            for w, gx in zip(passive.terms, (g.dis, g.vel, g.acc), strict=True))  # fmt: skip
+    u = np.linalg.solve(np.eye(3) - k @ passive.c, k @ passive.base0)
+    theta = passive.theta0 + passive.a @ u
+    g_y = jitter.output_psd(theta, passive.psd)
     active = jitter.predict_rms(f, g_y, design.disturbance.duration).rms
     rej = 100.0 * (1.0 - active / passive.rms)
     return {f"rejection_pct[{i + 1}]": float(rej[i]) for i in range(3)}
@@ -336,6 +439,26 @@ def _worst(rows: list[dict[str, float]]) -> dict[str, float]:
     return out
 
 
+def frequency_metrics(design: Design, errors: LoopErrors, flown: Flown) -> dict[str, float]:
+    """The frequency-domain metrics (keys ``<controller>.<metric>``, the worst over
+    :data:`ORIENTATIONS_DEG`) of the flown and the redesigned controller on ``design``'s
+    exact plant: per orientation one plant, one :func:`open_loop` and one
+    :func:`passive_rms` serve both controllers."""
+    out: dict[str, float] = {}
+    per: dict[str, list[dict[str, float]]] = {c: [] for c in CONTROLLERS}
+    for rpy in ORIENTATIONS_DEG:
+        plant = exact_plant(design, rpy)
+        passive = passive_rms(plant, design)
+        shared = open_loop(plant)
+        for name, g in (("flown", flown.gains[rpy]), ("redesigned", ff.gains(plant, "exact"))):
+            row = attenuation_metrics(plant, g, flown.filters, errors, shared)
+            row.update(rejection_pct(design, g, errors, passive))
+            per[name].append(row)
+    for name, rows in per.items():
+        out.update({f"{name}.{k}": v for k, v in _worst(rows).items()})
+    return out
+
+
 def sample_metrics(
     design: Design, draw: Draw, flown: Flown, *, redesigned_stability: bool = False
 ) -> dict[str, float]:
@@ -344,17 +467,7 @@ def sample_metrics(
     cases with the redesigned controller only if ``redesigned_stability``: it costs as
     much as the rest), and its workspace limits."""
     errors = LoopErrors.of(draw, design.disturbance.time_step)
-    out: dict[str, float] = {}
-    per: dict[str, list[dict[str, float]]] = {c: [] for c in CONTROLLERS}
-    for rpy in ORIENTATIONS_DEG:
-        plant = exact_plant(design, rpy)
-        passive = passive_rms(plant, design)
-        for name, g in (("flown", flown.gains[rpy]), ("redesigned", ff.gains(plant, "exact"))):
-            row = attenuation_metrics(plant, g, flown.filters, errors)
-            row.update(rejection_pct(plant, design, g, errors, passive))
-            per[name].append(row)
-    for name, rows in per.items():
-        out.update({f"{name}.{k}": v for k, v in _worst(rows).items()})
+    out = frequency_metrics(design, errors, flown)
     delay = design.control.loop_delay
     out["loop_delay_s"] = delay + errors.extra_delay  # what the margins are judged against
     for c in SUPPORT_CASES:
