@@ -30,6 +30,7 @@ from psm.validation import claims_kinematics as kin
 from psm.validation import claims_kinetic as kin_e
 from psm.validation import claims_map as stm
 from psm.validation import claims_stability as stb
+from psm.validation import claims_sweep as csw
 from psm.validation import claims_time as tim
 from psm.validation import claims_transmissibility as trn
 from psm.validation import claims_unmodeled as stu
@@ -85,6 +86,7 @@ CLAIMS: tuple[Claim, ...] = (
     Claim(("stability.growth_rate",), stg.growth_rate, stc.growth_needs),
     Claim(("stability.map",), stm.stability_map, stm.map_needs),
     Claim(("stability.unmodeled_mode",), stu.unmodeled_mode, stu.unmodeled_needs),
+    Claim((csw.ID,), csw.yield_quick, csw.needs),
 )
 
 ENV_PACKAGES = (

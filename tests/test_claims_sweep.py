@@ -1,0 +1,138 @@
+"""sweep.yield_quick: its yields are the rows' verdicts, its samples are psm sweep's, its
+agreement part passes on the worst sample and fails when Pinocchio's side is moved beyond
+the gate, and a design without shipped tolerances is not judged."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+from scipy import stats
+
+from perturb import overridden
+from psm.design.reader import shipped_design_text
+from psm.design.tolerances import shipped_tolerances_text
+from psm.model import transmissibility as tr
+from psm.sweep import specs
+from psm.validation import claims_sweep as csw
+from psm.validation import sweep_run
+
+#: A smaller sweep than the quick run's 32 (the claim's code is the same): four samples
+#: in two chunks keep the test to seconds per sample.
+SMALL = 4
+
+
+@pytest.fixture(scope="module")
+def ctx(tmp_path_factory, reference):
+    from psm.validation.context import Context
+
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setattr(csw, "QUICK_SAMPLES", SMALL)
+        mp.setattr(csw, "CHUNK", 2)
+        c = Context(design=reference, out_dir=tmp_path_factory.mktemp("sweepclaim"),
+                    quick=True, verbose=False)  # fmt: skip
+        c.figures_dir.mkdir(parents=True, exist_ok=True)
+        yield c
+        c.close()
+
+
+@pytest.fixture(scope="module")
+def record(ctx):
+    return csw.yield_quick(ctx)
+
+
+def test_needs_are_the_chunks_the_nominal_and_the_worst_sample(ctx):
+    needs = csw.needs(ctx)
+    assert [n.args for n in needs[:2]] == [((0, 1),), ((2, 3),)]
+    assert needs[2] == csw.nominal_need()
+    rows = csw.rows(ctx)
+    worst = min(rows, key=lambda r: r[csw.METRIC])["sample"]
+    assert needs[3] == csw.pinocchio_need(worst)
+
+
+def test_rows_are_psm_sweeps(ctx):
+    """The claim's chunks are psm sweep's rows of the same plan (one chunk in process)."""
+    ours = csw.rows(ctx)
+    theirs = sweep_run.run_sweep(shipped_design_text("reference"),
+                                 shipped_tolerances_text("reference"), samples=SMALL,
+                                 seed=csw.SEED, sensitivity_budget=0, chunk=SMALL,
+                                 workers=0, source="reference tolerances").rows  # fmt: skip
+    assert [r["sample"] for r in ours] == [r["sample"] for r in theirs] == list(range(SMALL))
+    for a, b in zip(ours, theirs, strict=True):
+        num = [k for k, v in a.items() if isinstance(v, float)]
+        # the same code on the same machine, one BLAS thread: round-off at most
+        np.testing.assert_allclose([b[k] for k in num], [a[k] for k in num], rtol=1e-12)
+
+
+def test_yields_are_the_rows_verdicts(ctx, record):
+    """Each yield counts the rows meeting its spec; the interval is Clopper-Pearson's."""
+    rows = csw.rows(ctx)
+    ys = record.extra["yields"]
+    for s in specs.SPECS:
+        k = sum(s.passes(r) for r in rows)
+        assert ys[s.name]["passes"] == k and ys[s.name]["samples"] == SMALL, s.name
+        lo = 0.0 if k == 0 else stats.beta.ppf(0.025, k, SMALL - k + 1)
+        assert ys[s.name]["low"] == pytest.approx(lo, abs=1e-12)
+    att = np.array([r[csw.METRIC] for r in rows])
+    assert record.extra["worst_attenuation_db"] == att.min()
+    assert record.values == {"analytic": ys["all"]["yield"]}
+    assert ys["all"]["passes"] == sum(all(specs.verdicts(r).values()) for r in rows)
+    assert record.status == "finding" and record.kind == "finding"
+    assert record.figure == "figures/sweep_yield_quick.png"
+    assert (ctx.figures_dir / "sweep_yield_quick.png").stat().st_size > 0
+
+
+def test_top_driver_is_the_largest_rank_correlation(ctx, record):
+    rows = csw.rows(ctx)
+    top = record.extra["top_driver"]
+    y = [r[csw.METRIC] for r in rows]
+    rho = stats.spearmanr([r[top["parameter"]] for r in rows], y).statistic
+    assert top["spearman_rho"] == pytest.approx(rho, abs=1e-12)
+    tol, _ = sweep_run.prepared(shipped_design_text("reference"),
+                                shipped_tolerances_text("reference"), "t")  # fmt: skip
+    for name in tol.names:
+        x = [r[name] for r in rows]
+        if np.ptp(x) > 0:
+            assert abs(stats.spearmanr(x, y).statistic) <= abs(rho) + 1e-12, name
+
+
+def test_agreement_passes_on_the_worst_sample(record):
+    assert record.agreement is not None
+    assert record.agreement["status"] == "pass"
+    assert record.agreement["deviation"]["pinocchio"] < 1e-6
+
+
+def test_gate_is_the_transmissibility_gate(ctx):
+    """The agreement tolerance is transmissibility.engines_db's analytic one."""
+    ours = ctx.gates[csw.ID].agreement_tol("pinocchio")
+    assert ours == ctx.gates["transmissibility.engines_db"].agreement_tol("analytic")
+
+
+def test_agreement_fails_when_pinocchio_is_moved(ctx):
+    """Pinocchio's singular values 2e-6 dB higher (twice the gate): the part fails."""
+    rows = csw.rows(ctx)
+    need = csw.pinocchio_need(csw.worst(rows))
+    pin = ctx.result(need)
+    moved = {**pin, "pinocchio": pin["pinocchio"] * 10 ** (2e-6 / 20)}
+    with overridden(ctx, need, moved):
+        r = csw.yield_quick(ctx)
+    assert r.agreement is not None and r.agreement["status"] == "fail"
+    assert r.gate_failed()
+    dev = float(np.max(np.abs(tr.db(moved["sweep"]) - tr.db(moved["pinocchio"]))))
+    assert r.agreement["deviation"]["pinocchio"] == pytest.approx(dev, rel=1e-12)
+
+
+def test_a_design_without_tolerances_is_not_judged(tmp_path, reference):
+    from psm.validation.context import Context
+
+    act = dataclasses.replace(reference.actuators, k_f=1.01 * reference.actuators.k_f)
+    other = dataclasses.replace(reference, name="other", actuators=act)
+    c = Context(design=other, out_dir=tmp_path, quick=True, verbose=False)
+    try:
+        assert csw.files(c) is None and csw.needs(c) == []
+        r = csw.yield_quick(c)
+        assert r.status == "finding" and r.agreement is not None
+        assert r.agreement["status"] == "not judged" and not r.gate_failed()
+    finally:
+        c.close()
