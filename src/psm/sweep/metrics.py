@@ -31,6 +31,7 @@ and the delay margin [s]; the workspace limits [deg] of the 2 mm traversal.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 from functools import lru_cache
 from typing import Any
@@ -393,6 +394,30 @@ def loop_fn(
     return fn
 
 
+class _Loop:
+    """:func:`loop_fn` on the imaginary axis, the loop without delay evaluated once per
+    grid (keyed by the grid's bytes) and the delay applied as its factor: the Nyquist
+    tests with and without delay and the margins start from the same grid. The same
+    arithmetic as :func:`loop_fn` (``e^(-s tau) (F K S C)``, and ``e^0 = 1`` exactly), so
+    the same numbers."""
+
+    def __init__(
+        self, plant: LinearModel, g: ff.Gains, filters: ff.Filters, errors: LoopErrors
+    ) -> None:
+        self.fn0 = loop_fn(plant, g, filters, errors, 0.0)
+        self.memo: dict[bytes, CArray] = {}
+
+    def undelayed(self, f: Array) -> CArray:
+        key = np.asarray(f, dtype=float).tobytes()
+        if key not in self.memo:
+            self.memo[key] = self.fn0(tr.laplace(f))  # 1 * (F K S C): exactly F K S C
+        return self.memo[key]
+
+    def delayed(self, tau: float) -> Callable[[Array], CArray]:
+        tau = st.check_delay(tau)
+        return lambda f: np.asarray(np.exp(-tr.laplace(f) * tau) * self.undelayed(f))
+
+
 def stability_metrics(
     plant: LinearModel, g: ff.Gains, filters: ff.Filters, errors: LoopErrors, delay: float
 ) -> tuple[bool, float]:
@@ -401,9 +426,9 @@ def stability_metrics(
     lo, hi = NYQUIST_RANGE_HZ
     poles = st.open_loop_poles(plant, g, filters)
     tau = delay + errors.extra_delay
-    ny = st.nyquist(st.on_axis(loop_fn(plant, g, filters, errors, tau)), lo, hi,
-                    points=NYQUIST_POINTS, poles=poles)  # fmt: skip
-    fn0 = st.on_axis(loop_fn(plant, g, filters, errors, 0.0))
+    loop = _Loop(plant, g, filters, errors)
+    ny = st.nyquist(loop.delayed(tau), lo, hi, points=NYQUIST_POINTS, poles=poles)
+    fn0 = loop.undelayed
     ny0 = st.nyquist(fn0, lo, hi, points=NYQUIST_POINTS, poles=poles)
     grid = np.logspace(np.log10(lo), np.log10(hi), NYQUIST_POINTS)
     m0 = st.margins(fn0, grid, stable=ny0.stable, stable_paper=True, poles=poles)
