@@ -21,6 +21,7 @@ from psm.design import Design
 from psm.errors import ParameterError
 from psm.model.workspace import AXES
 from psm.validation import claims_adjustment as adj
+from psm.validation import claims_controllers as ctl
 from psm.validation import claims_dynamics as dyn
 from psm.validation import claims_feedforward as ffw
 from psm.validation import claims_feedforward_time as fft
@@ -85,6 +86,8 @@ CLAIMS: tuple[Claim, ...] = (
     Claim(("stability.growth_rate",), stg.growth_rate, stc.growth_needs),
     Claim(("stability.map",), stm.stability_map, stm.map_needs),
     Claim(("stability.unmodeled_mode",), stu.unmodeled_mode, stu.unmodeled_needs),
+    Claim(("controllers.transmissibility",), ctl.transmissibility),
+    Claim(("controllers.rms_rejection_pct",), ctl.rms_rejection),
 )
 
 ENV_PACKAGES = (

@@ -1,0 +1,210 @@
+"""Claims ``controllers.*``: every shipped controller (the paper's feedforward, IFF, DVF,
+the feedforward plus IFF; :mod:`psm.validation.controller_loops`) through the same checks,
+the analytic exact plant against Pinocchio's linearization closed with the same continuous
+controller: the transmissibility's deepest attenuation, its 100-700 Hz amplification and
+the fine-leg modes' residual (``controllers.transmissibility``), Table 2's RMS rejection
+per channel as Parseval predicts it from each loop (``controllers.rms_rejection_pct``), and
+the issue-16 goal measured on them (in the records' ``goal`` entry; the goal is reported,
+never gated).
+
+The engines' time domain with these controllers (IFF and DVF in Pinocchio and PyBullet) is
+checked against the same linear loops by tests/test_leg_measurements.py, not yet by a
+claim; the paper's feedforward has its own (``feedforward.*``).
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from psm.model import transmissibility as tr
+from psm.paper import FEEDFORWARD_AMPLIFICATION_BAND_HZ, TEST_ORIENTATIONS_DEG
+from psm.signals import jitter
+from psm.validation import controller_loops as cl
+from psm.validation import figures_controllers, runs
+from psm.validation.claims_transmissibility import pybullet_orientations
+from psm.validation.context import Context
+from psm.validation.feedforward_loops import settle_fraction
+from psm.validation.gates import Record, agreement_part, finding_record
+from psm.validation.work import memoized
+
+Array = NDArray[np.float64]
+Rpy = tuple[float, float, float]
+
+#: The issue-16 goal, reported beside the numbers (not a gate): RMS rejection [%] in every
+#: channel above, 100-700 Hz amplification [dB] at most, the fine-leg modes' residual cut
+#: by this factor against the paper's feedforward.
+GOAL_REJECTION_PCT = 99.0
+GOAL_AMPLIFICATION_DB = 3.0
+GOAL_RESIDUAL_FACTOR = 10.0
+
+
+def _transmissibility_deviation(ctx: Context) -> float:
+    """Largest 2-norm difference of the active transmissibilities, analytic against
+    Pinocchio, over ``sigma_max`` of the passive one, every controller and orientation."""
+    dev = 0.0
+    for rpy in TEST_ORIENTATIONS_DEG:
+        lp = cl.loops(ctx, rpy, "plot")
+        scale = tr.singular_values(lp.passive["analytic"].transmissibility)[:, 0]
+        for name in cl.CONTROLLERS:
+            a = lp.active["analytic"][name].transmissibility
+            p = lp.active["pinocchio"][name].transmissibility
+            dev = max(dev, float(np.max(np.linalg.norm(a - p, 2, axis=(1, 2)) / scale)))
+    return dev
+
+
+def _per_orientation(ctx: Context) -> dict[str, dict[str, dict[str, dict[str, float]]]]:
+    return {
+        str(rpy): {
+            name: {src: cl.metrics(ctx, rpy, src, name) for src in cl.SOURCES}
+            for name in cl.CONTROLLERS
+        }
+        for rpy in TEST_ORIENTATIONS_DEG
+    }
+
+
+def _worst(per: dict[str, Any], name: str, src: str, key: str) -> float:
+    """The worst orientation's value: the least deep attenuation, the largest
+    amplification and residual (all three: the largest)."""
+    return max(per[o][name][src][key] for o in per)
+
+
+def transmissibility(ctx: Context) -> Record:
+    gate = ctx.gates["controllers.transmissibility"]
+    per = _per_orientation(ctx)
+    keys = ("max_attenuation", "amplification", "mode_residual")
+    values = {
+        name: {src: {k: _worst(per, name, src, k) for k in keys} for src in cl.SOURCES}
+        for name in cl.CONTROLLERS
+    }
+    dev = _transmissibility_deviation(ctx)
+    path, figure = ctx.figure_path("controllers_transmissibility.png")
+    _figure(ctx, path)
+    lo, hi = FEEDFORWARD_AMPLIFICATION_BAND_HZ
+    ff_res = values["feedforward"]["analytic"]["mode_residual"]
+    rows = "; ".join(
+        f"{name}: deepest {v['analytic']['max_attenuation']:.1f} dB, {lo:g}-{hi:g} Hz "
+        f"{v['analytic']['amplification']:+.2f} dB, modes' residual "
+        f"{v['analytic']['mode_residual']:.3g} of passive "
+        f"({ff_res / v['analytic']['mode_residual']:.2f}x less than the feedforward's)"
+        for name, v in values.items()
+    )
+    return finding_record(
+        gate,
+        values=values,
+        figure=figure,
+        detail="sigma_max(active) / sigma_max(passive) of the transmissibility "
+        "(platform rotation per base motion), 0.1-1000 Hz, continuous controllers on the "
+        "exact plant, worst of the four orientations (analytic): " + rows + ". The modes' "
+        "residual is the largest sigma_max of the active transmissibility within (1/2, 2) "
+        "times the passive fine-leg modes' band over the passive one's largest there",
+        agreement=agreement_part(
+            gate,
+            {"pinocchio": dev},
+            f"every controller's active transmissibility, analytic (Eq. 25 with the leg "
+            f"sensors) against Pinocchio's linear model closed with the same controller: "
+            f"largest 2-norm difference {dev:.1e} of sigma_max(G_P)",
+        ),
+        extra={"per_orientation": per, "goal": _transmissibility_goal(values)},
+    )
+
+
+def _transmissibility_goal(values: dict[str, Any]) -> dict[str, Any]:
+    ff_res = values["feedforward"]["analytic"]["mode_residual"]
+    return {
+        name: {
+            "amplification_ok": v["analytic"]["amplification"] <= GOAL_AMPLIFICATION_DB,
+            "residual_cut_vs_feedforward": ff_res / v["analytic"]["mode_residual"],
+            "residual_ok": ff_res / v["analytic"]["mode_residual"] >= GOAL_RESIDUAL_FACTOR,
+        }
+        for name, v in values.items()
+    }
+
+
+@memoized
+def parseval(ctx: Context, rpy: Rpy) -> dict[str, dict[str, Array]]:
+    """Per source, the predicted RMS per channel [rad] of the platform rotation over the
+    engines' record window (:func:`psm.signals.jitter.predict_rms`), passive and with each
+    controller, from the orientation's wrench spectrum moved from the bus's centre of mass
+    to the base origin (as feedforward.rms_prediction)."""
+    lp = cl.loops(ctx, rpy, "parseval")
+    psd = runs.excitation(ctx, rpy).psd(lp.freq)
+    t = cl.wrench_at_com(ctx.design)
+    length = runs.record_length(ctx, "paper") * (1.0 - settle_fraction(ctx))
+
+    def rms(c: cl.Closed) -> Array:
+        g = jitter.output_psd(c.theta_w @ t, psd)
+        return jitter.predict_rms(lp.freq, g, length).rms
+
+    out: dict[str, dict[str, Array]] = {}
+    for src in cl.SOURCES:
+        out[src] = {"passive": rms(lp.passive[src])}
+        for name in cl.CONTROLLERS:
+            out[src][name] = rms(lp.active[src][name])
+    return out
+
+
+def rejection(ctx: Context, rpy: Rpy) -> dict[str, dict[str, Array]]:
+    """Per source and controller, the RMS rejection per channel [%]."""
+    p = parseval(ctx, rpy)
+    return {
+        src: {n: 100.0 * (1.0 - p[src][n] / p[src]["passive"]) for n in cl.CONTROLLERS}
+        for src in cl.SOURCES
+    }
+
+
+def rms_rejection(ctx: Context) -> Record:
+    gate = ctx.gates["controllers.rms_rejection_pct"]
+    orients = pybullet_orientations(ctx)
+    rej = {rpy: rejection(ctx, rpy) for rpy in orients}
+    values = {
+        name: {src: min(float(rej[o][src][name].min()) for o in orients) for src in cl.SOURCES}
+        for name in cl.CONTROLLERS
+    }
+    dev = max(
+        float(np.max(np.abs(rej[o]["analytic"][n] - rej[o]["pinocchio"][n])))
+        for o in orients
+        for n in cl.CONTROLLERS
+    )
+    per = {
+        str(o): {n: {s: rej[o][s][n].tolist() for s in cl.SOURCES} for n in cl.CONTROLLERS}
+        for o in orients
+    }
+    goal = {n: values[n]["analytic"] > GOAL_REJECTION_PCT for n in cl.CONTROLLERS}
+    return finding_record(
+        gate,
+        values=values,
+        detail="Table 2's RMS rejection 100 (1 - RMS_active / RMS_passive) of the platform "
+        "rotation per channel, predicted by Parseval from each continuous loop (grid 1e-3 "
+        f"to 5000 Hz) and the seeded wrench spectrum, over the engines' record window, "
+        f"{len(orients)} orientation(s); the smallest channel (analytic): "
+        + ", ".join(f"{n} {v['analytic']:.2f} %" for n, v in values.items())
+        + f". Goal > {GOAL_REJECTION_PCT:g} % in every channel: "
+        + ", ".join(f"{n} {'met' if ok else 'not met'}" for n, ok in goal.items()),
+        agreement=agreement_part(
+            gate,
+            {"pinocchio": dev},
+            f"the same prediction on Pinocchio's linear model closed with the same "
+            f"controllers: largest difference {dev:.1e} percentage points",
+        ),
+        extra={"per_orientation": per, "goal": goal},
+    )
+
+
+def _figure(ctx: Context, path: Any) -> None:
+    rpy = TEST_ORIENTATIONS_DEG[0]
+    lp = cl.loops(ctx, rpy, "plot")
+
+    def sv(c: cl.Closed) -> Array:
+        return np.asarray(tr.singular_values(c.transmissibility)[:, 0])
+
+    panel = figures_controllers.Curves(
+        title=f"sigma_max of the transmissibility at {rpy} deg, each controller",
+        ylabel="sigma_max(G) [rad per m or rad]",
+        freq_hz=lp.freq,
+        passive={s: sv(lp.passive[s]) for s in cl.SOURCES},
+        active={n: {s: sv(lp.active[s][n]) for s in cl.SOURCES} for n in cl.CONTROLLERS},
+    )
+    figures_controllers.curves([panel], path)

@@ -1,0 +1,75 @@
+"""The controller claims (psm.validation.claims_controllers): the loops of
+psm.validation.controller_loops against the controllers' own closed loops built another
+way, and each agreement gate shown to fail when one side is perturbed beyond its
+tolerance."""
+
+from __future__ import annotations
+
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from perturb import perturbed, result
+from psm.paper import TEST_ORIENTATIONS_DEG
+from psm.validation import claims_controllers as cc
+from psm.validation import controller_loops as cl
+from psm.validation import feedforward_loops as ffl
+from psm.validation.context import Context
+from psm.validation.dynamics_cases import pose_case
+
+RPY = TEST_ORIENTATIONS_DEG[0]
+
+
+@pytest.fixture(scope="module")
+def ctx(tmp_path_factory, reference):
+    c = Context(design=reference, out_dir=tmp_path_factory.mktemp("ctl"), quick=True,
+                verbose=False)  # fmt: skip
+    yield c
+    c.close()
+
+
+def _close(got, want, rel):
+    np.testing.assert_allclose(got, want, rtol=0, atol=rel * np.abs(want).max())
+
+
+def test_the_loops_meet_each_controllers_own(ctx):
+    """The feedforward's loop against Eq. 47-49 (ff.active_transmissibility, the
+    feedforward claims' path) and the IFF's and DVF's against the state-space feedback of
+    the sensed realization (psm.control.decentralized): two solves of a 26-state model,
+    round-off ~cond * eps (1e-9 of the peak, as tests/test_decentralized.py)."""
+    lp = cl.loops(ctx, RPY, "plot")
+    old = ffl.loop(ctx, RPY)
+    _close(lp.active["analytic"]["feedforward"].transmissibility,
+           old.active["paper controller"], 1e-9)  # fmt: skip
+    exact = pose_case(ctx, ctx.design, RPY).exact
+    d = cl.designs(ctx, RPY)
+    _close(lp.active["analytic"]["iff"].transmissibility, d.iff.transmissibility(exact, lp.freq),
+           1e-9)  # fmt: skip
+    _close(lp.active["analytic"]["dvf"].transmissibility, d.dvf.transmissibility(exact, lp.freq),
+           1e-9)  # fmt: skip
+
+
+def test_transmissibility_gate_fails_when_pinocchio_moves(ctx):
+    rec = cc.transmissibility(ctx)
+    assert rec.agreement["status"] == "pass", rec.agreement
+    lp = result(ctx, cl.loops, (RPY, "plot"))
+    pin = dict(lp.active["pinocchio"])
+    c = pin["iff"]
+    pin["iff"] = replace(c, transmissibility=c.transmissibility * (1 + 1e-6))  # 10x the bound
+    moved = replace(lp, active={**lp.active, "pinocchio": pin})
+    with perturbed(ctx, cl.loops, (RPY, "plot"), moved):
+        bad = cc.transmissibility(ctx)
+    assert bad.agreement["status"] == "fail" and bad.gate_failed()
+
+
+def test_rms_rejection_gate_fails_when_pinocchio_moves(ctx):
+    rec = cc.rms_rejection(ctx)
+    assert rec.agreement["status"] == "pass", rec.agreement
+    p = result(ctx, cc.parseval, (RPY,))
+    pin = dict(p["pinocchio"])
+    # an RMS 1e-5 relative larger moves an ~10 % rejection by ~9e-4 pp, 9x the tolerance
+    pin["dvf"] = pin["dvf"] * (1 + 1e-5)
+    with perturbed(ctx, cc.parseval, (RPY,), {**p, "pinocchio": pin}):
+        bad = cc.rms_rejection(ctx)
+    assert bad.agreement["status"] == "fail" and bad.gate_failed()
