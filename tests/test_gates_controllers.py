@@ -56,7 +56,7 @@ def test_transmissibility_gate_fails_when_pinocchio_moves(ctx):
     lp = result(ctx, cl.loops, (RPY, "plot"))
     pin = dict(lp.active["pinocchio"])
     c = pin["iff"]
-    pin["iff"] = replace(c, transmissibility=c.transmissibility * (1 + 1e-6))  # 10x the bound
+    pin["iff"] = replace(c, theta_w=c.theta_w * (1 + 1e-6))  # 10x the bound
     moved = replace(lp, active={**lp.active, "pinocchio": pin})
     with perturbed(ctx, cl.loops, (RPY, "plot"), moved):
         bad = cc.transmissibility(ctx)
@@ -73,3 +73,52 @@ def test_rms_rejection_gate_fails_when_pinocchio_moves(ctx):
     with perturbed(ctx, cc.parseval, (RPY,), {**p, "pinocchio": pin}):
         bad = cc.rms_rejection(ctx)
     assert bad.agreement["status"] == "fail" and bad.gate_failed()
+
+
+def test_passive_compliance_is_the_struts_at_low_frequency(ctx):
+    """Far below the fine-leg modes the payload's relative rotation per torque is the
+    struts' static compliance ``J_theta_f Z^-1 J_theta_f^T`` with each strut's impedance
+    ``Z = K_f + s C_f``, passive, and ``Z (s + w_i)/(s + w_i + g)`` with IFF: the inertia
+    the torque also accelerates adds ``(f / f_mode)^2`` relative, 5e-4 at 0.1 Hz against
+    4.35 Hz; 2e-3 bounds it."""
+    lp = cl.loops(ctx, RPY, "payload")
+    exact = pose_case(ctx, ctx.design, RPY).exact
+    d = cl.designs(ctx, RPY)
+    s = 2j * np.pi * lp.freq[0]
+    z = exact.k_f + s * exact.c_f
+    jf = exact.j_theta_f
+    for got, zz in (
+        (lp.passive["analytic"].relative_theta[0], z),
+        (lp.active["analytic"]["iff"].relative_theta[0],
+         z * (s + d.iff.omega_i) / (s + d.iff.omega_i + d.iff.g)),
+    ):  # fmt: skip
+        _close(got, jf @ np.linalg.solve(zz, jf.T), 2e-3)
+
+
+def test_compliance_gate_fails_when_pinocchio_moves(ctx):
+    rec = cc.compliance(ctx)
+    assert rec.agreement["status"] == "pass", rec.agreement
+    lp = result(ctx, cl.loops, (RPY, "payload"))
+    pin = dict(lp.active["pinocchio"])
+    c = pin["dvf"]
+    pin["dvf"] = replace(c, theta_w=c.theta_w * (1 + 1e-6))  # ~10x the bound
+    moved = replace(lp, active={**lp.active, "pinocchio": pin})
+    with perturbed(ctx, cl.loops, (RPY, "payload"), moved):
+        bad = cc.compliance(ctx)
+    assert bad.agreement["status"] == "fail" and bad.gate_failed()
+
+
+def test_the_report_sets_the_controllers_side_by_side(ctx):
+    """The report's table has one row per shipped controller, from the records' JSON."""
+    from psm.validation import report_controllers as rc
+
+    recs = [cc.transmissibility(ctx), cc.rms_rejection(ctx), cc.compliance(ctx)]
+    claims = [r.to_json() for r in recs]
+    rows = rc.rows(claims)
+    assert [r[0] for r in rows] == list(cl.CONTROLLERS)
+    want = recs[1].values["analytic"]["iff"]
+    assert rows[1][5] == f"{want:.2f}" and rows[0][4] == "1.00x"
+    assert (
+        len(rc.markdown(claims)) == 4 + len(cl.CONTROLLERS) + 1
+    )  # title, blank, head, rule, blank
+    assert rc.rows(claims[1:]) == []

@@ -4,8 +4,8 @@ the analytic exact plant against Pinocchio's linearization closed with the same 
 controller: the transmissibility's deepest attenuation, its 100-700 Hz amplification and
 the fine-leg modes' residual (``controllers.transmissibility``), Table 2's RMS rejection
 per channel as Parseval predicts it from each loop (``controllers.rms_rejection_pct``), and
-the issue-16 goal measured on them (in the records' ``goal`` entry; the goal is reported,
-never gated).
+the payload's compliance, passive and active (``controllers.compliance``), and the
+issue-16 goal measured on them (in the records' ``goal`` entry; reported, never gated).
 
 The engines' time domain with these controllers (IFF and DVF in Pinocchio and PyBullet) is
 checked against the same linear loops by tests/test_leg_measurements.py, not yet by a
@@ -76,20 +76,20 @@ def transmissibility(ctx: Context) -> Record:
     per = _per_orientation(ctx)
     keys = ("max_attenuation", "amplification", "mode_residual")
     values = {
-        name: {src: {k: _worst(per, name, src, k) for k in keys} for src in cl.SOURCES}
-        for name in cl.CONTROLLERS
+        src: {name: {k: _worst(per, name, src, k) for k in keys} for name in cl.CONTROLLERS}
+        for src in cl.SOURCES
     }
     dev = _transmissibility_deviation(ctx)
     path, figure = ctx.figure_path("controllers_transmissibility.png")
     _figure(ctx, path)
     lo, hi = FEEDFORWARD_AMPLIFICATION_BAND_HZ
-    ff_res = values["feedforward"]["analytic"]["mode_residual"]
+    an = values["analytic"]
+    ff_res = an["feedforward"]["mode_residual"]
     rows = "; ".join(
-        f"{name}: deepest {v['analytic']['max_attenuation']:.1f} dB, {lo:g}-{hi:g} Hz "
-        f"{v['analytic']['amplification']:+.2f} dB, modes' residual "
-        f"{v['analytic']['mode_residual']:.3g} of passive "
-        f"({ff_res / v['analytic']['mode_residual']:.2f}x less than the feedforward's)"
-        for name, v in values.items()
+        f"{name}: deepest {v['max_attenuation']:.1f} dB, {lo:g}-{hi:g} Hz "
+        f"{v['amplification']:+.2f} dB, modes' residual {v['mode_residual']:.3g} of passive "
+        f"({ff_res / v['mode_residual']:.2f}x less than the feedforward's)"
+        for name, v in an.items()
     )
     return finding_record(
         gate,
@@ -107,19 +107,20 @@ def transmissibility(ctx: Context) -> Record:
             f"sensors) against Pinocchio's linear model closed with the same controller: "
             f"largest 2-norm difference {dev:.1e} of sigma_max(G_P)",
         ),
-        extra={"per_orientation": per, "goal": _transmissibility_goal(values)},
+        extra={"per_orientation": per, "goal": _transmissibility_goal(an)},
     )
 
 
-def _transmissibility_goal(values: dict[str, Any]) -> dict[str, Any]:
-    ff_res = values["feedforward"]["analytic"]["mode_residual"]
+def _transmissibility_goal(an: dict[str, Any]) -> dict[str, Any]:
+    """Per controller, the goal's frequency-domain parts on the analytic values."""
+    ff_res = an["feedforward"]["mode_residual"]
     return {
         name: {
-            "amplification_ok": v["analytic"]["amplification"] <= GOAL_AMPLIFICATION_DB,
-            "residual_cut_vs_feedforward": ff_res / v["analytic"]["mode_residual"],
-            "residual_ok": ff_res / v["analytic"]["mode_residual"] >= GOAL_RESIDUAL_FACTOR,
+            "amplification_ok": v["amplification"] <= GOAL_AMPLIFICATION_DB,
+            "residual_cut_vs_feedforward": ff_res / v["mode_residual"],
+            "residual_ok": ff_res / v["mode_residual"] >= GOAL_RESIDUAL_FACTOR,
         }
-        for name, v in values.items()
+        for name, v in an.items()
     }
 
 
@@ -160,8 +161,8 @@ def rms_rejection(ctx: Context) -> Record:
     orients = pybullet_orientations(ctx)
     rej = {rpy: rejection(ctx, rpy) for rpy in orients}
     values = {
-        name: {src: min(float(rej[o][src][name].min()) for o in orients) for src in cl.SOURCES}
-        for name in cl.CONTROLLERS
+        src: {name: min(float(rej[o][src][name].min()) for o in orients) for name in cl.CONTROLLERS}
+        for src in cl.SOURCES
     }
     dev = max(
         float(np.max(np.abs(rej[o]["analytic"][n] - rej[o]["pinocchio"][n])))
@@ -172,7 +173,7 @@ def rms_rejection(ctx: Context) -> Record:
         str(o): {n: {s: rej[o][s][n].tolist() for s in cl.SOURCES} for n in cl.CONTROLLERS}
         for o in orients
     }
-    goal = {n: values[n]["analytic"] > GOAL_REJECTION_PCT for n in cl.CONTROLLERS}
+    goal = {n: values["analytic"][n] > GOAL_REJECTION_PCT for n in cl.CONTROLLERS}
     return finding_record(
         gate,
         values=values,
@@ -180,7 +181,7 @@ def rms_rejection(ctx: Context) -> Record:
         "rotation per channel, predicted by Parseval from each continuous loop (grid 1e-3 "
         f"to 5000 Hz) and the seeded wrench spectrum, over the engines' record window, "
         f"{len(orients)} orientation(s); the smallest channel (analytic): "
-        + ", ".join(f"{n} {v['analytic']:.2f} %" for n, v in values.items())
+        + ", ".join(f"{n} {v:.2f} %" for n, v in values["analytic"].items())
         + f". Goal > {GOAL_REJECTION_PCT:g} % in every channel: "
         + ", ".join(f"{n} {'met' if ok else 'not met'}" for n, ok in goal.items()),
         agreement=agreement_part(
@@ -191,6 +192,89 @@ def rms_rejection(ctx: Context) -> Record:
         ),
         extra={"per_orientation": per, "goal": goal},
     )
+
+
+def _compliance_sv(c: cl.Closed) -> Array:
+    """``sigma_max`` of the payload's rotation relative to the base per payload torque."""
+    return np.asarray(tr.singular_values(c.relative_theta)[:, 0])
+
+
+def compliance(ctx: Context) -> Record:
+    gate = ctx.gates["controllers.compliance"]
+    per: dict[str, Any] = {}
+    dev = 0.0
+    for rpy in TEST_ORIENTATIONS_DEG:
+        lp = cl.loops(ctx, rpy, "payload")
+        lo, hi = cl.mode_band(ctx, rpy)
+        m = (lp.freq >= lo) & (lp.freq <= hi)
+        scale = _compliance_sv(lp.passive["analytic"])
+        row: dict[str, Any] = {}
+        for src in cl.SOURCES:
+            loops = {"passive": lp.passive[src], **lp.active[src]}
+            row[src] = {
+                n: {
+                    "lowest_hz": float(_compliance_sv(c)[0]),
+                    "peak": float(_compliance_sv(c).max()),
+                    "modes_peak": float(_compliance_sv(c)[m].max()),
+                }
+                for n, c in loops.items()
+            }
+        for n in cl.CONTROLLERS:
+            a = lp.active["analytic"][n].relative_theta
+            p = lp.active["pinocchio"][n].relative_theta
+            dev = max(dev, float(np.max(np.linalg.norm(a - p, 2, axis=(1, 2)) / scale)))
+        per[str(rpy)] = row
+    keys = ("lowest_hz", "peak", "modes_peak")
+    names = ("passive", *cl.CONTROLLERS)
+    values = {
+        src: {n: {k: max(per[o][src][n][k] for o in per) for k in keys} for n in names}
+        for src in cl.SOURCES
+    }
+    f0 = float(cl.loops(ctx, TEST_ORIENTATIONS_DEG[0], "payload").freq[0])
+    path, figure = ctx.figure_path("controllers_compliance.png")
+    _compliance_figure(ctx, path)
+    return finding_record(
+        gate,
+        values=values,
+        figure=figure,
+        detail="compliance of the payload: its rotation relative to the base per torque on "
+        "it [rad/(N*m)], sigma_max, passive and with each continuous controller, largest "
+        f"of the four orientations (analytic): at {f0:g} Hz, overall peak and peak in the "
+        "fine-leg modes' band: "
+        + "; ".join(
+            f"{n} {v['lowest_hz']:.3g}, {v['peak']:.3g}, {v['modes_peak']:.3g}"
+            for n, v in values["analytic"].items()
+        )
+        + ". Force feedback (IFF) trades static stiffness for damping: the leaky integrator "
+        "softens each strut below omega_i + g, which raises the low-frequency compliance",
+        agreement=agreement_part(
+            gate,
+            {"pinocchio": dev},
+            f"the same loops on Pinocchio's linear model, the payload torque mapped to its "
+            f"inputs by the analytic J_theta_f, J_theta_b: largest 2-norm difference {dev:.1e} "
+            f"of the passive compliance's sigma_max",
+        ),
+        extra={"per_orientation": per},
+    )
+
+
+def _compliance_figure(ctx: Context, path: Any) -> None:
+    panels = []
+    for rpy in TEST_ORIENTATIONS_DEG[:2]:
+        lp = cl.loops(ctx, rpy, "payload")
+        panels.append(
+            figures_controllers.Curves(
+                title=f"payload compliance at {rpy} deg (rotation relative to the base)",
+                ylabel="sigma_max [rad/(N*m)]",
+                freq_hz=lp.freq,
+                passive={s: _compliance_sv(lp.passive[s]) for s in cl.SOURCES},
+                active={
+                    n: {s: _compliance_sv(lp.active[s][n]) for s in cl.SOURCES}
+                    for n in cl.CONTROLLERS
+                },
+            )
+        )
+    figures_controllers.curves(panels, path)
 
 
 def _figure(ctx: Context, path: Any) -> None:

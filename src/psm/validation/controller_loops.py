@@ -83,14 +83,38 @@ def plant_from(ss: StateSpace, freq_hz: Array) -> Plant:
     return Plant(h[:, t, w], h[:, t, u], h[:, b, w], h[:, b, u], h[:, d, w], h[:, d, u])
 
 
+def payload_plant(p: Plant, j_theta_f: Array, j_theta_b: Array) -> Plant:
+    """The plant driven by a torque ``tau`` on the payload [N*m] instead of the support
+    wrench: by virtual work on ``theta = J_theta_b q_b + J_theta_f d_f`` (Eq. 11), ``tau``
+    is the generalized force ``J_theta_f^T tau`` on the fine legs (the fine force's own
+    input) and ``J_theta_b^T tau`` on the base (the support wrench's, at the base origin
+    in base axes): ``X_tau = X_u J_theta_f^T + X_w J_theta_b^T``."""
+    jf, jb = j_theta_f.T, j_theta_b.T
+
+    def tau(x_w: CArray, x_u: CArray) -> CArray:
+        return np.asarray(x_u @ jf + x_w @ jb)
+
+    return Plant(tau(p.t_w, p.t_u), p.t_u, tau(p.b_w, p.b_u), p.b_u, tau(p.d_w, p.d_u), p.d_u)
+
+
 @dataclass(frozen=True)
 class Closed:
-    """A closed loop: the platform rotation per wrench (n, 3, 6), the transmissibility
-    ``theta q_b^-1`` (n, 3, 6) and the fine force per wrench (n, 3, 6)."""
+    """A closed loop: the platform rotation (n, 3, k), the base motion (n, 6, k) and the
+    fine force (n, 3, k) per input (the support wrench, k = 6, or a payload torque)."""
 
     theta_w: CArray
-    transmissibility: CArray
+    base_w: CArray
     force_w: CArray
+
+    @property
+    def transmissibility(self) -> CArray:
+        """``theta q_b^-1`` (n, 3, 6), of a loop driven by the support wrench."""
+        return np.asarray(self.theta_w @ np.linalg.inv(self.base_w))
+
+    @property
+    def relative_theta(self) -> CArray:
+        """The platform rotation relative to the base's, ``theta - q_b,rot`` (n, 3, k)."""
+        return np.asarray(self.theta_w - self.base_w[:, 3:])
 
 
 def close(p: Plant, k: Gains | None) -> Closed:
@@ -103,7 +127,7 @@ def close(p: Plant, k: Gains | None) -> Closed:
         u = np.asarray(np.linalg.solve(a, k.k_b @ p.b_w + k.k_d @ p.d_w), dtype=complex)
     theta = p.t_w + p.t_u @ u
     base = p.b_w + p.b_u @ u
-    return Closed(theta, np.asarray(theta @ np.linalg.inv(base)), u)
+    return Closed(np.asarray(theta), np.asarray(base), np.asarray(u))
 
 
 @dataclass(frozen=True)
@@ -169,11 +193,14 @@ class Loops:
     active: dict[str, dict[str, Closed]]  # source -> controller -> loop
 
 
-def _loops(ctx: Context, rpy: Rpy, f: Array) -> Loops:
+def _loops(ctx: Context, rpy: Rpy, f: Array, payload: bool = False) -> Loops:
     d = designs(ctx, rpy)
     k = {name: gains(d, name, f) for name in CONTROLLERS}
+    exact = pose_case(ctx, ctx.design, rpy).exact
     passive, active = {}, {}
     for src, p in plants(ctx, rpy, f).items():
+        if payload:
+            p = payload_plant(p, np.asarray(exact.j_theta_f), np.asarray(exact.j_theta_b))
         passive[src] = close(p, None)
         active[src] = {name: close(p, k[name]) for name in CONTROLLERS}
     return Loops(f, passive, active)
@@ -181,13 +208,14 @@ def _loops(ctx: Context, rpy: Rpy, f: Array) -> Loops:
 
 @memoized
 def loops(ctx: Context, rpy: Rpy, grid: str) -> Loops:
-    """The loops on the transmissibility grid (``grid="plot"``, 0.1-1000 Hz) or on the
-    Parseval grid (``"parseval"``, 1e-3 Hz to Nyquist at 1e-4 s)."""
+    """The loops on the transmissibility grid (``grid="plot"``, 0.1-1000 Hz), on the
+    Parseval grid (``"parseval"``, 1e-3 Hz to Nyquist at 1e-4 s), or driven by a payload
+    torque on the transmissibility grid (``"payload"``, :func:`payload_plant`)."""
     from psm.validation.feedforward_loops import grid as plot_grid
     from psm.validation.feedforward_loops import parseval_grid
 
-    f = plot_grid(ctx) if grid == "plot" else parseval_grid()
-    return _loops(ctx, rpy, f)
+    f = parseval_grid() if grid == "parseval" else plot_grid(ctx)
+    return _loops(ctx, rpy, f, payload=grid == "payload")
 
 
 def sigma_ratio_db(active: Closed, passive: Closed) -> Array:

@@ -6,6 +6,7 @@ import html
 from pathlib import Path
 from typing import Any
 
+from psm.validation import report_controllers
 from psm.validation.gates import Gate, Record
 
 SOURCES = ("analytic", "pinocchio", "pybullet", "mujoco")
@@ -21,6 +22,7 @@ SECTIONS = (
     ("transmissibility", "Disturbance transmissibility (paper Eq. 29-46, Fig. 8, 11)"),
     ("feedforward", "Feedforward isolation (paper Eq. 47-55, Sec. 4.2, Fig. 8, 9, Table 2)"),
     ("stability", "Stability of the internal loop (paper Eq. 56-64, Sec. 4.2, Fig. 10, 11)"),
+    ("controllers", "Controllers side by side: feedforward, IFF, DVF, feedforward + IFF"),
 )
 CALIBRATION_NOTE = (
     "The six workspace limits are a calibration target: the reference geometry and coarse "
@@ -100,6 +102,8 @@ def markdown(payload: dict[str, Any], gates: dict[str, Gate]) -> str:
         out += ["", f"## {title}", ""]
         if prefix == "workspace":
             out += [f"> {CALIBRATION_NOTE}", ""]
+        if prefix == "controllers":
+            out += report_controllers.markdown(claims)
         shown: set[str] = set()
         for c in claims:
             out += [f"### `{c['id']}`: {_gate_cell(c)}", "", c["detail"], ""]
@@ -148,6 +152,8 @@ def html_report(payload: dict[str, Any], gates: dict[str, Gate]) -> str:
         parts.append(f"<h2>{e(title)}</h2>")
         if prefix == "workspace":
             parts.append(f"<p class='note'>{e(CALIBRATION_NOTE)}</p>")
+        if prefix == "controllers":
+            parts.append(report_controllers.html(claims))
         shown: set[str] = set()
         for c in claims:
             parts.append(

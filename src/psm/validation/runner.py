@@ -88,6 +88,7 @@ CLAIMS: tuple[Claim, ...] = (
     Claim(("stability.unmodeled_mode",), stu.unmodeled_mode, stu.unmodeled_needs),
     Claim(("controllers.transmissibility",), ctl.transmissibility),
     Claim(("controllers.rms_rejection_pct",), ctl.rms_rejection),
+    Claim(("controllers.compliance",), ctl.compliance),
 )
 
 ENV_PACKAGES = (

@@ -1,0 +1,66 @@
+"""The side-by-side table of the shipped controllers in the report, from the records of
+``controllers.transmissibility``, ``controllers.rms_rejection_pct`` and
+``controllers.compliance`` (analytic values; Pinocchio's agree to the records' agreement
+parts)."""
+
+from __future__ import annotations
+
+from typing import Any
+
+HEADER = [
+    "controller",
+    "deepest attenuation [dB]",
+    "100-700 Hz amplification [dB]",
+    "modes' residual (of passive)",
+    "residual cut vs feedforward",
+    "smallest RMS rejection [%]",
+    "compliance at the modes [rad/(N*m)]",
+]
+
+
+def rows(claims: list[dict[str, Any]]) -> list[list[str]]:
+    """One row per controller (empty when the transmissibility record is absent)."""
+    by_id = {c["id"]: c for c in claims}
+    tr = by_id.get("controllers.transmissibility")
+    if tr is None or "analytic" not in tr.get("values", {}):
+        return []
+    rej = by_id.get("controllers.rms_rejection_pct", {}).get("values", {}).get("analytic", {})
+    comp = by_id.get("controllers.compliance", {}).get("values", {}).get("analytic", {})
+    goal = tr.get("extra", {}).get("goal", {})
+    out = []
+    for name, v in tr["values"]["analytic"].items():
+        cut = goal.get(name, {}).get("residual_cut_vs_feedforward")
+        out.append(
+            [
+                name,
+                f"{v['max_attenuation']:.1f}",
+                f"{v['amplification']:+.2f}",
+                f"{v['mode_residual']:.3g}",
+                "" if cut is None else f"{cut:.2f}x",
+                "" if name not in rej else f"{rej[name]:.2f}",
+                "" if name not in comp else f"{comp[name]['modes_peak']:.3g}",
+            ]
+        )
+    return out
+
+
+def markdown(claims: list[dict[str, Any]]) -> list[str]:
+    """The table as Markdown lines (none without the records)."""
+    r = rows(claims)
+    if not r:
+        return []
+    out = ["Controllers side by side (analytic, worst orientation):", ""]
+    out += ["| " + " | ".join(HEADER) + " |", "|" + "---|" * len(HEADER)]
+    return out + ["| " + " | ".join(x) + " |" for x in r] + [""]
+
+
+def html(claims: list[dict[str, Any]]) -> str:
+    """The table as HTML (empty without the records)."""
+    from html import escape as e
+
+    r = rows(claims)
+    if not r:
+        return ""
+    head = "".join(f"<th>{e(h)}</th>" for h in HEADER)
+    body = "".join("<tr>" + "".join(f"<td>{e(x)}</td>" for x in row) + "</tr>" for row in r)
+    return f"<table><tr>{head}</tr>{body}</table>"
