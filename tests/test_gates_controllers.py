@@ -122,3 +122,20 @@ def test_the_report_sets_the_controllers_side_by_side(ctx):
         len(rc.markdown(claims)) == 4 + len(cl.CONTROLLERS) + 1
     )  # title, blank, head, rule, blank
     assert rc.rows(claims[1:]) == []
+
+
+def test_the_delay_margin_path_meets_stability_delay_margin(ctx):
+    """The paper's feedforward through the Pade path against stability.delay_margin's
+    crossover method (exact plant, LSM): 110.7 ms there. The Pade phase error at the
+    5.4 Hz crossover and 0.11 s (w tau = 3.7) is ~4e-18 rad for order 12, the bisection's
+    step 5 ms / 2^20 = 5 ns, the crossover method's own bisection ~1e-9 s: 1e-4 relative
+    bounds them with room (the eigenvalues' round-off moves the crossing by less)."""
+    from psm.model import stability as st
+    from psm.validation import claims_controllers_stability as cs
+    from psm.validation import stability_cases as sc
+
+    c = next(x for x in sc.cases(ctx) if x.name == "LSM")
+    want = sc.analysis(ctx, c, "exact").delay_margin
+    got = cs.margin(ctx, "LSM", "feedforward")["delay_margin"]
+    assert np.isfinite(want) and got == pytest.approx(want, rel=1e-4)
+    assert st.check_delay(got) == got

@@ -88,7 +88,7 @@ def transmissibility(ctx: Context) -> Record:
     rows = "; ".join(
         f"{name}: deepest {v['max_attenuation']:.1f} dB, {lo:g}-{hi:g} Hz "
         f"{v['amplification']:+.2f} dB, modes' residual {v['mode_residual']:.3g} of passive "
-        f"({ff_res / v['mode_residual']:.2f}x less than the feedforward's)"
+        f"(the feedforward's cut {ff_res / v['mode_residual']:.2f} times)"
         for name, v in an.items()
     )
     return finding_record(
