@@ -21,6 +21,8 @@ from psm.design import Design
 from psm.errors import ParameterError
 from psm.model.workspace import AXES
 from psm.validation import claims_adjustment as adj
+from psm.validation import claims_controllers as ctl
+from psm.validation import claims_controllers_stability as cts
 from psm.validation import claims_dynamics as dyn
 from psm.validation import claims_feedforward as ffw
 from psm.validation import claims_feedforward_time as fft
@@ -87,6 +89,10 @@ CLAIMS: tuple[Claim, ...] = (
     Claim(("stability.map",), stm.stability_map, stm.map_needs),
     Claim(("stability.unmodeled_mode",), stu.unmodeled_mode, stu.unmodeled_needs),
     Claim((csw.ID,), csw.yield_quick, csw.needs),
+    Claim(("controllers.transmissibility",), ctl.transmissibility),
+    Claim(("controllers.rms_rejection_pct",), ctl.rms_rejection),
+    Claim(("controllers.compliance",), ctl.compliance),
+    Claim(("controllers.stability",), cts.stability),
 )
 
 ENV_PACKAGES = (

@@ -1,0 +1,141 @@
+"""The controller claims (psm.validation.claims_controllers): the loops of
+psm.validation.controller_loops against the controllers' own closed loops built another
+way, and each agreement gate shown to fail when one side is perturbed beyond its
+tolerance."""
+
+from __future__ import annotations
+
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from perturb import perturbed, result
+from psm.paper import TEST_ORIENTATIONS_DEG
+from psm.validation import claims_controllers as cc
+from psm.validation import controller_loops as cl
+from psm.validation import feedforward_loops as ffl
+from psm.validation.context import Context
+from psm.validation.dynamics_cases import pose_case
+
+RPY = TEST_ORIENTATIONS_DEG[0]
+
+
+@pytest.fixture(scope="module")
+def ctx(tmp_path_factory, reference):
+    c = Context(design=reference, out_dir=tmp_path_factory.mktemp("ctl"), quick=True,
+                verbose=False)  # fmt: skip
+    yield c
+    c.close()
+
+
+def _close(got, want, rel):
+    np.testing.assert_allclose(got, want, rtol=0, atol=rel * np.abs(want).max())
+
+
+def test_the_loops_meet_each_controllers_own(ctx):
+    """The feedforward's loop against Eq. 47-49 (ff.active_transmissibility, the
+    feedforward claims' path) and the IFF's and DVF's against the state-space feedback of
+    the sensed realization (psm.control.decentralized): two solves of a 26-state model,
+    round-off ~cond * eps (1e-9 of the peak, as tests/test_decentralized.py)."""
+    lp = cl.loops(ctx, RPY, "plot")
+    old = ffl.loop(ctx, RPY)
+    _close(lp.active["analytic"]["feedforward"].transmissibility,
+           old.active["paper controller"], 1e-9)  # fmt: skip
+    exact = pose_case(ctx, ctx.design, RPY).exact
+    d = cl.designs(ctx, RPY)
+    _close(lp.active["analytic"]["iff"].transmissibility, d.iff.transmissibility(exact, lp.freq),
+           1e-9)  # fmt: skip
+    _close(lp.active["analytic"]["dvf"].transmissibility, d.dvf.transmissibility(exact, lp.freq),
+           1e-9)  # fmt: skip
+
+
+def test_transmissibility_gate_fails_when_pinocchio_moves(ctx):
+    rec = cc.transmissibility(ctx)
+    assert rec.agreement["status"] == "pass", rec.agreement
+    lp = result(ctx, cl.loops, (RPY, "plot"))
+    pin = dict(lp.active["pinocchio"])
+    c = pin["iff"]
+    pin["iff"] = replace(c, theta_w=c.theta_w * (1 + 1e-6))  # 10x the bound
+    moved = replace(lp, active={**lp.active, "pinocchio": pin})
+    with perturbed(ctx, cl.loops, (RPY, "plot"), moved):
+        bad = cc.transmissibility(ctx)
+    assert bad.agreement["status"] == "fail" and bad.gate_failed()
+
+
+def test_rms_rejection_gate_fails_when_pinocchio_moves(ctx):
+    rec = cc.rms_rejection(ctx)
+    assert rec.agreement["status"] == "pass", rec.agreement
+    p = result(ctx, cc.parseval, (RPY,))
+    pin = dict(p["pinocchio"])
+    # an RMS 1e-5 relative larger moves an ~10 % rejection by ~9e-4 pp, 9x the tolerance
+    pin["dvf"] = pin["dvf"] * (1 + 1e-5)
+    with perturbed(ctx, cc.parseval, (RPY,), {**p, "pinocchio": pin}):
+        bad = cc.rms_rejection(ctx)
+    assert bad.agreement["status"] == "fail" and bad.gate_failed()
+
+
+def test_passive_compliance_is_the_struts_at_low_frequency(ctx):
+    """Far below the fine-leg modes the payload's relative rotation per torque is the
+    struts' static compliance ``J_theta_f Z^-1 J_theta_f^T`` with each strut's impedance
+    ``Z = K_f + s C_f``, passive, and ``Z (s + w_i)/(s + w_i + g)`` with IFF: the inertia
+    the torque also accelerates adds ``(f / f_mode)^2`` relative, 5e-4 at 0.1 Hz against
+    4.35 Hz; 2e-3 bounds it."""
+    lp = cl.loops(ctx, RPY, "payload")
+    exact = pose_case(ctx, ctx.design, RPY).exact
+    d = cl.designs(ctx, RPY)
+    s = 2j * np.pi * lp.freq[0]
+    z = exact.k_f + s * exact.c_f
+    jf = exact.j_theta_f
+    for got, zz in (
+        (lp.passive["analytic"].relative_theta[0], z),
+        (lp.active["analytic"]["iff"].relative_theta[0],
+         z * (s + d.iff.omega_i) / (s + d.iff.omega_i + d.iff.g)),
+    ):  # fmt: skip
+        _close(got, jf @ np.linalg.solve(zz, jf.T), 2e-3)
+
+
+def test_compliance_gate_fails_when_pinocchio_moves(ctx):
+    rec = cc.compliance(ctx)
+    assert rec.agreement["status"] == "pass", rec.agreement
+    lp = result(ctx, cl.loops, (RPY, "payload"))
+    pin = dict(lp.active["pinocchio"])
+    c = pin["dvf"]
+    pin["dvf"] = replace(c, theta_w=c.theta_w * (1 + 1e-6))  # ~10x the bound
+    moved = replace(lp, active={**lp.active, "pinocchio": pin})
+    with perturbed(ctx, cl.loops, (RPY, "payload"), moved):
+        bad = cc.compliance(ctx)
+    assert bad.agreement["status"] == "fail" and bad.gate_failed()
+
+
+def test_the_report_sets_the_controllers_side_by_side(ctx):
+    """The report's table has one row per shipped controller, from the records' JSON."""
+    from psm.validation import report_controllers as rc
+
+    recs = [cc.transmissibility(ctx), cc.rms_rejection(ctx), cc.compliance(ctx)]
+    claims = [r.to_json() for r in recs]
+    rows = rc.rows(claims)
+    assert [r[0] for r in rows] == list(cl.CONTROLLERS)
+    want = recs[1].values["analytic"]["iff"]
+    assert rows[1][5] == f"{want:.2f}" and rows[0][4] == "1.00x"
+    assert (
+        len(rc.markdown(claims)) == 4 + len(cl.CONTROLLERS) + 1
+    )  # title, blank, head, rule, blank
+    assert rc.rows(claims[1:]) == []
+
+
+def test_the_delay_margin_path_meets_stability_delay_margin(ctx):
+    """The paper's feedforward through the Pade path against stability.delay_margin's
+    crossover method (exact plant, LSM): 110.7 ms there. The Pade phase error at the
+    5.4 Hz crossover and 0.11 s (w tau = 3.7) is ~4e-18 rad for order 12, the bisection's
+    step 5 ms / 2^20 = 5 ns, the crossover method's own bisection ~1e-9 s: 1e-4 relative
+    bounds them with room (the eigenvalues' round-off moves the crossing by less)."""
+    from psm.model import stability as st
+    from psm.validation import claims_controllers_stability as cs
+    from psm.validation import stability_cases as sc
+
+    c = next(x for x in sc.cases(ctx) if x.name == "LSM")
+    want = sc.analysis(ctx, c, "exact").delay_margin
+    got = cs.margin(ctx, "LSM", "feedforward")["delay_margin"]
+    assert np.isfinite(want) and got == pytest.approx(want, rel=1e-4)
+    assert st.check_delay(got) == got
