@@ -221,3 +221,54 @@ def test_adjustment_fails_on_a_tilted_mujoco(ctx, monkeypatch):
     assert after.agreement["status"] == "fail" and after.gate_failed()
     dev = after.agreement["deviation"]
     assert dev["mujoco"] > 4.1e-8 and dev["pinocchio"] < 4.1e-8 and dev["pybullet"] < 4.1e-6
+
+
+def test_rms_rejection_fails_on_a_scaled_mujoco_controlled_run(ctx):
+    """MuJoCo's run with the paper's controller, its platform rotation 5 % too large: its
+    normalized RMS difference from Pinocchio's becomes 5e-2 (measured unperturbed 4.7e-5),
+    against the bound of feedforward.rms_rejection_pct's mujoco_pinocchio part, the
+    resolution a N ~2e-5 plus both closure terms ~1e-3 plus the soft-closure term
+    S (2 |y_passive| + |y_active|) / |y_active| ~1.7e-2 (S = 1e-4, the passive RMS 84
+    times the active): ratio ~2.7, the agreement (1) fails on MuJoCo's part alone, and
+    MuJoCo is the odd one out; unperturbed it passes. Table 2's MuJoCo column moves
+    with it (the rejection from 1 - 1.05 r)."""
+    from dataclasses import replace
+
+    from perturb import overridden
+    from psm.validation import claims_feedforward_time as cft
+    from psm.validation import feedforward_mujoco as fmj
+    from psm.validation import runs
+    from psm.validation.claims_transmissibility import pybullet_orientations
+
+    before = cft.rms_rejection(ctx)
+    assert before.agreement["status"] == "pass", before.agreement["detail"]
+    assert before.agreement["deviation"][fmj.PART] <= 1.0
+    assert before.values["mujoco"] > 95.0
+    rpy = pybullet_orientations(ctx)[0]
+    need = runs.controlled(ctx, "mujoco", rpy, "paper")
+    h = ctx.result(need)
+    with overridden(ctx, need, replace(h, platform=1.05 * h.platform), dropping=(cft.table2,)):
+        after = cft.rms_rejection(ctx)
+    assert after.agreement["status"] == "fail"
+    dev = after.agreement["deviation"]
+    assert dev[fmj.PART] > 2.0
+    assert all(dev[k] <= 1.0 for k in dev if k != fmj.PART)
+    assert after.extra["three_way"]["odd_one_out"] == "mujoco"
+    assert after.values["mujoco"] < before.values["mujoco"]
+
+
+def test_feedforward_without_mujoco_says_not_installed(ctx, monkeypatch):
+    """Without MuJoCo the Table 2 claim has a MuJoCo value of None, no MuJoCo part in its
+    agreement and says so."""
+    from perturb import restored
+    from psm.validation import claims_feedforward_time as cft
+
+    monkeypatch.setattr(three_way, "mujoco_installed", lambda: False)
+    with restored(ctx):
+        ctx.memo.clear()
+        rec = cft.rms_rejection(ctx)
+    assert rec.values["mujoco"] is None
+    assert "mujoco_pinocchio" not in rec.agreement["deviation"]
+    assert rec.agreement["status"] == "pass"
+    assert three_way.NOT_INSTALLED in rec.agreement["detail"]
+    assert rec.extra["three_way"] is None

@@ -25,7 +25,7 @@ from psm.paper import (
 )
 from psm.signals import jitter
 from psm.signals.excitation import at_base_origin
-from psm.signals.timedomain import TimeHistory
+from psm.validation import feedforward_mujoco as fmj
 from psm.validation import figures_time, runs
 from psm.validation.claims_transmissibility import (
     pybullet_orientations,
@@ -36,6 +36,7 @@ from psm.validation.dynamics_cases import pose_case, state_space
 from psm.validation.feedforward_loops import (
     ENGINES,
     Rpy,
+    closure_term,
     method_param,
     parseval_grid,
     record_rms,
@@ -77,7 +78,7 @@ def table2_needs(kind: str) -> Callable[[Context], list[Need]]:
     def needs(ctx: Context) -> list[Need]:
         out: list[Need] = []
         for rpy in pybullet_orientations(ctx):
-            for e in ENGINES:
+            for e in fmj.engines():
                 out += [runs.passive(ctx, e, rpy), runs.controlled(ctx, e, rpy, kind)]
             out += [runs.controlled_small(ctx, rpy, kind), linear_loop_need(ctx, rpy, kind)]
         return out
@@ -93,11 +94,12 @@ def exact_gains_needs(ctx: Context) -> list[Need]:
 
 @memoized
 def table2(ctx: Context, kind: str = "paper") -> Table2:
-    """Table 2 from both engines' runs with the controller ``kind``."""
-    passive: dict[str, dict[Rpy, Array]] = {e: {} for e in ENGINES}
-    active: dict[str, dict[Rpy, Array]] = {e: {} for e in ENGINES}
+    """Table 2 from the engines' runs with the controller ``kind`` (MuJoCo's when
+    installed)."""
+    passive: dict[str, dict[Rpy, Array]] = {e: {} for e in fmj.engines()}
+    active: dict[str, dict[Rpy, Array]] = {e: {} for e in fmj.engines()}
     for rpy in pybullet_orientations(ctx):
-        for e in ENGINES:
+        for e in fmj.engines():
             h = runs.controlled_run(ctx, e, rpy, kind)
             passive[e][rpy] = record_rms(ctx, runs.passive_run(ctx, e, rpy), h.samples)
             active[e][rpy] = record_rms(ctx, h)
@@ -163,7 +165,7 @@ def _per_channel(tab: Table2, pred: dict[str, dict[Rpy, jitter.RmsPrediction]]) 
 def rms_rejection(ctx: Context) -> Record:
     gate = ctx.gates["feedforward.rms_rejection_pct"]
     tab = table2(ctx)
-    worst = {e: min(float(tab.rejection(e, o).min()) for o in tab.active[e]) for e in ENGINES}
+    worst = {e: min(float(tab.rejection(e, o).min()) for o in tab.active[e]) for e in tab.active}
     limit = FEEDFORWARD_REJECTION_PCT
     rows = {}
     for o in tab.active["pinocchio"]:
@@ -177,7 +179,7 @@ def rms_rejection(ctx: Context) -> Record:
                     "active": tab.active[e][o].tolist(),
                     "rejection": tab.rejection(e, o).tolist(),
                 }
-                for e in ENGINES
+                for e in tab.active
             },
         }  # fmt: skip
     agreement = model_agreement(ctx, "paper")
@@ -189,7 +191,7 @@ def rms_rejection(ctx: Context) -> Record:
     return paper_record(
         gate,
         paper=f"every channel above {limit:g} % (96.9-99.7 %)",
-        values=worst,
+        values={**worst, **({} if "mujoco" in worst else {"mujoco": None})},
         tolerance=limit,
         reproduced=all(v > limit for v in worst.values()),
         figure=figure,
@@ -224,17 +226,9 @@ def rms_rejection(ctx: Context) -> Record:
             "model_agreement": {
                 e: {str(o): v for o, v in per.items()} for e, per in agreement.items()
             },
+            "three_way": fmj.three_way_summary(agreement),
         },
     )
-
-
-def _closure_term(ctx: Context, runs_: list[TimeHistory], rms: float) -> float:
-    """The largest closure error measured in ``runs_`` (times ``closure_margin``: the runs
-    sample it every few hundred steps, gates.toml) turned into a rotation over the
-    smallest platform joint radius, relative to ``rms``."""
-    radius = float(np.min(np.linalg.norm(ctx.design.platform_points, axis=1)))
-    margin = method_param(ctx, "closure_margin")
-    return margin * max(h.closure_error for h in runs_) / radius / rms
 
 
 def _linear_loop(ctx: Context, rpy: Rpy, kind: str) -> tuple[Array, Array]:
@@ -279,8 +273,9 @@ def model_agreement(ctx: Context, kind: str) -> dict[str, dict[Rpy, dict[str, fl
     linear part up to ``a`` times the cubic part, which is bounded by ``a N`` (the powers
     fall off: the small run's departure from the loop is ``a`` of the full one's, which
     ``power_falloff`` checks: its ``|scaling - 1|`` within the gate's ``power_falloff``,
-    gates.toml). The bound adds both runs' closure
-    terms (:func:`_closure_term`; the small run's divided by ``a (1 - a)``, its weight).
+    gates.toml). The bound adds both runs' closure terms
+    (:func:`~psm.validation.feedforward_loops.closure_term`; the small run's divided by
+    ``a (1 - a)``, its weight).
     An error confined to the full-amplitude run moves ``N`` with it and is not seen here;
     ``pybullet_pinocchio`` sees it.
 
@@ -288,7 +283,11 @@ def model_agreement(ctx: Context, kind: str) -> dict[str, dict[Rpy, dict[str, fl
     full window; both engines carry the same nonlinearity (the passive runs agree
     to 4e-4 of it, dynamics.time_response_engines), so the tolerance is the resolution of
     the linear-part check, ``a N`` plus both closure terms: below it PyBullet cannot be
-    told from Pinocchio at the level Pinocchio meets the model. Also reported, not gated:
+    told from Pinocchio at the level Pinocchio meets the model.
+
+    ``mujoco_pinocchio`` (when MuJoCo is installed): MuJoCo's run against Pinocchio's, as
+    PyBullet's plus its soft closures' term (:mod:`psm.validation.feedforward_mujoco`).
+    Also reported, not gated:
     each engine's full-amplitude deviation from the loop, which is ``N``."""
     a = runs.small_amplitude(ctx)
     falloff = method_param(ctx, "power_falloff")
@@ -308,7 +307,7 @@ def model_agreement(ctx: Context, kind: str) -> dict[str, dict[Rpy, dict[str, fl
         full = hist["pinocchio"].platform[ws]
         nonlinear = _norm(full - small.platform[ws] / a) / (1.0 - a) / norm
         linear = (small.platform[ws] / a - a * full) / (1.0 - a)
-        closure = _closure_term(ctx, [hist["pinocchio"]], rms) + _closure_term(
+        closure = closure_term(ctx, [hist["pinocchio"]], rms) + closure_term(
             ctx, [small], a * (1.0 - a) * rms
         )
         bound = a * nonlinear + closure
@@ -332,13 +331,15 @@ def model_agreement(ctx: Context, kind: str) -> dict[str, dict[Rpy, dict[str, fl
         rms = norm / np.sqrt(len(ref))
         diff = hist["pybullet"].platform[win] - hist["pinocchio"].platform[win]
         dev = _norm(diff) / norm
-        bound = a * nonlinear + _closure_term(ctx, list(hist.values()), rms)
+        bound = a * nonlinear + closure_term(ctx, list(hist.values()), rms)
         out["pybullet_pinocchio"][rpy] = {
             "deviation": dev,
             "bound": bound,
             "ratio": dev / bound,
             **{f"full_{e}": _norm(hist[e].platform[win] - ref) / norm for e in ENGINES},
         }
+        if "mujoco" in fmj.engines():
+            out.setdefault(fmj.PART, {})[rpy] = fmj.agreement(ctx, rpy, kind, theta, a * nonlinear)
     return out
 
 
@@ -367,7 +368,9 @@ def _agreement_detail(
         "check's resolution. Not gated: the amplitude-dependent part of the active "
         f"response, which the linear controller does not cancel, is up to {nonlinear:.1e}, "
         "and it is each engine's whole departure from the loop at full amplitude "
-        "(Pinocchio " + f"{full['pinocchio']:.1e}, PyBullet {full['pybullet']:.1e})"
+        "(Pinocchio "
+        + f"{full['pinocchio']:.1e}, PyBullet {full['pybullet']:.1e}). "
+        + fmj.detail(agreement)
     )
 
 
@@ -439,6 +442,7 @@ def _table2_row(
         pybullet=measured("pybullet"),
         parseval_passive=parseval("passive"),
         parseval_active=parseval("active"),
+        mujoco=measured("mujoco") if "mujoco" in tab.active else None,
     )
 
 
@@ -497,10 +501,10 @@ def exact_gains(ctx: Context) -> Record:
     paper, exact = _short_table(ctx, "paper"), table2(ctx, "exact")
     better = {
         e: min(float(np.min(1.0 - exact.active[e][o] / paper[e][o])) for o in exact.active[e])
-        for e in ENGINES
+        for e in exact.active
     }
     rejection = {
-        e: min(float(exact.rejection(e, o).min()) for o in exact.active[e]) for e in ENGINES
+        e: min(float(exact.rejection(e, o).min()) for o in exact.active[e]) for e in exact.active
     }
     pred = predictions(ctx, "exact")
     agreement = model_agreement(ctx, "exact")
@@ -526,9 +530,9 @@ def exact_gains(ctx: Context) -> Record:
 
 def _short_table(ctx: Context, kind: str) -> dict[str, dict[Rpy, Array]]:
     """The paper controller's active RMS over the variant runs' window."""
-    out: dict[str, dict[Rpy, Array]] = {e: {} for e in ENGINES}
+    out: dict[str, dict[Rpy, Array]] = {e: {} for e in fmj.engines()}
     for rpy in pybullet_orientations(ctx):
-        for e in ENGINES:
+        for e in fmj.engines():
             short = runs.controlled_run(ctx, e, rpy, "exact").samples
             out[e][rpy] = record_rms(ctx, runs.controlled_run(ctx, e, rpy, kind), short)
     return out
@@ -539,7 +543,7 @@ def engine_floor(ctx: Context) -> Record:
     floor = table2(ctx, "ideal")
     pred = predictions(ctx, "ideal")
     rejection = {
-        e: min(float(floor.rejection(e, o).min()) for o in floor.active[e]) for e in ENGINES
+        e: min(float(floor.rejection(e, o).min()) for o in floor.active[e]) for e in floor.active
     }
     o0 = TEST_ORIENTATIONS_DEG[0]
     agreement = model_agreement(ctx, "ideal")
@@ -563,7 +567,7 @@ def engine_floor(ctx: Context) -> Record:
         + " rad",
         extra={
             "active_rms": {
-                e: {str(o): v.tolist() for o, v in floor.active[e].items()} for e in ENGINES
+                e: {str(o): v.tolist() for o, v in floor.active[e].items()} for e in floor.active
             }
         },
     )

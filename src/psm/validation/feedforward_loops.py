@@ -200,3 +200,12 @@ def record_window(ctx: Context, h: TimeHistory, samples: int | None = None) -> s
 
 def record_rms(ctx: Context, h: TimeHistory, samples: int | None = None) -> Array:
     return jitter.rms(h.platform[record_window(ctx, h, samples)])
+
+
+def closure_term(ctx: Context, runs_: list[TimeHistory], rms: float) -> float:
+    """The largest closure error measured in ``runs_`` (times ``closure_margin``: the runs
+    sample it every few hundred steps, gates.toml) turned into a rotation over the
+    smallest platform joint radius, relative to ``rms``."""
+    radius = float(np.min(np.linalg.norm(ctx.design.platform_points, axis=1)))
+    margin = method_param(ctx, "closure_margin")
+    return margin * max(h.closure_error for h in runs_) / radius / rms

@@ -124,17 +124,22 @@ class Table2Row:
     pybullet: ChannelRms
     parseval_passive: Parseval
     parseval_active: Parseval
+    #: MuJoCo's RMS, when it is installed
+    mujoco: ChannelRms | None = None
 
 
 def table2(rows: Sequence[Table2Row], path: Path) -> Figure:
     """Table 2: RMS of each platform angle, passive and active, per orientation: the
-    paper, both engines and the Parseval prediction with its spread over the record."""
+    paper, the engines (MuJoCo when installed) and the Parseval prediction with its spread
+    over the record."""
     fig, axes = plt.subplots(1, len(rows), figsize=(4.4 * len(rows), 4.2), squeeze=False)
     for ax, row in zip(axes[0], rows, strict=True):
         x = np.arange(3)
-        sources = (("paper", "black", row.paper),
+        sources: tuple[tuple[str, str, ChannelRms], ...] = (("paper", "black", row.paper),
                    ("pinocchio", STYLE["pinocchio"]["color"], row.pinocchio),
                    ("pybullet", STYLE["pybullet"]["color"], row.pybullet))  # fmt: skip
+        if row.mujoco is not None:
+            sources += (("mujoco", STYLE["mujoco"]["color"], row.mujoco),)
         for k, (name, color, rms) in enumerate(sources):
             for kind, marker, values in (("passive", "o", rms.passive_rad),
                                          ("active", "s", rms.active_rad)):  # fmt: skip

@@ -38,8 +38,8 @@ Rpy = tuple[float, float, float]
 
 #: The time-domain engines.
 ENGINES = ("pinocchio", "pybullet")
-#: Engines with passive runs: MuJoCo's (optional, issue 17) serve
-#: dynamics.time_response_engines only so far.
+#: Engines with passive and controlled runs at full amplitude: MuJoCo's (optional,
+#: issue 17) serve dynamics.time_response_engines and the feedforward's time domain.
 PASSIVE_ENGINES = (*ENGINES, "mujoco")
 #: Length of the runs with no input at all (each engine's noise floor) [s]: 10^4 steps.
 NOISE_FLOOR_SECONDS = 1.0
@@ -189,8 +189,11 @@ def simulator(ctx: Context, rpy_deg: Rpy) -> Simulator:
     return Simulator(case.pin, case.q)
 
 
-def _mujoco_passive(ctx: Context, rpy_deg: Rpy) -> TimeHistory:
-    """MuJoCo's run of the orientation's wrench: support free, coarse legs locked at the
+def _mujoco_passive(
+    ctx: Context, rpy_deg: Rpy, n: int | None = None, controller: Any = None
+) -> TimeHistory:
+    """MuJoCo's run of the orientation's wrench (its first ``n`` samples; all: None) with
+    ``controller``'s fine forces (None: passive): support free, coarse legs locked at the
     analytic lengths, fine legs at rest on their springs (Newton on MuJoCo's kinematics),
     the design's time step."""
     from psm.engines import mujoco_dynamics as md
@@ -200,7 +203,8 @@ def _mujoco_passive(ctx: Context, rpy_deg: Rpy) -> TimeHistory:
     coarse = pose_case(ctx, ctx.design, rpy_deg).analytic.coarse
     mm = MujocoModel(ctx.urdf_path, fixed_support=False, locked_coarse=coarse, dt=w.dt)
     qpos = mm.solve_closed_loop(np.zeros(3)).qpos
-    return md.run(mm, qpos, w.wrench, point=body_com_in_base(ctx.design))
+    wrench = w.wrench if n is None else w.wrench[:n]
+    return md.run(mm, qpos, wrench, controller=controller, point=body_com_in_base(ctx.design))
 
 
 def _passive(ctx: Context, engine: str, rpy_deg: Rpy, amplitude: float) -> TimeHistory:
@@ -369,6 +373,9 @@ def _controlled(ctx: Context, engine: str, rpy_deg: Rpy, kind: str, amplitude: f
     job = _controlled_job(ctx, rpy_deg, kind)
     if engine == "pybullet":
         return run_pybullet_job(job)
+    if engine == "mujoco":
+        with _users(job.spec()):
+            return _mujoco_passive(ctx, rpy_deg, len(job.wrench), job.spec().build())
     n = len(job.wrench)
     if amplitude != 1.0:  # the start of the record: a causal run from rest
         n = round(ctx.record_length * VARIANT_FRACTION / job.dt)
@@ -382,9 +389,9 @@ def _controlled(ctx: Context, engine: str, rpy_deg: Rpy, kind: str, amplitude: f
 def controlled(ctx: Context, engine: str, rpy_deg: Rpy, kind: str, amplitude: float = 1.0) -> Need:
     """The orientation's support-wrench history (the start of it, for the variants and a
     small-amplitude run) in ``engine`` with the feedforward controller ``kind`` in the
-    loop; ``amplitude`` (Pinocchio only): the wrench scaled, over the first
-    :data:`VARIANT_FRACTION` of the record."""
-    if engine not in ENGINES or (engine == "pybullet" and amplitude != 1.0):
+    loop (``pinocchio``, ``pybullet`` or ``mujoco``); ``amplitude`` (Pinocchio only): the
+    wrench scaled, over the first :data:`VARIANT_FRACTION` of the record."""
+    if engine not in PASSIVE_ENGINES or (engine != "pinocchio" and amplitude != 1.0):
         raise ValueError(f"no controlled run of {engine!r} at amplitude {amplitude:g}")
     length = record_length(ctx, kind) if amplitude == 1.0 else ctx.record_length * VARIANT_FRACTION
     scale = "" if amplitude == 1.0 else f", {amplitude:g} of the amplitude"
