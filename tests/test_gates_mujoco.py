@@ -272,3 +272,36 @@ def test_feedforward_without_mujoco_says_not_installed(ctx, monkeypatch):
     assert rec.agreement["status"] == "pass"
     assert three_way.NOT_INSTALLED in rec.agreement["detail"]
     assert rec.extra["three_way"] is None
+
+
+def test_growth_rate_fails_on_a_faster_growing_mujoco_run(ctx):
+    """MuJoCo's run of the growing case (beyond the delay margin) with its fine forces
+    times exp(delta t), delta three times its rate bound (1 / window + the
+    discretization + (1 - d) |root|, ~0.67 1/s in the quick run): the fitted rate moves by
+    delta (a damped sinusoid times an exponential is one, the fit's residual unchanged),
+    three bounds from the root it lands on, ratio ~3 against the gate's 1: fails;
+    unperturbed it passes (measured 0.02) and the three engines' rates agree to ~1e-5 1/s
+    (no odd one out); perturbed, MuJoCo is the odd one out."""
+    from dataclasses import replace
+
+    from perturb import overridden
+    from psm.validation import claims_growth as cg
+    from psm.validation import stability_cases as sc
+
+    before = cg.growth_rate(ctx)
+    assert before.status == "pass", before.detail
+    assert before.values["mujoco"] <= 1.0
+    assert before.extra["three_way"]["odd_one_out"] is None
+    name, delay = sc.growth_runs(ctx)[-1]
+    row = before.extra["runs"][f"{name} at {delay * 1e3:.0f} ms"]["mujoco"]
+    assert row["judged"]
+    delta = 3.0 * row["bound"][0]
+    need = sc.stability(ctx, "mujoco", name, delay)
+    h = ctx.result(need)
+    grown = replace(h, fine_force=h.fine_force * np.exp(delta * h.t)[:, None])
+    with overridden(ctx, need, grown):
+        after = cg.growth_rate(ctx)
+    assert after.status == "fail"
+    assert after.values["mujoco"] > 2.0
+    assert after.values["pinocchio"] <= 1.0 and after.values["pybullet"] <= 1.0
+    assert after.extra["three_way"]["odd_one_out"] == "mujoco"

@@ -14,17 +14,17 @@ from numpy.typing import NDArray
 
 from psm.model import stability as st
 from psm.signals.timedomain import TimeHistory
-from psm.validation import figures_stability
+from psm.validation import figures_stability, three_way
 from psm.validation.context import Context
 from psm.validation.gates import (
     Record,
     agreement_record,
 )
 from psm.validation.stability_cases import (
-    ENGINES,
     PADE_ORDER,
     Prediction,
     cases,
+    growth_engines,
     growth_runs,
     prediction,
     stability_run,
@@ -49,9 +49,12 @@ class GrowthFit:
     keeps_pace: bool  # the nearest root grows as fast as the rightmost, within the bound
 
 
-def growth_fit(ctx: Context, pred: Prediction, h: TimeHistory) -> GrowthFit:
+def growth_fit(ctx: Context, pred: Prediction, h: TimeHistory, soft: float = 0.0) -> GrowthFit:
     """The dominant mode of ``h`` (the applied fine forces over the record's second half)
-    against the roots of ``pred`` (:data:`stability.growth_rate`'s parameters)."""
+    against the roots of ``pred`` (:data:`stability.growth_rate`'s parameters); ``soft``:
+    the relative shift of the engine's modes its soft closures allow (MuJoCo's ``1 - d``,
+    :func:`psm.validation.claims_time.softness`; 0 for hard closures), added to the bound
+    as ``soft |root|`` in rate and in angular frequency."""
     gate = ctx.gates["stability.growth_rate"]
     fit = st.fit_mode(h.t, h.fine_force, h.t[-1] / 2)
     r0 = complex(pred.roots[0])
@@ -60,8 +63,8 @@ def growth_fit(ctx: Context, pred: Prediction, h: TimeHistory) -> GrowthFit:
     # the record resolves a mode to about 1 / (its length) in rate and in angular
     # frequency; the engines step a discrete loop whose pole differs from the continuous
     # root by the discretization
-    b_sigma = 1.0 / fit.window + abs(disc.real - nearest.real)
-    b_omega = 1.0 / fit.window + abs(disc.imag - nearest.imag)
+    b_sigma = 1.0 / fit.window + abs(disc.real - nearest.real) + soft * abs(nearest)
+    b_omega = 1.0 / fit.window + abs(disc.imag - nearest.imag) + soft * abs(nearest)
     ratio = max(
         abs(fit.sigma - nearest.real) / b_sigma,
         abs(2 * np.pi * fit.freq - nearest.imag) / b_omega,
@@ -91,7 +94,8 @@ def growth_fit(ctx: Context, pred: Prediction, h: TimeHistory) -> GrowthFit:
 def growth_rate(ctx: Context) -> Record:
     gate = ctx.gates["stability.growth_rate"]
     rows: dict[str, Any] = {}
-    ratio = dict.fromkeys(ENGINES, 0.0)
+    engines = growth_engines()
+    ratio = dict.fromkeys(engines, 0.0)
     pade_dev = 0.0
     lagging: list[str] = []
     for name, delay in growth_runs(ctx):
@@ -106,8 +110,8 @@ def growth_rate(ctx: Context) -> Record:
         label = f"{name} at {delay * 1e3:.0f} ms"
         r0 = complex(pred.roots[0])
         rows[label] = {"rightmost_root": [r0.real, r0.imag / (2 * np.pi)]}
-        for e in ENGINES:
-            g = growth_fit(ctx, pred, stability_run(ctx, e, name, delay))
+        for e in engines:
+            g = growth_fit(ctx, pred, stability_run(ctx, e, name, delay), _soft(e))
             if g.judged:
                 ratio[e] = max(ratio[e], g.ratio)
                 if r0.real > 0 and not g.keeps_pace:
@@ -123,10 +127,11 @@ def growth_rate(ctx: Context) -> Record:
                 "is_rightmost": bool(g.nearest == r0),
                 "keeps_pace": g.keeps_pace,
                 "ratio": g.ratio,
+                "bound": list(g.bound),
                 "resolved": g.resolved,
                 "judged": g.judged,
             }
-    judged = [k for k, v in rows.items() if all(v[e]["judged"] for e in ENGINES)]
+    judged = [k for k, v in rows.items() if all(v[e]["judged"] for e in engines)]
     grows = [k for k in judged if rows[k]["rightmost_root"][0] > 0]
     grower = unstable_case(ctx)
     growing = None if grower is None else f"{grower} at {unstable_delay(ctx, grower) * 1e3:.0f} ms"
@@ -134,8 +139,8 @@ def growth_rate(ctx: Context) -> Record:
     # loop and their records agree far closer than the fit's thresholds, so one resolving
     # the growth and the other not is a difference between them (fails); by neither, the
     # record cannot tell (not judged, below)
-    by = [] if growing is None else [e for e in ENGINES if rows[growing][e]["judged"]]
-    mixed = 0 < len(by) < len(ENGINES)
+    by = [] if growing is None else [e for e in engines if rows[growing][e]["judged"]]
+    mixed = 0 < len(by) < len(engines)
     deviation = max(ratio.values()) if grows and not lagging and not mixed else np.inf
     fig = _time_figure_path(ctx)
     detail = (
@@ -154,7 +159,7 @@ def growth_rate(ctx: Context) -> Record:
                         + ("" if v[e]["resolved"] else " (not resolved: residual "
                            f"{v[e]['fit_residual']:.2f}, {v[e]['freq_hz'] * v[e]['window_s']:.1f}"
                            " periods)")
-                        for e in ENGINES)
+                        for e in engines)
             for k, v in rows.items()
         )
         + f". Judged: {', '.join(judged) or 'none'} (where the fit resolves its record, "
@@ -174,6 +179,13 @@ def growth_rate(ctx: Context) -> Record:
         "seconds the fit lands on the loop mode the kick excites most, or on beating "
         "support modes)"
     )  # fmt: skip
+    three = _three_way(rows, engines)
+    if three is not None:
+        detail += (
+            ". MuJoCo (soft closures: its bound adds (1 - d) |root|, "
+            f"{_soft('mujoco'):.0e} relative) in the judged runs, fitted rates "
+            + three_way.describe(three, "1/s")
+        )
     if growing is None:
         return _not_judged(
             gate, detail + ". No case has a finite delay margin (every loop is stable for "
@@ -188,13 +200,38 @@ def growth_rate(ctx: Context) -> Record:
         )  # fmt: skip
     return agreement_record(
         gate,
-        values={"analytic": None, **ratio},
+        values={"analytic": None, **ratio, **({} if "mujoco" in ratio else {"mujoco": None})},
         reference="analytic",
         deviation=deviation,
         figure=fig,
         detail=detail,
-        extra={"runs": rows, "pade_newton": pade_dev},
+        extra={"runs": rows, "pade_newton": pade_dev, "three_way": three},
     )
+
+
+def _soft(engine: str) -> float:
+    """The relative mode shift an engine's closures allow: MuJoCo's soft ones ``1 - d``,
+    none for the hard closures of Pinocchio and PyBullet."""
+    if engine != "mujoco":
+        return 0.0
+    from psm.validation.claims_time import softness
+
+    return softness()
+
+
+def _three_way(rows: dict[str, Any], engines: tuple[str, ...]) -> dict[str, Any] | None:
+    """The fitted rates of the judged runs pairwise (largest difference [1/s] over them)
+    and the odd one out, above the smallest rate bound (1 / window: below it the records
+    cannot tell the engines apart); None without MuJoCo or without a judged run."""
+    judged = [v for v in rows.values() if all(v[e]["judged"] for e in engines)]
+    if "mujoco" not in engines or not judged:
+        return None
+    pairs = {
+        f"{a} - {b}": max(abs(v[a]["sigma"] - v[b]["sigma"]) for v in judged)
+        for a, b in (("pinocchio", "pybullet"), ("pinocchio", "mujoco"), ("pybullet", "mujoco"))
+    }
+    floor = min(v[e]["bound"][0] for v in judged for e in engines)
+    return {"pairwise": pairs, "odd_one_out": three_way.odd_of_pairs(pairs, floor)}
 
 
 def _not_judged(gate: Any, detail: str, rows: dict[str, Any], pade: float, fig: str) -> Record:
@@ -202,7 +239,8 @@ def _not_judged(gate: Any, detail: str, rows: dict[str, Any], pade: float, fig: 
     its detail (the CI gate does not fail on it)."""
     return Record(
         id=gate.id, kind="agreement", unit=gate.unit, paper=None,
-        values={"analytic": None, **dict.fromkeys(ENGINES)}, reference="analytic",
+        values={"analytic": None, **dict.fromkeys(("pinocchio", "pybullet", "mujoco"))},
+        reference="analytic",
         tolerance=gate.agreement_tol("analytic"), status="not judged", detail=detail,
         figure=fig, extra={"runs": rows, "pade_newton": pade},
     )  # fmt: skip
@@ -223,7 +261,7 @@ def _time_figure(ctx: Context, path: Any) -> None:
         c = next(x for x in cases(ctx) if x.name == name)
         pred = prediction(ctx, c, delay)
         series = {}
-        for e in ENGINES:
+        for e in growth_engines():
             h = stability_run(ctx, e, name, delay)
             series[e] = (h.t, np.linalg.norm(h.fine_force, axis=1))
         panels.append(

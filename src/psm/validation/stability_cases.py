@@ -73,6 +73,14 @@ PADE_ORDER = 10
 ENGINES = ("pinocchio", "pybullet")
 
 
+def growth_engines() -> tuple[str, ...]:
+    """The engines of the kicked growth-rate runs: :data:`ENGINES` and MuJoCo when it is
+    installed (issue 17)."""
+    from psm.validation import three_way
+
+    return (*ENGINES, "mujoco") if three_way.mujoco_installed() else ENGINES
+
+
 def kick(ctx: Context) -> tuple[tuple[float, float, float], int]:
     """The kick of every kicked loop run: force [N] on the first fine leg, for how many
     steps (stability.cases parameters ``kick_n``, ``kick_steps``)."""
@@ -451,15 +459,23 @@ def _stability(ctx: Context, engine: str, name: str, delay: float, design: Any) 
     from psm.paper import SUPPORT_CASES
 
     c = case(ctx, next(s for s in SUPPORT_CASES if s.name == name))
+    if engine == "mujoco":  # the job's URDF, coarse lengths, damping, step and kick
+        from psm.engines import mujoco_dynamics as md
+        from psm.engines.mujoco import MujocoModel
+
+        mm = MujocoModel(job.urdf, fixed_support=False, locked_coarse=job.coarse, dt=job.dt)
+        qpos = mm.solve_closed_loop(np.zeros(3)).qpos
+        return md.run(mm, qpos, job.wrench, controller=job.spec().build(), damping=job.damping)
     sim = Simulator(c.pose.pin, c.pose.q, damping=job.damping)
     return sim.run(job.wrench, dt=job.dt, controller=job.spec().build())
 
 
 def stability(ctx: Context, engine: str, name: str, delay: float, design: Any = None) -> Need:
     """The stability case ``name`` with ``delay`` [s] in the loop (:func:`stability_job`)
-    in ``engine``; on a variant ``design`` in PyBullet only."""
-    if engine not in ENGINES or (engine == "pinocchio" and design is not None):
-        raise ValueError("the Pinocchio simulator runs the design under validation only")
+    in ``engine`` (``pinocchio``, ``pybullet``, ``mujoco``); on a variant ``design`` in
+    PyBullet only."""
+    if engine not in (*ENGINES, "mujoco") or (engine != "pybullet" and design is not None):
+        raise ValueError(f"{engine!r}: only PyBullet runs a variant design")
     of = "" if design is None else f" of {design.name}"
     return Need(
         engine, _stability, (engine, name, delay, design),
@@ -474,9 +490,10 @@ def stability_run(
 
 
 def growth_needs(ctx: Context) -> list[Need]:
-    """Every run of :func:`growth_runs` in both engines (the unstable one's delay from the
-    loop's delay margin: planned from the analytic model)."""
-    return [stability(ctx, e, n, d) for n, d in growth_runs(ctx) for e in ENGINES]
+    """Every run of :func:`growth_runs` in every engine of :func:`growth_engines` (the
+    unstable one's delay from the loop's delay margin: planned from the analytic
+    model)."""
+    return [stability(ctx, e, n, d) for n, d in growth_runs(ctx) for e in growth_engines()]
 
 
 def time_verdict(ctx: Context, h: TimeHistory) -> dict[str, Any]:
