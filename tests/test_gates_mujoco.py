@@ -305,3 +305,27 @@ def test_growth_rate_fails_on_a_faster_growing_mujoco_run(ctx):
     assert after.values["mujoco"] > 2.0
     assert after.values["pinocchio"] <= 1.0 and after.values["pybullet"] <= 1.0
     assert after.extra["three_way"]["odd_one_out"] == "mujoco"
+
+
+def test_transmissibility_figure_draws_mujoco(tmp_path):
+    """The transmissibility panel with MuJoCo's points and linearization draws both, in
+    dB of the singular values given (exactly: 20 log10 of the input), and a panel without
+    them draws neither."""
+    from psm.validation import figures_frequency as ffig
+
+    f = np.array([1.0, 10.0, 100.0])
+    sv = np.array([[2.0, 1.0, 0.5], [4.0, 2.0, 1.0], [1.0, 1.0, 1.0]])
+    base = (f, sv, sv, sv)
+    with_mj = ffig.TransmissibilityPanel(
+        "a", *base, pybullet_freq_hz=f, pybullet=sv, mujoco_freq_hz=f[:2], mujoco=sv[:2],
+        mujoco_lin_freq_hz=f, mujoco_linearization=10 * sv,
+    )  # fmt: skip
+    without = ffig.TransmissibilityPanel("b", *base, pybullet_freq_hz=f, pybullet=sv)
+    fig = ffig.transmissibility([with_mj, without, without, without], 0.99, tmp_path / "t.png")
+    lines = {ax: {ln.get_label(): ln for ln in ax.get_lines()} for ax in fig.axes}
+    first, second = (lines[ax] for ax in fig.axes[:2])
+    pts = first["MuJoCo H1 (coherence > 0.99)"]
+    lin = first["MuJoCo linearization (mjd_transitionFD)"]
+    np.testing.assert_allclose(pts.get_ydata(), 20 * np.log10(sv[:2, 0]), rtol=1e-15)
+    np.testing.assert_allclose(lin.get_ydata(), 20 * np.log10(10 * sv[:, 0]), rtol=1e-15)
+    assert not any("MuJoCo" in label for label in second)

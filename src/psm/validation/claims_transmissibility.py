@@ -215,18 +215,22 @@ def engines_db_needs(ctx: Context) -> list[Need]:
     return [runs.passive(ctx, e, rpy) for rpy in pybullet_orientations(ctx) for e in engines]
 
 
-def _mujoco_db(ctx: Context, coherence: float, alpha: float) -> dict[str, Any]:
+def _mujoco_db(
+    ctx: Context, coherence: float, alpha: float
+) -> tuple[dict[str, Any], dict[tuple[float, float, float], tuple[Array, Array, Array, Array]]]:
     """MuJoCo's share of ``engines_db``: ``G_P`` identified from its passive runs as
     PyBullet's is (its own family of comparisons for the standard-error multiple), against
     Pinocchio's linearization within the H1 bound plus the integrator's bias plus the soft
     closures' ``(1 - d) / (2 zeta_min)`` (a mode shift of ``1 - d`` relative on the least
     damped mode, in dB); and MuJoCo's own linearization (``mjd_transitionFD``) against
-    Pinocchio's stepped by the same semi-implicit Euler, within that soft-closure bias."""
+    Pinocchio's stepped by the same semi-implicit Euler, within that soft-closure bias.
+    Also, per orientation for the figure: the judged points' frequencies [Hz] and
+    singular values, the grid [Hz] and the linearization's singular values."""
     from psm.engines import mujoco_dynamics as md
     from psm.engines.mujoco import SOLIMP, MujocoModel
 
     dt = ctx.design.disturbance.time_step
-    rows = []
+    rows, lins = [], {}
     for rpy in pybullet_orientations(ctx):
         case = pose_case(ctx, ctx.design, rpy)
         ss = state_space(ctx, case)
@@ -243,14 +247,19 @@ def _mujoco_db(ctx: Context, coherence: float, alpha: float) -> dict[str, Any]:
         lin = md.linearize(mm, mm.solve_closed_loop(np.zeros(3)).qpos)
         f = grid(ctx)
         sv_lin = tr.singular_values(md.transmissibility(lin, f))
+        lins[rpy] = sv_lin
         sv_lin_pin = tr.singular_values(stepped_transmissibility(ss, f, dt))
         rows.append((est, sv_m, sv_pin, np.abs(tr.db(sv_se) - tr.db(sv_pin)), soft_db,
                      float(np.max(np.abs(tr.db(sv_lin) - tr.db(sv_lin_pin))))))  # fmt: skip
     n_compared = 3 * sum(int(h1_bound_db(r[0], r[1], coherence)[0].sum()) for r in rows)
     k_sigma = sigmas(n_compared, alpha)
     ratio, dev, judged_n, lin_ratio = 0.0, 0.0, 0, 0.0
-    for est, sv_m, sv_pin, integ, soft_db, lin_db in rows:
+    curves = {}
+    for rpy, (est, sv_m, sv_pin, integ, soft_db, lin_db) in zip(
+        pybullet_orientations(ctx), rows, strict=True
+    ):
         judged, bound = h1_bound_db(est, sv_m, coherence, k_sigma)
+        curves[rpy] = (est.freq[judged], sv_m[judged], grid(ctx), lins[rpy])
         bound = bound + integ + soft_db
         diff = np.abs(tr.db(sv_m) - tr.db(sv_pin))
         judged_n += int(judged.sum())
@@ -266,7 +275,7 @@ def _mujoco_db(ctx: Context, coherence: float, alpha: float) -> dict[str, Any]:
         "linearization_ratio": lin_ratio,
         "soft_db": max(r[4] for r in rows),
         "judged": judged_n,
-    }
+    }, curves
 
 
 def engines_db(ctx: Context) -> Record:
@@ -306,13 +315,16 @@ def engines_db(ctx: Context) -> Record:
     ok = agreement_status(dev_e, tol_e) == "pass" and (
         nothing or agreement_status(ratio, gate.param("bound_ratio")) == "pass"
     )
-    mj = _mujoco_db(ctx, coherence, alpha) if three_way.mujoco_installed() else None
+    mj, mj_curves = (
+        _mujoco_db(ctx, coherence, alpha) if three_way.mujoco_installed() else (None, {})
+    )
     if mj is not None:
         ok = ok and agreement_status(mj["ratio"], gate.param("bound_ratio")) == "pass"
     status = ("not judged" if nothing else "pass") if ok else "fail"
     segments = min(c.pybullet.averages for c in with_b if c.pybullet is not None)
     path, figure = ctx.figure_path("transmissibility.png")
-    figures_frequency.transmissibility([_panel(c, coherence) for c in cs], coherence, path)
+    panels = [_panel(c, coherence, mj_curves.get(c.rpy_deg)) for c in cs]
+    figures_frequency.transmissibility(panels, coherence, path)
     return Record(
         id=gate.id,
         kind="agreement",
@@ -367,19 +379,24 @@ def engines_db(ctx: Context) -> Record:
     )
 
 
-def _panel(c: Curves, coherence: float) -> figures_frequency.TransmissibilityPanel:
-    """One orientation's panel of the transmissibility figure."""
+def _panel(
+    c: Curves, coherence: float, mj: tuple[Array, Array, Array, Array] | None = None
+) -> figures_frequency.TransmissibilityPanel:
+    """One orientation's panel of the transmissibility figure (with MuJoCo's judged
+    points and linearization ``mj``, :func:`_mujoco_db`, where it ran)."""
     title = f"G_P singular values, orientation {c.rpy_deg} deg"
     if c.pybullet is None:
         return figures_frequency.TransmissibilityPanel(
             title, c.freq, c.appendix_a, c.exact, c.pinocchio
         )
+    more = {} if mj is None else dict(zip(("mujoco_freq_hz", "mujoco", "mujoco_lin_freq_hz",
+                                           "mujoco_linearization"), mj, strict=True))  # fmt: skip
     judged, _ = pybullet_bound_db(c, coherence)
     if c.pybullet_sv is None:
         raise ValueError(f"{c.rpy_deg} deg: no PyBullet singular values")
     return figures_frequency.TransmissibilityPanel(
         title, c.freq, c.appendix_a, c.exact, c.pinocchio,
-        pybullet_freq_hz=c.pybullet.freq[judged], pybullet=c.pybullet_sv[judged],
+        pybullet_freq_hz=c.pybullet.freq[judged], pybullet=c.pybullet_sv[judged], **more,
     )  # fmt: skip
 
 

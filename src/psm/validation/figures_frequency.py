@@ -12,6 +12,7 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 import numpy as np
+from matplotlib.axes import Axes
 from matplotlib.figure import Figure
 from numpy.typing import NDArray
 
@@ -38,6 +39,12 @@ class TransmissibilityPanel:
     #: every output's coherence is high enough; None where PyBullet does not run
     pybullet_freq_hz: Array | None = None
     pybullet: Array | None = None
+    #: MuJoCo's identified points (as PyBullet's) and its linearization (mjd_transitionFD)
+    #: on its grid [Hz], (k, 3); None where MuJoCo does not run
+    mujoco_freq_hz: Array | None = None
+    mujoco: Array | None = None
+    mujoco_lin_freq_hz: Array | None = None
+    mujoco_linearization: Array | None = None
 
 
 def transmissibility(
@@ -82,6 +89,7 @@ def transmissibility(
                     color=STYLE["pybullet"]["color"],
                     label=f"PyBullet H1 (coherence > {coherence})" if first else None,
                 )
+            _mujoco_lines(ax, c, k, coherence)
         ax.axhline(0.0, xmax=0.2, **{**STYLE["paper"], "label": "paper: 0 dB at low frequency"})
         ax.set_title(c.title, fontsize=10)
         ax.set_ylabel("[dB] (rad per m or rad)")
@@ -92,6 +100,20 @@ def transmissibility(
     axes[0, 0].legend(fontsize=7, loc="lower left")
     fig.tight_layout()
     return save(fig, path)
+
+
+def _mujoco_lines(ax: Axes, c: TransmissibilityPanel, k: int, coherence: float) -> None:
+    """MuJoCo's singular value ``k`` in a transmissibility panel: its identified points
+    and its linearization, where it ran."""
+    first, color = k == 0, STYLE["mujoco"]["color"]
+    if c.mujoco is not None and c.mujoco_freq_hz is not None:
+        ax.semilogx(c.mujoco_freq_hz, 20 * np.log10(c.mujoco[:, k]), linestyle="none",
+                    marker="x", markersize=3, color=color,
+                    label=f"MuJoCo H1 (coherence > {coherence})" if first else None)  # fmt: skip
+    if c.mujoco_linearization is not None and c.mujoco_lin_freq_hz is not None:
+        ax.semilogx(c.mujoco_lin_freq_hz, 20 * np.log10(c.mujoco_linearization[:, k]),
+                    color=color, linestyle="-.", linewidth=0.9,
+                    label="MuJoCo linearization (mjd_transitionFD)" if first else None)  # fmt: skip
 
 
 @dataclass(frozen=True)
