@@ -1000,4 +1000,5 @@ def test_growth_rate_fails_when_one_engine_alone_judges_the_growing_run(ctx):
     run = record.extra["runs"][f"{name} at {delay * 1e3:.0f} ms"]
     assert run["pinocchio"]["judged"] and not run["pybullet"]["resolved"]
     assert record.status == "fail" and record.gate_failed()
-    assert "is judged by pinocchio only: the engines differ on it" in record.detail
+    judged_by = ", ".join(e for e in ("pinocchio", "mujoco") if e in run)  # MuJoCo if installed
+    assert f"is judged by {judged_by} only: the engines differ on it" in record.detail
