@@ -221,3 +221,111 @@ def test_adjustment_fails_on_a_tilted_mujoco(ctx, monkeypatch):
     assert after.agreement["status"] == "fail" and after.gate_failed()
     dev = after.agreement["deviation"]
     assert dev["mujoco"] > 4.1e-8 and dev["pinocchio"] < 4.1e-8 and dev["pybullet"] < 4.1e-6
+
+
+def test_rms_rejection_fails_on_a_scaled_mujoco_controlled_run(ctx):
+    """MuJoCo's run with the paper's controller, its platform rotation 5 % too large: its
+    normalized RMS difference from Pinocchio's becomes 5e-2 (measured unperturbed 4.7e-5),
+    against the bound of feedforward.rms_rejection_pct's mujoco_pinocchio part, the
+    resolution a N ~2e-5 plus both closure terms ~1e-3 plus the soft-closure term
+    S (2 |y_passive| + |y_active|) / |y_active| ~1.7e-2 (S = 1e-4, the passive RMS 84
+    times the active): ratio ~2.7, the agreement (1) fails on MuJoCo's part alone, and
+    MuJoCo is the odd one out; unperturbed it passes. Table 2's MuJoCo column moves
+    with it (the rejection from 1 - 1.05 r)."""
+    from dataclasses import replace
+
+    from perturb import overridden
+    from psm.validation import claims_feedforward_time as cft
+    from psm.validation import feedforward_mujoco as fmj
+    from psm.validation import runs
+    from psm.validation.claims_transmissibility import pybullet_orientations
+
+    before = cft.rms_rejection(ctx)
+    assert before.agreement["status"] == "pass", before.agreement["detail"]
+    assert before.agreement["deviation"][fmj.PART] <= 1.0
+    assert before.values["mujoco"] > 95.0
+    rpy = pybullet_orientations(ctx)[0]
+    need = runs.controlled(ctx, "mujoco", rpy, "paper")
+    h = ctx.result(need)
+    with overridden(ctx, need, replace(h, platform=1.05 * h.platform), dropping=(cft.table2,)):
+        after = cft.rms_rejection(ctx)
+    assert after.agreement["status"] == "fail"
+    dev = after.agreement["deviation"]
+    assert dev[fmj.PART] > 2.0
+    assert all(dev[k] <= 1.0 for k in dev if k != fmj.PART)
+    assert after.extra["three_way"]["odd_one_out"] == "mujoco"
+    assert after.values["mujoco"] < before.values["mujoco"]
+
+
+def test_feedforward_without_mujoco_says_not_installed(ctx, monkeypatch):
+    """Without MuJoCo the Table 2 claim has a MuJoCo value of None, no MuJoCo part in its
+    agreement and says so."""
+    from perturb import restored
+    from psm.validation import claims_feedforward_time as cft
+
+    monkeypatch.setattr(three_way, "mujoco_installed", lambda: False)
+    with restored(ctx):
+        ctx.memo.clear()
+        rec = cft.rms_rejection(ctx)
+    assert rec.values["mujoco"] is None
+    assert "mujoco_pinocchio" not in rec.agreement["deviation"]
+    assert rec.agreement["status"] == "pass"
+    assert three_way.NOT_INSTALLED in rec.agreement["detail"]
+    assert rec.extra["three_way"] is None
+
+
+def test_growth_rate_fails_on_a_faster_growing_mujoco_run(ctx):
+    """MuJoCo's run of the growing case (beyond the delay margin) with its fine forces
+    times exp(delta t), delta three times its rate bound (1 / window + the
+    discretization + (1 - d) |root|, ~0.67 1/s in the quick run): the fitted rate moves by
+    delta (a damped sinusoid times an exponential is one, the fit's residual unchanged),
+    three bounds from the root it lands on, ratio ~3 against the gate's 1: fails;
+    unperturbed it passes (measured 0.02) and the three engines' rates agree to ~1e-5 1/s
+    (no odd one out); perturbed, MuJoCo is the odd one out."""
+    from dataclasses import replace
+
+    from perturb import overridden
+    from psm.validation import claims_growth as cg
+    from psm.validation import stability_cases as sc
+
+    before = cg.growth_rate(ctx)
+    assert before.status == "pass", before.detail
+    assert before.values["mujoco"] <= 1.0
+    assert before.extra["three_way"]["odd_one_out"] is None
+    name, delay = sc.growth_runs(ctx)[-1]
+    row = before.extra["runs"][f"{name} at {delay * 1e3:.0f} ms"]["mujoco"]
+    assert row["judged"]
+    delta = 3.0 * row["bound"][0]
+    need = sc.stability(ctx, "mujoco", name, delay)
+    h = ctx.result(need)
+    grown = replace(h, fine_force=h.fine_force * np.exp(delta * h.t)[:, None])
+    with overridden(ctx, need, grown):
+        after = cg.growth_rate(ctx)
+    assert after.status == "fail"
+    assert after.values["mujoco"] > 2.0
+    assert after.values["pinocchio"] <= 1.0 and after.values["pybullet"] <= 1.0
+    assert after.extra["three_way"]["odd_one_out"] == "mujoco"
+
+
+def test_transmissibility_figure_draws_mujoco(tmp_path):
+    """The transmissibility panel with MuJoCo's points and linearization draws both, in
+    dB of the singular values given (exactly: 20 log10 of the input), and a panel without
+    them draws neither."""
+    from psm.validation import figures_frequency as ffig
+
+    f = np.array([1.0, 10.0, 100.0])
+    sv = np.array([[2.0, 1.0, 0.5], [4.0, 2.0, 1.0], [1.0, 1.0, 1.0]])
+    base = (f, sv, sv, sv)
+    with_mj = ffig.TransmissibilityPanel(
+        "a", *base, pybullet_freq_hz=f, pybullet=sv, mujoco_freq_hz=f[:2], mujoco=sv[:2],
+        mujoco_lin_freq_hz=f, mujoco_linearization=10 * sv,
+    )  # fmt: skip
+    without = ffig.TransmissibilityPanel("b", *base, pybullet_freq_hz=f, pybullet=sv)
+    fig = ffig.transmissibility([with_mj, without, without, without], 0.99, tmp_path / "t.png")
+    lines = {ax: {ln.get_label(): ln for ln in ax.get_lines()} for ax in fig.axes}
+    first, second = (lines[ax] for ax in fig.axes[:2])
+    pts = first["MuJoCo H1 (coherence > 0.99)"]
+    lin = first["MuJoCo linearization (mjd_transitionFD)"]
+    np.testing.assert_allclose(pts.get_ydata(), 20 * np.log10(sv[:2, 0]), rtol=1e-15)
+    np.testing.assert_allclose(lin.get_ydata(), 20 * np.log10(10 * sv[:, 0]), rtol=1e-15)
+    assert not any("MuJoCo" in label for label in second)
