@@ -175,6 +175,7 @@ def _run_graph(
     # a plan that reads a result waits for it: it goes before what is queued
     plan.planner = lambda need: s.value(submit(need, urgent=True))
     pending: list[Ref | Exception] = []
+    plan_cpu = time.thread_time()
     for claim in chosen:
         try:
             needs = tuple(claim.needs(plan)) if claim.needs is not None else ()
@@ -184,9 +185,14 @@ def _run_graph(
         refs = [submit(n) for n in needs]
         args = (plan.config, claim.ids, claim.compute, needs, *refs)
         pending.append(s.submit(Task("claim", claim_task, args, claim.ids[0])))
+    plan_cpu = time.thread_time() - plan_cpu  # this thread's: planning (and waits)
+    wait_cpu = time.thread_time()
     done = iter(s.values([p for p in pending if isinstance(p, Ref)]))
     outputs = [p if isinstance(p, Exception) else next(done) for p in pending]
-    return outputs, s.report(time.perf_counter() - start)
+    report = s.report(time.perf_counter() - start)
+    report["client_plan_thread_cpu_seconds"] = plan_cpu
+    report["client_wait_thread_cpu_seconds"] = time.thread_time() - wait_cpu
+    return outputs, report
 
 
 def run(
@@ -207,6 +213,7 @@ def run(
 
     start = time.perf_counter()
     cpu0 = os.times()
+    main0 = time.thread_time()
     plan = Context(design=design, out_dir=out_dir, quick=quick, verbose=verbose, mode="plan")
     chosen = selected(only)
     with threadpool_limits(limits=1), Scheduler(workers, address, verbose) as s:
@@ -250,6 +257,9 @@ def run(
     # this process's own CPU (planning, the client, in-process tasks) beside the workers'
     cpu1 = os.times()
     timings["client_cpu_seconds"] = (cpu1.user - cpu0.user) + (cpu1.system - cpu0.system)
+    # of it, this (main) thread's; the rest is the other threads' (the local cluster's
+    # scheduler and the client's communication)
+    timings["client_main_thread_cpu_seconds"] = time.thread_time() - main0
     (out_dir / "timings.json").write_text(json.dumps(timings, indent=2) + "\n", encoding="utf-8")
     write_reports(payload, plan.gates, out_dir)
     return result

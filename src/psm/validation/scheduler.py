@@ -101,16 +101,51 @@ def _unwrap(x: Any) -> Any:
     return x.value if isinstance(x, Timed) else x
 
 
+#: This process's tasks, by key: (process CPU, thread CPU, wall seconds), read back from
+#: each worker by :meth:`Scheduler.report` (a worker runs one task at a time).
+_TASK_LOG: dict[str, tuple[float, float, float]] = {}
+#: This process's CPU seconds when its first task started (imports of the task's modules,
+#: done when its function was unpickled, included).
+_FIRST_TASK_CPU: list[float] = []
+
+
+def _current_key() -> str | None:
+    state = sys.modules.get("distributed.worker")
+    return getattr(getattr(state, "thread_state", None), "key", None)
+
+
 def _one_blas_thread(fn: Callable[..., Any], *args: Any) -> Timed:
     """``fn(*args)`` with one BLAS/OpenMP thread (the worker's side of every task), the
     results of its dependencies unwrapped, its own timed."""
     from threadpoolctl import threadpool_limits
 
+    if not _FIRST_TASK_CPU:
+        _FIRST_TASK_CPU.append(_process_cpu())
     args = tuple(_unwrap(a) for a in args)
     with threadpool_limits(limits=1):
-        c0, w0 = time.process_time(), time.perf_counter()
+        c0, t0, w0 = time.process_time(), time.thread_time(), time.perf_counter()
         value = fn(*args)
-        return Timed(value, time.process_time() - c0, time.perf_counter() - w0)
+        cpu, wall = time.process_time() - c0, time.perf_counter() - w0
+        key = _current_key()
+        if key is not None:
+            _TASK_LOG[str(key)] = (cpu, time.thread_time() - t0, wall)
+        return Timed(value, cpu, wall)
+
+
+def _worker_log() -> dict[str, Any]:
+    """What this worker process spent where (timings.json ``workers_detail``): its tasks'
+    CPU, its CPU before its first task, its Contexts' construction and each memoized
+    function's misses."""
+    work = sys.modules.get("psm.validation.work")
+    tasks = sys.modules.get("psm.validation.tasks")
+    return {
+        "tasks": dict(_TASK_LOG),
+        "cpu_at_first_task": _FIRST_TASK_CPU[0] if _FIRST_TASK_CPU else None,
+        "cpu_now": _process_cpu(),
+        "context_cpu": list(getattr(tasks, "CONTEXT_CPU", [])),
+        "memo_misses": dict(getattr(work, "MEMO_MISSES", {})),
+        "memo_cpu": dict(getattr(work, "MEMO_CPU", {})),
+    }
 
 
 @dataclass
@@ -182,6 +217,7 @@ class Scheduler:
         self._futures: dict[str, Any] = {}
         self._client: Any = None
         self._cluster: Any = None
+        self.workers_detail: dict[str, Any] = {}
 
     # ------------------------------------------------------------------ lifecycle
     @property
@@ -285,8 +321,22 @@ class Scheduler:
             if key in self.tasks and spans:
                 seconds = float(sum(s["stop"] - s["start"] for s in spans))
                 self.timings[key] = (None, seconds)
-        now = self._client.run(_process_cpu)
-        return float(sum(now.values()) - sum(self._cpu_start.get(w, 0.0) for w in now))
+        logs = self._client.run(_worker_log)
+        for log in logs.values():
+            for key, (cpu, _thread, _wall) in log["tasks"].items():
+                if key in self.timings:
+                    self.timings[key] = (cpu, self.timings[key][1])
+        self.workers_detail = {
+            w: {**{k: v for k, v in log.items() if k != "tasks"},
+                "cpu_start": self._cpu_start.get(w, 0.0),
+                "task_cpu": sum(c for c, _t, _w in log["tasks"].values()),
+                "task_thread_cpu": sum(t for _c, t, _w in log["tasks"].values())}
+            for w, log in logs.items()
+        }  # fmt: skip
+        return float(
+            sum(log["cpu_now"] for log in logs.values())
+            - sum(self._cpu_start.get(w, 0.0) for w in logs)
+        )
 
     def report(self, wall: float) -> dict[str, Any]:
         """What the graph cost: every finished task's seconds (its compute span) and, in
@@ -295,6 +345,8 @@ class Scheduler:
         dependent tasks, by their seconds) and the floor on the workers used,
         ``max(critical path, CPU / workers)``."""
         workers_cpu = None if self.in_process else self._cluster_timings()
+        if self.in_process:
+            self.workers_detail = {"in-process": _worker_log()}
         finish: dict[str, float] = {}
         for key, task in self.tasks.items():  # submitted in dependency order
             own = self.timings.get(key, (0.0, 0.0))[1]
@@ -316,6 +368,7 @@ class Scheduler:
             "critical_path_seconds": critical,
             "floor_seconds": max(critical, cpu / max(n, 1)),
             "per_kind": per_kind,
+            "workers_detail": self.workers_detail,
             "tasks": [
                 {"kind": t.kind, "label": t.label, "seconds": self.timings[k][1],
                  "cpu_seconds": self.timings[k][0], "deps": len(t.deps)}

@@ -23,6 +23,8 @@ from psm.validation.work import Need, RunConfig
 #: The Context of each configuration this process has worked for (by content), with its
 #: memoized results: a worker keeps its models and linearizations warm across tasks.
 _CONTEXTS: dict[str, Context] = {}
+#: CPU seconds this process spent building its Contexts (timings.json, per worker).
+CONTEXT_CPU: list[float] = []
 
 
 def worker_context(config: RunConfig) -> Context:
@@ -30,6 +32,7 @@ def worker_context(config: RunConfig) -> Context:
     own)."""
     ctx = _CONTEXTS.get(config.token)
     if ctx is None:
+        c0 = time.process_time()
         out = Path(tempfile.mkdtemp(prefix="psm-worker-"))
         ctx = Context(
             design=config.design,
@@ -40,6 +43,7 @@ def worker_context(config: RunConfig) -> Context:
             mode="task",
         )
         _CONTEXTS[config.token] = ctx
+        CONTEXT_CPU.append(time.process_time() - c0)
     return ctx
 
 

@@ -21,6 +21,8 @@ from __future__ import annotations
 
 import dataclasses
 import functools
+import time
+from collections import Counter
 from collections.abc import Callable, Iterable
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any, TypeVar
@@ -33,6 +35,12 @@ if TYPE_CHECKING:
     from psm.validation.context import Context
 
 F = TypeVar("F", bound=Callable[..., Any])
+
+#: This process's :func:`memoized` misses: how often each function was computed and the
+#: CPU seconds it took (a nested memoized call's counted in its caller's too), reported
+#: per worker in timings.json (``workers_detail``).
+MEMO_MISSES: Counter[str] = Counter()
+MEMO_CPU: dict[str, float] = {}
 
 
 @dataclass(frozen=True)
@@ -130,7 +138,11 @@ def memoized(fn: F) -> F:
     def wrapper(ctx: Context, *args: Any) -> Any:
         key = memo_key(fn, args)
         if key not in ctx.memo:
+            c0 = time.process_time()
             ctx.memo[key] = fn(ctx, *args)
+            MEMO_MISSES[fn.__qualname__] += 1
+            cpu = time.process_time() - c0
+            MEMO_CPU[fn.__qualname__] = MEMO_CPU.get(fn.__qualname__, 0.0) + cpu
         return ctx.memo[key]
 
     return wrapper  # type: ignore[return-value]
