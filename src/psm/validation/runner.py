@@ -39,7 +39,7 @@ from psm.validation.context import Context
 from psm.validation.gates import Record, error_record
 from psm.validation.report import write_reports
 from psm.validation.scheduler import Ref, Scheduler, Task
-from psm.validation.tasks import claim_task, forget_contexts, need_task
+from psm.validation.tasks import claim_task, forget_contexts, need_task, plan_seed
 from psm.validation.work import Claim, Need
 
 WORKSPACE_IDS = tuple(f"workspace.{ax}_{side}_deg" for ax in AXES for side in ("min", "max"))
@@ -161,6 +161,12 @@ def selected(only: str | None) -> list[Claim]:
     return chosen
 
 
+def _seed_value(seed: bytes) -> bytes:
+    """The plan's memoized results (:func:`psm.validation.tasks.plan_seed`), a task's
+    result so that each worker fetches them once."""
+    return seed
+
+
 def _run_graph(
     plan: Context, s: Scheduler, chosen: list[Claim], start: float
 ) -> tuple[list[Any], dict[str, Any]]:
@@ -176,14 +182,23 @@ def _run_graph(
     plan.planner = lambda need: s.value(submit(need, urgent=True))
     pending: list[Ref | Exception] = []
     plan_cpu = time.thread_time()
+    planned: list[tuple[Claim, tuple[Need, ...], list[Ref]] | Exception] = []
     for claim in chosen:
         try:
             needs = tuple(claim.needs(plan)) if claim.needs is not None else ()
         except Exception as exc:  # noqa: BLE001 - the claim's failure, recorded
-            pending.append(exc)
+            planned.append(exc)
             continue
-        refs = [submit(n) for n in needs]
-        args = (plan.config, claim.ids, claim.compute, needs, *refs)
+        planned.append((claim, needs, [submit(n) for n in needs]))
+    # the analytic results the plan computed (cases, predictions, margins), shipped once
+    # to each worker instead of computed again there; the claims go after the plan
+    seed = s.submit(Task("plan", _seed_value, (plan_seed(plan),), "the plan's results"))
+    for item in planned:
+        if isinstance(item, Exception):
+            pending.append(item)
+            continue
+        claim, needs, refs = item
+        args = (plan.config, claim.ids, claim.compute, needs, seed, *refs)
         pending.append(s.submit(Task("claim", claim_task, args, claim.ids[0])))
     plan_cpu = time.thread_time() - plan_cpu  # this thread's: planning (and waits)
     wait_cpu = time.thread_time()
@@ -260,6 +275,11 @@ def run(
     # of it, this (main) thread's; the rest is the other threads' (the local cluster's
     # scheduler and the client's communication)
     timings["client_main_thread_cpu_seconds"] = time.thread_time() - main0
+    if workers != 0 or address is not None:  # the plan's own memoized results, here
+        from psm.validation import work
+
+        timings["client_memo_misses"] = dict(work.MEMO_MISSES)
+        timings["client_memo_cpu"] = dict(work.MEMO_CPU)
     (out_dir / "timings.json").write_text(json.dumps(timings, indent=2) + "\n", encoding="utf-8")
     write_reports(payload, plan.gates, out_dir)
     return result

@@ -9,6 +9,8 @@ nothing but psm installed.
 
 from __future__ import annotations
 
+import hashlib
+import pickle
 import tempfile
 import time
 from collections.abc import Callable, Iterable
@@ -52,6 +54,44 @@ def forget_contexts() -> None:
     for ctx in _CONTEXTS.values():
         ctx.close()
     _CONTEXTS.clear()
+    _SEEDED.clear()
+
+
+#: The plan's memoized results this process has merged into its Contexts (by digest).
+_SEEDED: set[tuple[str, str]] = set()
+#: A memoized result larger than this, pickled, is not shipped from the plan [bytes].
+SEED_MAX_BYTES = 8_000_000
+
+
+def plan_seed(ctx: Context) -> bytes:
+    """The memoized results the client computed while planning (:func:`~psm.validation.
+    work.memoized`, by content; those that pickle, up to :data:`SEED_MAX_BYTES` each),
+    pickled: a worker merges them into its Context (:func:`claim_task`) instead of
+    computing them again. The same functions of the same content, under the same one
+    BLAS thread: the same values."""
+    out: dict[Any, bytes] = {}
+    for key, value in ctx.memo.items():
+        if not (isinstance(key, tuple) and str(key[0]).startswith("psm.")):
+            continue  # a model or a file of the client's (Context.urdf_for, ...)
+        try:
+            data = pickle.dumps(value, protocol=pickle.HIGHEST_PROTOCOL)
+        except Exception:  # noqa: BLE001 - not shippable: the worker computes it
+            continue
+        if len(data) <= SEED_MAX_BYTES:
+            out[key] = data
+    return pickle.dumps(out, protocol=pickle.HIGHEST_PROTOCOL)
+
+
+def _merge_seed(ctx: Context, config: RunConfig, seed: bytes | None) -> None:
+    if not seed:
+        return
+    tag = (config.token, hashlib.sha256(seed).hexdigest())
+    if tag in _SEEDED:
+        return
+    for key, data in pickle.loads(seed).items():
+        if key not in ctx.memo:
+            ctx.memo[key] = pickle.loads(data)
+    _SEEDED.add(tag)
 
 
 def _deliver(ctx: Context, needs: Iterable[Need], values: Iterable[Any]) -> None:
@@ -85,12 +125,15 @@ def claim_task(
     ids: tuple[str, ...],
     fn: Callable[[Context], Record | list[Record]],
     needs: tuple[Need, ...],
+    seed: bytes | None,
     *values: Any,
 ) -> ClaimOutput:
-    """The task of a claim: ``fn(ctx)`` with the results of its ``needs`` delivered; a
-    claim that raises gives a failed record per id with the error (as psm validate
-    always did). Its figures are written into a fresh folder and returned."""
+    """The task of a claim: ``fn(ctx)`` with the results of its ``needs`` delivered and
+    the plan's memoized results (``seed``, :func:`plan_seed`) merged; a claim that raises
+    gives a failed record per id with the error (as psm validate always did). Its
+    figures are written into a fresh folder and returned."""
     ctx = worker_context(config)
+    _merge_seed(ctx, config, seed)
     _deliver(ctx, needs, values)
     t0 = time.perf_counter()
     ctx.timings = {}
