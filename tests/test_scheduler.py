@@ -130,7 +130,7 @@ def test_the_report_times_every_task_and_finds_the_critical_path(workers):
     """Two sleeps side by side and a third after one of them: every task is timed (its
     wall seconds at least its sleep, in this process and from a cluster's task stream),
     and the critical path is the chain of two sleeps, not the sum of all three; a task's
-    CPU is measured in this process only."""
+    CPU is measured where it ran (read back from the workers on a cluster)."""
     with Scheduler(workers=workers, verbose=False) as s:
         a = s.submit(Task("nap", slow_square, (2.0, NAP), "a"))
         b = s.submit(Task("nap", slow_square, (3.0, NAP), "b"))
@@ -141,10 +141,8 @@ def test_the_report_times_every_task_and_finds_the_critical_path(workers):
     assert set(walls) == {"a", "b", "after a"}
     assert min(walls.values()) >= NAP
     cpu = [t["cpu_seconds"] for t in report["tasks"]]
-    if workers == 0:  # measured here: a sleep is no CPU (a tenth of it covers the start-up)
-        assert max(cpu) < NAP / 10, cpu
-    else:  # not measured on a cluster (only the worker processes' total)
-        assert cpu == [None, None, None]
+    # a sleep is no CPU (a tenth of it covers the start-up), here or on a worker
+    assert None not in cpu and max(cpu) < NAP / 10, cpu
     # the chain a -> after a; a task's start-up (ms) is far below the one NAP of slack
     assert 2 * NAP <= report["critical_path_seconds"] < 3 * NAP
     assert report["workers"] == max(workers, 1)
