@@ -232,14 +232,20 @@ class Scheduler:
         if self.address is not None:
             self._client = Client(self.address)
         else:
+            import dask
+
             n = self.workers if self.workers is not None else (os.cpu_count() or 1)
-            self._cluster = LocalCluster(
-                n_workers=n,
-                threads_per_worker=1,
-                processes=True,
-                dashboard_address=":0",
-                silence_logs=40,
-            )
+            # no statistical profiler in the workers (it samples every thread's stack
+            # every 10 ms: CPU taken from the tasks; the dashboard's profile page stays
+            # empty); the nannies hand this config to the worker processes they start
+            with dask.config.set({"distributed.worker.profile.enabled": False}):
+                self._cluster = LocalCluster(
+                    n_workers=n,
+                    threads_per_worker=1,
+                    processes=True,
+                    dashboard_address=":0",
+                    silence_logs=40,
+                )
             self._client = Client(self._cluster)
         n_workers = len(self._client.scheduler_info().get("workers", {}))
         # every task's compute span from here on (the scheduler's task stream, recorded
