@@ -143,8 +143,13 @@ def test_the_report_times_every_task_and_finds_the_critical_path(workers):
     cpu = [t["cpu_seconds"] for t in report["tasks"]]
     # a sleep is no CPU (a tenth of it covers the start-up), here or on a worker
     assert None not in cpu and max(cpu) < NAP / 10, cpu
-    # the chain a -> after a; a task's start-up (ms) is far below the one NAP of slack
-    assert 2 * NAP <= report["critical_path_seconds"] < 3 * NAP
+    # the longest chain of the tasks' own walls (a -> after a, or b alone), never the sum
+    # of all three; read from the report's walls, not from a clock bound, so that a loaded
+    # machine (a task's wall grows with it) cannot fail it; the sum is the same additions
+    chain = max(walls["b"], walls["a"] + walls["after a"])
+    assert report["critical_path_seconds"] == pytest.approx(chain, rel=1e-12)
+    assert report["critical_path_seconds"] >= 2 * NAP
+    assert report["critical_path_seconds"] < sum(walls.values())
     assert report["workers"] == max(workers, 1)
 
 
