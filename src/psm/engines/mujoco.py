@@ -96,7 +96,12 @@ NEWTON_TOL = 1e-14
 #: PyBullet's bound (tests/test_mujoco.py checks a run stays below it).
 RUN_CLOSURE_BOUND = 1e-8
 #: Settling: velocities below this [m/s or rad/s] count as rest; at most this long [s].
-SETTLE_SPEED = 1e-12
+#: A lightly damped mode (the suspension modes, zeta ~ 0.6 %, decay only ~30 % in 2 s) left
+#: with velocity amplitude v moves by v / omega_min: with the lowest mode of a settle
+#: (coarse legs locked, support fixed) at 4.35 Hz, 1e-11 m/s leaves 4e-13 m, 250x below
+#: :data:`CLOSURE_BOUND` from which the pose gates derive. 1e-12 m/s was too strict: a
+#: full run's 'pitch-yaw' adjustment path ended a 2 s settle at 2.6e-12 m/s.
+SETTLE_SPEED = 1e-11
 SETTLE_MAX_TIME = 2.0
 #: Platform joints that replace the ``floating`` one (module docstring).
 PLATFORM_JOINTS = ("platform_x", "platform_y", "platform_z", "platform_ball")
