@@ -23,6 +23,7 @@ SECTIONS = (
     ("feedforward", "Feedforward isolation (paper Eq. 47-55, Sec. 4.2, Fig. 8, 9, Table 2)"),
     ("stability", "Stability of the internal loop (paper Eq. 56-64, Sec. 4.2, Fig. 10, 11)"),
     ("controllers", "Controllers side by side: feedforward, IFF, DVF, feedforward + IFF"),
+    ("sweep", "Manufacturing tolerances: a quick Monte Carlo sweep (docs/tolerances.md)"),
 )
 CALIBRATION_NOTE = (
     "The six workspace limits are a calibration target: the reference geometry and coarse "
@@ -31,6 +32,21 @@ CALIBRATION_NOTE = (
     "they check independently is that Pinocchio and PyBullet reach the same limits as the "
     "analytic model on the same design."
 )
+
+
+def _sections(claims: list[dict[str, Any]]) -> list[tuple[str, str, list[dict[str, Any]]]]:
+    """The report's sections in order, each with its claims; a claim whose prefix has no
+    section of its own goes to a last "Other claims" section, so none is left out."""
+    out = []
+    for prefix, title in SECTIONS:
+        mine = [c for c in claims if c["id"].startswith(prefix + ".")]
+        if mine:
+            out.append((prefix, title, mine))
+    known = tuple(prefix + "." for prefix, _ in SECTIONS)
+    rest = [c for c in claims if not c["id"].startswith(known)]
+    if rest:
+        out.append(("other", "Other claims", rest))
+    return out
 
 
 def _fmt(x: Any) -> str:
@@ -95,10 +111,7 @@ def markdown(payload: dict[str, Any], gates: dict[str, Gate]) -> str:
     out.append(f"Expected outcomes: {payload.get('expected_outcomes', '')}.")
     out += ["", "## Summary", "", "| " + " | ".join(HEADER) + " |", "|" + "---|" * len(HEADER)]
     out += ["| " + " | ".join(r) + " |" for r in _rows(payload["claims"])]
-    for prefix, title in SECTIONS:
-        claims = [c for c in payload["claims"] if c["id"].startswith(prefix + ".")]
-        if not claims:
-            continue
+    for prefix, title, claims in _sections(payload["claims"]):
         out += ["", f"## {title}", ""]
         if prefix == "workspace":
             out += [f"> {CALIBRATION_NOTE}", ""]
@@ -145,10 +158,7 @@ def html_report(payload: dict[str, Any], gates: dict[str, Gate]) -> str:
         cls = "fail" if row[2].startswith("FAIL") else "ok"
         parts.append(f"<tr class='{cls}'>" + "".join(f"<td>{e(x)}</td>" for x in row) + "</tr>")
     parts.append("</table>")
-    for prefix, title in SECTIONS:
-        claims = [c for c in payload["claims"] if c["id"].startswith(prefix + ".")]
-        if not claims:
-            continue
+    for prefix, title, claims in _sections(payload["claims"]):
         parts.append(f"<h2>{e(title)}</h2>")
         if prefix == "workspace":
             parts.append(f"<p class='note'>{e(CALIBRATION_NOTE)}</p>")
