@@ -41,6 +41,27 @@ def _records(payload: dict[str, Any], prefix: str) -> str:
     return json.dumps(chosen, indent=2)
 
 
+def _differences(a: dict[str, Any], b: dict[str, Any], prefix: str) -> str:
+    """Where two payloads' records of ``prefix`` differ (field paths and both values), so
+    a failure says which claim and which number moved."""
+    out: list[str] = []
+
+    def walk(x: Any, y: Any, path: str) -> None:
+        if isinstance(x, dict) and isinstance(y, dict):
+            for k in sorted(set(x) | set(y)):
+                walk(x.get(k), y.get(k), f"{path}.{k}")
+        elif isinstance(x, list) and isinstance(y, list) and len(x) == len(y):
+            for i, (u, v) in enumerate(zip(x, y, strict=True)):
+                walk(u, v, f"{path}[{i}]")
+        elif x != y:
+            out.append(f"{path}: {x!r:.80} (in process) != {y!r:.80} (cluster)")
+
+    ra = {r["id"]: r for r in a["claims"] if r["id"].startswith(prefix)}
+    rb = {r["id"]: r for r in b["claims"] if r["id"].startswith(prefix)}
+    walk(ra, rb, "")
+    return "\n".join(out[:40])
+
+
 #: The claims run in this process against the local cluster: the feedforward claims, whose
 #: tasks share the most warm state in one process (the Pinocchio simulator and the pose
 #: linearizations kept per process, the memoized loops, both engines' controlled runs),
@@ -48,20 +69,15 @@ def _records(payload: dict[str, Any], prefix: str) -> str:
 IN_PROCESS = "feedforward."
 
 
-@pytest.mark.xfail(
-    reason="KNOWN FAILURE, under investigation (issue 14 stays open): on the merged tree of "
-    "2026-12-21 (MuJoCo controlled runs in the feedforward claims, plan results shipped to "
-    "the workers) the in-process records of these claims no longer equal the local "
-    "cluster's byte for byte; the cause is not found yet",
-    strict=False,
-)
 def test_in_process_gives_the_local_cluster_s_bytes(quick_run, tmp_path):
     """``--workers 0`` (Dask's in-process mode, every task in one process after the other)
     against the local cluster: the same records, byte for byte."""
     _, payload, _ = quick_run
     run(reference_design(), tmp_path, quick=True, only=IN_PROCESS, verbose=False, workers=0)
     here = json.loads((tmp_path / "results.json").read_text(encoding="utf-8"))
-    assert _records(here, IN_PROCESS) == _records(payload, IN_PROCESS)
+    assert _records(here, IN_PROCESS) == _records(payload, IN_PROCESS), _differences(
+        here, payload, IN_PROCESS
+    )
 
 
 def _descendants(pid: int) -> set[int]:
