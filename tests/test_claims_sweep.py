@@ -1,6 +1,7 @@
 """sweep.yield_quick: its yields are the rows' verdicts, its samples are psm sweep's, its
 agreement part passes on the worst sample and fails when Pinocchio's side is moved beyond
-the gate, and a design without shipped tolerances is not judged."""
+the gate; a user's design is swept with its own tolerance file or the reference's, and
+a design with nothing to sweep is not judged, with the reason."""
 
 from __future__ import annotations
 
@@ -123,16 +124,80 @@ def test_agreement_fails_when_pinocchio_is_moved(ctx):
     assert r.agreement["deviation"]["pinocchio"] == pytest.approx(dev, rel=1e-12)
 
 
-def test_a_design_without_tolerances_is_not_judged(tmp_path, reference):
+def test_a_design_derived_in_code_is_not_judged(tmp_path, reference):
+    """A design changed with dataclasses.replace keeps its origin's text, which no longer
+    describes it: nothing is swept, and the record says why."""
     from psm.validation.context import Context
 
     act = dataclasses.replace(reference.actuators, k_f=1.01 * reference.actuators.k_f)
     other = dataclasses.replace(reference, name="other", actuators=act)
+    assert other.text == reference.text  # the stale text the claim must not trust
     c = Context(design=other, out_dir=tmp_path, quick=True, verbose=False)
     try:
         assert csw.files(c) is None and csw.needs(c) == []
         r = csw.yield_quick(c)
         assert r.status == "finding" and r.agreement is not None
         assert r.agreement["status"] == "not judged" and not r.gate_failed()
+        assert "derived in code" in r.detail
+    finally:
+        c.close()
+
+
+def _context(tmp_path, text: str, name: str = "mine.toml"):
+    from psm.design.reader import load_design
+    from psm.validation.context import Context
+
+    path = tmp_path / name
+    path.write_text(text, encoding="utf-8")
+    return Context(design=load_design(path), out_dir=tmp_path / "out", quick=True,
+                   verbose=False)  # fmt: skip
+
+
+def _renamed(text: str) -> str:
+    """The reference design under another name and with k_f 1 % stiffer: its content is
+    no shipped design's."""
+    import re
+
+    text = text.replace('name = "reference"', 'name = "mine"', 1)
+    k = re.search(r"^k_f = ([0-9.e+-]+)", text, flags=re.M)
+    assert k is not None
+    return text.replace(k.group(0), f"k_f = {1.01 * float(k.group(1))!r}", 1)
+
+
+def test_a_user_design_gets_the_reference_tolerances(tmp_path):
+    """A design file with no tolerance file beside it: the reference's tolerances are
+    applied to it (they name fields every design with the reference's leg and array names
+    has), and the record says so."""
+    c = _context(tmp_path, _renamed(shipped_design_text("reference")))
+    try:
+        label, design_text, tol_text = csw.files(c)
+        assert label == "the reference's tolerances applied to this design"
+        assert design_text == c.design.text and tol_text == shipped_tolerances_text("reference")
+    finally:
+        c.close()
+
+
+def test_a_tolerance_file_beside_the_design_is_used(tmp_path):
+    mine = shipped_tolerances_text("reference").replace('design = "reference"', 'design = "mine"')
+    (tmp_path / "mine-tolerances.toml").write_text(mine, encoding="utf-8")
+    c = _context(tmp_path, _renamed(shipped_design_text("reference")))
+    try:
+        label, _, tol_text = csw.files(c)
+        assert label == str(tmp_path / "mine-tolerances.toml") and tol_text == mine
+    finally:
+        c.close()
+
+
+def test_tolerances_that_do_not_apply_are_named(tmp_path):
+    """A design whose legs have other names than the reference's: the reference's
+    tolerances name legs it lacks, so nothing is swept and the record carries the
+    tolerance reader's error."""
+    text = _renamed(shipped_design_text("reference")).replace('"c1"', '"k1"')
+    c = _context(tmp_path, text)
+    try:
+        assert csw.files(c) is None
+        r = csw.yield_quick(c)
+        assert r.agreement is not None and r.agreement["status"] == "not judged"
+        assert "do not apply" in r.detail and "c1" in r.detail
     finally:
         c.close()

@@ -43,11 +43,6 @@ def test_every_agreement_gate_holds(generated_run):
     bad = {}
     for r in result.records:
         gate = gates[r.id]
-        if r.id == "sweep.yield_quick" and r.detail.startswith("no shipped tolerances"):
-            # the one claim that needs an input a generated design does not have (a
-            # tolerance file beside it): it says so in its record and sweeps nothing, so
-            # there is no agreement to judge; psm sweep takes a user's file instead
-            continue
         if gate.kind.endswith("agreement") and not (r.kind == "agreement" or r.agreement):
             bad[r.id] = f"no agreement part ({gate.kind}): {r.detail[:300]}"
         if r.kind == "agreement" and r.status != "pass":

@@ -488,7 +488,9 @@ def _read_payload_mode(t: _Table, payload: RigidPart) -> PayloadMode:
     return mode
 
 
-def _read_design(data: dict[str, Any], source: str | None, digest: str | None) -> Design:
+def _read_design(
+    data: dict[str, Any], source: str | None, digest: str | None, text: str | None = None
+) -> Design:
     """Read every table in the file's order, refuse unknown ones, then check the filters,
     the URDF names and the geometry."""
     root = _Table(data, "")
@@ -522,6 +524,7 @@ def _read_design(data: dict[str, Any], source: str | None, digest: str | None) -
         ),
         source=source,
         digest=digest,
+        text=text,
     )
     root.finish()
     dst = design.disturbance
@@ -552,7 +555,7 @@ def loads_design(text: str, source: str | None = None) -> Design:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise DesignError("design file", source or "<text>", f"is not valid TOML: {exc}") from None
-    return _read_design(data, source, hashlib.sha256(text.encode("utf-8")).hexdigest())
+    return _read_design(data, source, hashlib.sha256(text.encode("utf-8")).hexdigest(), text)
 
 
 SHIPPED_DESIGNS = ("reference", "ideal", "mirror")

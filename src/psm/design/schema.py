@@ -235,6 +235,10 @@ class Design:
     #: derived with ``dataclasses.replace`` keeps its origin's digest: key by
     #: :attr:`content_hash`, not by this.
     digest: str | None = field(default=None, compare=False)
+    #: The TOML text the design was read from (None if built in code); like
+    #: :attr:`digest`, a derived design keeps its origin's: check it against
+    #: :attr:`content_hash` before trusting it (e.g. to hand the design to a worker as text).
+    text: str | None = field(default=None, compare=False, repr=False)
 
     @cached_property
     def content_hash(self) -> str:

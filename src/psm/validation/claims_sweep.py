@@ -1,7 +1,8 @@
 """``sweep.yield_quick``: a small tolerance sweep of the run's design inside ``psm validate``.
 
-The shipped tolerances of the design (``reference`` or ``mirror``,
-:func:`psm.design.tolerances.shipped_tolerances_text`) are swept with :data:`SAMPLES`
+The design's tolerances (:func:`inputs`: the shipped ones of ``reference`` and ``mirror``,
+a ``<stem>-tolerances.toml`` beside a user's design file, or else the reference's
+manufacturing tolerances applied to the design) are swept with :data:`SAMPLES`
 scrambled Sobol' points (seed :data:`SEED`; :data:`QUICK_SAMPLES` in a quick run), cut into
 chunks of :data:`CHUNK` samples, each chunk one Need of the graph
 (:func:`psm.validation.sweep_run.sweep_chunk`: the worker draws its own points from the seed
@@ -22,6 +23,8 @@ same two paths, on a drawn design instead of the nominal one).
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -30,8 +33,13 @@ from scipy import stats
 
 from psm.design import content_hash
 from psm.design.reader import loads_design, shipped_design_text
-from psm.design.tolerances import SHIPPED_TOLERANCES, shipped_tolerances_text
+from psm.design.tolerances import (
+    SHIPPED_TOLERANCES,
+    loads_tolerances,
+    shipped_tolerances_text,
+)
 from psm.engines import pinocchio_dynamics as pd
+from psm.errors import PsmError
 from psm.model import transmissibility as tr
 from psm.paper import FEEDFORWARD_MAX_ATTENUATION_DB
 from psm.sweep import metrics as sm
@@ -40,7 +48,7 @@ from psm.validation.claims_transmissibility import grid
 from psm.validation.context import Context
 from psm.validation.dynamics_cases import pose_case, state_space
 from psm.validation.gates import Record, agreement_part, finding_record
-from psm.validation.work import Need
+from psm.validation.work import Need, memoized
 
 Array = NDArray[np.float64]
 
@@ -60,15 +68,75 @@ RPY = (0.0, 0.0, 0.0)
 METRIC = "flown.max_attenuation_db"
 
 
-def files(ctx: Context) -> tuple[str, str, str] | None:
-    """(name, design text, tolerance text) of the shipped design whose content is the
-    run's, None when no tolerances are shipped for it."""
+@dataclass(frozen=True)
+class Inputs:
+    """What the claim sweeps: the design's TOML text, the tolerance file's text and where
+    that came from (``label``, in the record); or, when there is nothing to sweep,
+    ``reason`` (and empty texts)."""
+
+    label: str
+    design_text: str = ""
+    tolerances_text: str = ""
+    reason: str = ""
+
+
+def _design_text(ctx: Context) -> str | None:
+    """The run's design as TOML text: the text it was read from (a file, a generated or a
+    shipped design) if it still describes this design, else None (a design derived in
+    code, whose text is its origin's)."""
+    text = ctx.design.text
+    if text is None or content_hash(loads_design(text)) != content_hash(ctx.design):
+        return None
+    return text
+
+
+def _beside(ctx: Context) -> Path | None:
+    """``<stem>-tolerances.toml`` beside the design file, when the design came from one."""
+    source = ctx.design.source
+    if not source or source.startswith("psm"):
+        return None
+    path = Path(source)
+    near = path.with_name(f"{path.stem}-tolerances.toml")
+    return near if near.is_file() else None
+
+
+@memoized
+def inputs(ctx: Context) -> Inputs:
+    """The tolerances this run sweeps, in this order: the shipped ones of a shipped design
+    (``reference``, ``mirror``) whose content is the run's; a tolerance file beside the
+    design file (``<stem>-tolerances.toml``); otherwise the reference's manufacturing
+    tolerances applied to this design (every one names a field by its dotted path, as a
+    fraction of the nominal value or in SI units, so they apply to any design with the
+    reference's leg and array-joint names). Nothing is swept when the design has no text
+    (derived in code) or the reference's tolerances name a field it lacks: ``reason``
+    says which."""
     want = content_hash(ctx.design)
     for name in SHIPPED_TOLERANCES:
         text = shipped_design_text(name)
         if content_hash(loads_design(text)) == want:
-            return name, text, shipped_tolerances_text(name)
-    return None
+            return Inputs(f"the {name} tolerances", text, shipped_tolerances_text(name))
+    design_text = _design_text(ctx)
+    if design_text is None:
+        return Inputs("none", reason="the design was derived in code: no TOML text to sweep")
+    near = _beside(ctx)
+    if near is not None:
+        return Inputs(str(near), design_text, near.read_text(encoding="utf-8"))
+    label = "the reference's tolerances applied to this design"
+    tol_text = shipped_tolerances_text("reference")
+    try:
+        loads_tolerances(tol_text, design_text, source=label)
+    except PsmError as exc:
+        return Inputs("none", reason=f"the reference's tolerances do not apply: {exc}")
+    return Inputs(label, design_text, tol_text)
+
+
+def files(ctx: Context) -> tuple[str, str, str] | None:
+    """(label, design text, tolerance text) of what the claim sweeps (:func:`inputs`),
+    None when there is nothing to sweep."""
+    found = inputs(ctx)
+    if found.reason:
+        return None
+    return found.label, found.design_text, found.tolerances_text
 
 
 def plan(ctx: Context) -> sweep_run.Plan:
@@ -78,17 +146,17 @@ def plan(ctx: Context) -> sweep_run.Plan:
 def _chunk(ctx: Context, indices: tuple[int, ...]) -> list[dict[str, Any]]:
     found = files(ctx)
     if found is None:
-        raise ValueError("no shipped tolerances for this design")
+        raise ValueError(f"nothing to sweep: {inputs(ctx).reason}")
     name, design_text, tol_text = found
-    return sweep_run.sweep_chunk(design_text, tol_text, f"{name} tolerances", plan(ctx), indices)
+    return sweep_run.sweep_chunk(design_text, tol_text, name, plan(ctx), indices)
 
 
 def _nominal(ctx: Context) -> dict[str, Any]:
     found = files(ctx)
     if found is None:
-        raise ValueError("no shipped tolerances for this design")
+        raise ValueError(f"nothing to sweep: {inputs(ctx).reason}")
     name, design_text, tol_text = found
-    return sweep_run.nominal_row(design_text, tol_text, f"{name} tolerances")
+    return sweep_run.nominal_row(design_text, tol_text, name)
 
 
 def chunk_needs(ctx: Context) -> list[Need]:
@@ -105,9 +173,9 @@ def _sample_pinocchio(ctx: Context, index: int) -> dict[str, Array]:
     from Pinocchio's linearization of its generated URDF, on :func:`grid`."""
     found = files(ctx)
     if found is None:
-        raise ValueError("no shipped tolerances for this design")
+        raise ValueError(f"nothing to sweep: {inputs(ctx).reason}")
     name, design_text, tol_text = found
-    tol, _ = sweep_run.prepared(design_text, tol_text, f"{name} tolerances")
+    tol, _ = sweep_run.prepared(design_text, tol_text, name)
     u = sweep_run.plan_points(plan(ctx), tol.dimension, [index])[0]
     design = tol.design(tol.draw(u))
     f = grid(ctx)
@@ -177,7 +245,7 @@ def figure(values: Array, redesigned: Array, nominal: float, worst_db: float, pa
             label="worst sample (its URDF checked in Pinocchio)")  # fmt: skip
     ax.set_xlabel("largest attenuation at (0, 0, 0) deg [dB]")
     ax.set_ylabel("fraction of samples at or below")
-    ax.set_title(f"Sobol' sweep of the shipped tolerances, {values.size} samples")
+    ax.set_title(f"Sobol' sweep of the design's tolerances, {values.size} samples")
     ax.legend(fontsize=7, loc="lower right")
     ax.grid(alpha=0.3)
     fig.tight_layout()
@@ -190,11 +258,11 @@ def yield_quick(ctx: Context) -> Record:
     found = files(ctx)
     if found is None:
         return finding_record(
-            gate, values={}, detail="no shipped tolerances for this design: nothing swept",
+            gate, values={}, detail=f"nothing swept: {inputs(ctx).reason}",
             agreement=agreement_part(gate, {"pinocchio": None}, "nothing swept"),
         )  # fmt: skip
     name, design_text, tol_text = found
-    tol, _ = sweep_run.prepared(design_text, tol_text, f"{name} tolerances")
+    tol, _ = sweep_run.prepared(design_text, tol_text, name)
     rs = rows(ctx)
     nominal = ctx.result(nominal_need())
     index = worst(rs)
@@ -210,7 +278,7 @@ def yield_quick(ctx: Context) -> Record:
     failures = len(rs) - flown.size
     att = ys["attenuation_50db"]
     detail = (
-        f"{len(rs)} Sobol' samples of the {name} tolerances (seed {SEED}): "
+        f"{len(rs)} Sobol' samples of {name} (seed {SEED}): "
         f"{FEEDFORWARD_MAX_ATTENUATION_DB:g} dB yield {att['yield']:.2f} "
         f"[{att['low']:.2f}, {att['high']:.2f}], every spec {ys['all']['yield']:.2f}; "
         f"top driver of the attenuation {top['parameter']} (rho {top['spearman_rho']:.2f}); "
@@ -241,6 +309,7 @@ def yield_quick(ctx: Context) -> Record:
             ),
             "worst_sample": index,
             "worst_attenuation_db": float(worst_row[METRIC]),
+            "tolerances": name,
             "method": "sobol",
             "seed": SEED,
             "chunk": CHUNK,
