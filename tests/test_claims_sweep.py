@@ -84,6 +84,24 @@ def test_yields_are_the_rows_verdicts(ctx, record):
     assert (ctx.figures_dir / "sweep_yield_quick.png").stat().st_size > 0
 
 
+def test_a_partial_yield_has_clopper_pearsons_interval(ctx):
+    """The quick design's yields are 0, where only the upper end is informative: rows
+    copied with the attenuation of the first half set above the 50 dB spec give k = n/2,
+    whose interval is the beta quantiles ``B(0.025; k, n-k+1)`` and
+    ``B(0.975; k+1, n-k)`` (Clopper-Pearson), to scipy's round-off."""
+    from psm.validation import sweep_stats
+
+    rows = [dict(r) for r in csw.rows(ctx)]
+    for r in rows[: SMALL // 2]:
+        r[csw.METRIC] = 60.0
+    k, n = SMALL // 2, SMALL
+    y = sweep_stats.yields(rows)["attenuation_50db"]
+    assert y["passes"] == k and y["yield"] == pytest.approx(k / n, abs=1e-15)
+    assert y["low"] == pytest.approx(stats.beta.ppf(0.025, k, n - k + 1), abs=1e-12)
+    assert y["high"] == pytest.approx(stats.beta.ppf(0.975, k + 1, n - k), abs=1e-12)
+    assert 0.0 < y["low"] < k / n < y["high"] < 1.0
+
+
 def test_top_driver_is_the_largest_rank_correlation(ctx, record):
     rows = csw.rows(ctx)
     top = record.extra["top_driver"]

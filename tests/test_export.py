@@ -167,7 +167,10 @@ def test_a_delayed_controller_is_exported_with_its_delay(models, reference):
     eliminations of one loop, nearly singular near ``z = 1`` (the worst-case ``n eps
     cond`` bound is vacuous there); the base motion agrees to 1e-9 (measured 4e-12), the
     platform rotation, a residual the feedforward leaves of much larger states (1e5 times
-    smaller at 3 kHz), to 1e-6 (measured 1.2e-7 at 3 kHz, below 6e-9 elsewhere). The delay
+    smaller at 3 kHz), to 1e-6: not derived (with a residual 1e5 times below the states,
+    eps times that ratio is 2e-11 and the conditioning near z = 1 multiplies it by an
+    unbounded factor); it is 8 times the largest measured, 1.2e-7 at 3 kHz (below 6e-9
+    elsewhere), and the delay's effect it must separate is 5e-3 at least. The delay
     moves the platform's response by more than 1e-3 at every frequency (measured 5e-3 to
     0.39), so an export without it fails."""
     spec = f"{HERE}:delayed_feedforward"

@@ -1000,5 +1000,10 @@ def test_growth_rate_fails_when_one_engine_alone_judges_the_growing_run(ctx):
     run = record.extra["runs"][f"{name} at {delay * 1e3:.0f} ms"]
     assert run["pinocchio"]["judged"] and not run["pybullet"]["resolved"]
     assert record.status == "fail" and record.gate_failed()
-    judged_by = ", ".join(e for e in ("pinocchio", "mujoco") if e in run)  # MuJoCo if installed
+    from psm.validation import three_way
+
+    judged = [e for e in ("pinocchio", "mujoco") if e in run and run[e]["judged"]]
+    # MuJoCo, installed, steps the same loop as Pinocchio and judges it as well
+    assert ("mujoco" in judged) == three_way.mujoco_installed(), run.get("mujoco")
+    judged_by = ", ".join(judged)
     assert f"is judged by {judged_by} only: the engines differ on it" in record.detail

@@ -257,6 +257,47 @@ def test_rms_rejection_fails_on_a_scaled_mujoco_controlled_run(ctx):
     assert after.values["mujoco"] < before.values["mujoco"]
 
 
+@pytest.mark.parametrize(
+    ("kind", "scale"),
+    [
+        # exact gains: the active response is close to the paper's controller's, the
+        # bound a few 1e-2 (as rms_rejection_pct's): 5 % is beyond it
+        ("exact", 1.05),
+        # the ideal controller leaves a response ~1/550 of the passive one, so the
+        # soft-closure term S (2 |y_passive| + |y_active|) / |y_active| is ~0.11 and the
+        # bound ~0.12 (measured deviation 2.7e-4): 25 % is twice the bound
+        ("ideal", 1.25),
+    ],
+)
+def test_variant_agreement_fails_on_a_scaled_mujoco_controlled_run(ctx, kind, scale):
+    """feedforward.exact_gains (``exact``) and feedforward.engine_floor (``ideal``):
+    MuJoCo's controlled run, its platform rotation scaled by ``scale``, moves its
+    normalized RMS difference from Pinocchio's to ``scale - 1``, beyond the
+    mujoco_pinocchio part's bound (the resolution a N plus both closure terms plus the
+    soft-closure term, S = 1e-4): that part fails, alone; unperturbed it passes."""
+    from dataclasses import replace
+
+    from perturb import overridden
+    from psm.validation import claims_feedforward_time as cft
+    from psm.validation import feedforward_mujoco as fmj
+    from psm.validation import runs
+    from psm.validation.claims_transmissibility import pybullet_orientations
+
+    claim = cft.exact_gains if kind == "exact" else cft.engine_floor
+    before = claim(ctx)
+    assert before.agreement["status"] == "pass", before.agreement["detail"]
+    assert before.agreement["deviation"][fmj.PART] <= 1.0
+    rpy = pybullet_orientations(ctx)[0]
+    need = runs.controlled(ctx, "mujoco", rpy, kind)
+    h = ctx.result(need)
+    with overridden(ctx, need, replace(h, platform=scale * h.platform), dropping=(cft.table2,)):
+        after = claim(ctx)
+    assert after.agreement["status"] == "fail" and after.gate_failed()
+    dev = after.agreement["deviation"]
+    assert dev[fmj.PART] > 1.0, dev
+    assert all(dev[k] <= 1.0 for k in dev if k != fmj.PART), dev
+
+
 def test_feedforward_without_mujoco_says_not_installed(ctx, monkeypatch):
     """Without MuJoCo the Table 2 claim has a MuJoCo value of None, no MuJoCo part in its
     agreement and says so."""

@@ -77,12 +77,14 @@ def _rel(a, b):
 
 def test_fine_velocity_is_the_rate_of_the_fine_displacement(pinocchio_run):
     """Semi-implicit Euler: ``d_(k+1) = d_k + dt v_(k+1)`` for a slide, so the measured
-    rate at step k+1 is the displacement's difference over step k, to the round-off of a
-    difference of displacements ~1e-5 m apart (1e-9 of the rate's peak)."""
+    rate at step k+1 is the displacement's difference over step k (``pin.integrate`` adds
+    ``dt v`` to a slide's position: one rounding), to the round-off of a difference of
+    displacements, ``eps |d| / dt``: 5e-14 of the rate's peak here, as PyBullet's
+    (:func:`test_pybullet_with_dvf_meets_pinocchio`); 1e-12."""
     _, rec = pinocchio_run
     fine, rate = np.array(rec.fine), np.array(rec.rate)
     diff = np.diff(fine, axis=0) / DT
-    np.testing.assert_allclose(rate[1:], diff, rtol=0, atol=1e-9 * np.abs(rate).max())
+    np.testing.assert_allclose(rate[1:], diff, rtol=0, atol=1e-12 * np.abs(rate).max())
 
 
 def test_pinocchio_with_dvf_meets_its_linearization(ctx, wrench, pinocchio_run):
@@ -159,9 +161,10 @@ def test_discrete_iff_damps_as_designed(ctx, iff_design):
 
 def test_engines_with_iff_meet_the_linear_loop(ctx, wrench, iff_design):
     """Pinocchio with the IFF at 1 % of the wrench against its linearization closed with
-    the same controller (bound as for DVF: 5e-5), and PyBullet against Pinocchio at 1 %
-    (PyBullet's absolute floor weighs 100 times more than at full amplitude: 5e-5).
-    Measured 2.7e-7 and 5.1e-6."""
+    the same controller (bound as for DVF: 5e-5), and PyBullet against Pinocchio at 1 %:
+    PyBullet's absolute floor (its closure solver and held joints, 1.6e-7 to 8.5e-7 of
+    the response in the feedforward runs at full amplitude) weighs 100 times more at 1 %,
+    up to 8.5e-5: 1e-4. Measured 2.7e-7 and 5.1e-6."""
     model = pose_case(ctx, ctx.design, RPY).exact
     point = body_com_in_base(ctx.design)
     h = runs.simulator(ctx, RPY).run(wrench, dt=DT, controller=iff_design.controller(model, DT),
@@ -177,4 +180,4 @@ def test_engines_with_iff_meet_the_linear_loop(ctx, wrench, iff_design):
     with PyBulletModel(job.urdf, fixed_support=False) as pb_model:
         hb = run(pb_model, job.coarse, wrench, dt=DT, settle_damping=job.settle_damping,
                  controller=iff_design.controller(model, DT), point=job.point)  # fmt: skip
-    assert _rel(hb.platform, h.platform) < 5e-5, _rel(hb.platform, h.platform)
+    assert _rel(hb.platform, h.platform) < 1e-4, _rel(hb.platform, h.platform)

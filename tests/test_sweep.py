@@ -262,10 +262,11 @@ def test_unperturbed_attenuation_is_the_claims(ctx, nominal):
     plant = sm.exact_plant(design, rpy)
     row = sm.attenuation_metrics(plant, flown.gains[rpy], flown.filters, sm.NO_ERRORS)
     np.testing.assert_allclose(att.freq, sm.ATTENUATION_GRID, rtol=1e-15)
-    # attenuation is a ratio of singular values of matrices solved from the same blocks:
-    # a few ulps of the ~1e-3 relative sizes that cancel at the deepest point
-    np.testing.assert_allclose(row["max_attenuation_db"], -curve.min(), rtol=1e-9)
-    np.testing.assert_allclose(row["amplification_db"], curve[in_band(att.freq)].max(), rtol=1e-9)
+    # attenuation is a ratio of singular values of matrices solved from the same blocks
+    # (the sweep batches them differently): round-off, a few ulps of values ~1e-3 apart
+    # that cancel at the deepest point, ~1e-12 relative (measured here: equal)
+    np.testing.assert_allclose(row["max_attenuation_db"], -curve.min(), rtol=1e-11)
+    np.testing.assert_allclose(row["amplification_db"], curve[in_band(att.freq)].max(), rtol=1e-11)
 
 
 def test_unperturbed_rejection_is_the_parseval_prediction(ctx, nominal):
@@ -377,8 +378,10 @@ def test_unperturbed_stability_is_the_claims(ctx, nominal):
 
 
 def test_loop_errors_move_the_metrics(nominal):
-    """A 1 % accelerometer gain error caps the cancellation near -40 dB (20 log10 0.01):
-    the metric reads the loop errors."""
+    """A 1 % accelerometer gain error on every channel scales the feedforward's force by
+    1.01, so 1 % of the disturbance is left where the nominal loop cancels it (66 dB, a
+    residual of 5e-4): the largest attenuation is -20 log10(0.01 +- 5e-4), 39.6-40.4 dB.
+    The metric reads the loop errors."""
     design, flown = nominal
     tol = loads_tolerances('[loop]\naccelerometer_gain = { distribution = "uniform", '
                            "half_width = 0.01 }\n", DESIGN)  # fmt: skip
@@ -386,7 +389,7 @@ def test_loop_errors_move_the_metrics(nominal):
     plant = sm.exact_plant(design, (0.0, 0.0, 0.0))
     err = sm.LoopErrors.of(draw, design.disturbance.time_step)
     row = sm.attenuation_metrics(plant, flown.gains[(0.0, 0.0, 0.0)], flown.filters, err)
-    assert 35.0 < row["max_attenuation_db"] < 45.0
+    assert row["max_attenuation_db"] == pytest.approx(40.0, abs=0.45)
 
 
 def test_specs_read_the_rows_limits():

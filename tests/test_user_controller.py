@@ -100,8 +100,8 @@ def _setting(ctx: Context) -> Setting:
 def test_zero_controller_loop_is_the_passive_plant(reference, tmp_path):
     """With no force, the closed loops of every source are the passive transmissibility:
     the analytic ones exactly (``G_P + (A - G_P C) 0``), Pinocchio's to the round-off of
-    the two 9 x 6 inversions it is made of (1e-9 of the peak: conditioning ~1e3 of the
-    base-motion block times eps)."""
+    the two 9 x 6 inversions it is made of (conditioning ~1e3 of the base-motion block
+    times eps, 2e-13 of the peak: 1e-12)."""
     ctx = _ctx(reference, tmp_path, f"{HERE}:zero")
     assert isinstance(runs.controller(ctx, RPY, "paper"), Checked)
     lp = ffl.loop(ctx, RPY)
@@ -109,7 +109,7 @@ def test_zero_controller_loop_is_the_passive_plant(reference, tmp_path):
     np.testing.assert_array_equal(lp.active["paper model"], lp.passive["paper model"])
     want = lp.pinocchio_passive
     np.testing.assert_allclose(
-        lp.active["pinocchio paper"], want, rtol=0, atol=1e-9 * np.abs(want).max()
+        lp.active["pinocchio paper"], want, rtol=0, atol=1e-12 * np.abs(want).max()
     )
 
 
