@@ -166,6 +166,24 @@ def test_discrete_loop_against_the_loop_stepped_by_hand(reference, gains, linear
     assert np.all(err <= 1e-11), err
 
 
+def test_discrete_loop_applies_the_controller_s_own_delay(reference, linear, gains):
+    """A LinearController with ``delay_steps`` = 3, its loop assembled with no delay
+    argument: the loop the engines step, with the controller's three steps (the hand
+    loop of the undelayed controller with a queue of 3), to the round-off bound of
+    :func:`test_discrete_loop_against_the_loop_stepped_by_hand` (1e-11 of each output's peak); the
+    loop without the delay is 0.16 to 1 off."""
+    ss = st.realization(linear)
+    w = np.random.default_rng(8).normal(size=(400, 6))
+    paper = ff.DiscreteFeedforward(gains, reference.control, DT)
+    want, _ = _hand_loop(ss, paper, w, 3)
+    late = LinearController(paper.realization(), 3)
+    got = np.hstack(cl.simulate_discrete_loop(cl.discrete_loop(ss, late, DT), w))
+    err = np.abs(got - want).max(axis=0) / np.abs(want).max(axis=0)
+    assert np.all(err <= 1e-11), err
+    none = np.hstack(cl.simulate_discrete_loop(cl.discrete_loop(ss, late, DT, 0), w))
+    assert np.abs(none - want).max() > 1e-3 * np.abs(want).max()
+
+
 def test_loop_of_a_damper_reading_the_velocity(linear):
     """A static controller on the sampled base velocity: its forces are the gain on the
     plant's velocity states, so the loop's first step from a given state applies

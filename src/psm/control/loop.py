@@ -78,7 +78,9 @@ def _sampled_rows(plant: StateSpace, r: DiscreteStateSpace) -> Quad:
     return np.asarray(f_x), np.asarray(b_x), np.asarray(d_acc), np.asarray(b_acc)
 
 
-def discrete_loop(plant: StateSpace, ctrl: Controller, dt: float, delay_steps: int = 0) -> Quad:
+def discrete_loop(
+    plant: StateSpace, ctrl: Controller, dt: float, delay_steps: int | None = None
+) -> Quad:
     """The closed loop as the engines step it, linear: ``plant`` (inputs ``wrench`` and
     ``fine_force``, outputs ``platform``, ``base`` and ``base_acc``) stepped by
     semi-implicit Euler, the controller fed what the engines measure (module docstring),
@@ -87,7 +89,10 @@ def discrete_loop(plant: StateSpace, ctrl: Controller, dt: float, delay_steps: i
     and base motion after the step, ``y_k = C z_(k+1)``, ``D = 0``. With ``delay_steps``
     the forces pass a buffer of that many steps first
     (:class:`~psm.control.wrappers.Delayed`): ``3 delay_steps`` more states, the oldest
-    force last."""
+    force last; ``None`` (the default): the controller's own
+    (:attr:`~psm.control.base.Controller.delay_steps`), as the engines apply it."""
+    if delay_steps is None:
+        delay_steps = int(getattr(ctrl, "delay_steps", 0))
     r = linear_realization(ctrl)
     ad, bd = plant.semi_implicit_euler(dt)
     w, u = plant.input("wrench"), plant.input("fine_force")
