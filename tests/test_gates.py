@@ -239,19 +239,28 @@ def test_max_attenuation_agreement_fails_when_pybullet_parts_from_pinocchio(ctx)
         assert cf.max_attenuation(ctx).agreement["status"] == "fail"
 
 
-def test_rms_prediction_fails_when_an_engine_is_off(ctx):
+@pytest.mark.parametrize("engine", ["pinocchio", "pybullet", "mujoco"])
+def test_rms_prediction_fails_when_an_engine_is_off(ctx, engine):
     """An engine whose active RMS were ten times what it is lies many standard
     deviations from the Parseval prediction: the spread of a quick run's 3 s window is
     ~70 % (the residual sits on the lightly damped 4.3 Hz modes), so ten times is ~13
-    standard deviations, beyond the 3.3 the gate allows."""
+    standard deviations, beyond the 3.3 the gate allows; that engine's value alone
+    exceeds the bound."""
     from dataclasses import replace as dc_replace
 
-    assert cft.rms_prediction(ctx).status == "pass"
-    need = runs.controlled(ctx, "pinocchio", TEST_ORIENTATIONS_DEG[0], "paper")
+    from psm.validation import feedforward_mujoco as fmj
+
+    if engine not in fmj.engines():
+        pytest.importorskip(engine)
+    before = cft.rms_prediction(ctx)
+    assert before.status == "pass"
+    rpy = claims_transmissibility.pybullet_orientations(ctx)[0]
+    need = runs.controlled(ctx, engine, rpy, "paper")
     h = ctx.result(need)
     with overridden(ctx, need, dc_replace(h, platform=10.0 * h.platform), dropping=(cft.table2,)):
         record = cft.rms_prediction(ctx)
-        assert record.status == "fail" and record.values["pinocchio"] > 1.0
+        assert record.status == "fail" and record.values[engine] > 1.0
+        assert all(record.values[e] <= 1.0 for e in fmj.engines() if e != engine)
 
 
 @pytest.mark.parametrize(

@@ -313,6 +313,12 @@ def test_feedforward_without_mujoco_says_not_installed(ctx, monkeypatch):
     assert rec.agreement["status"] == "pass"
     assert three_way.NOT_INSTALLED in rec.agreement["detail"]
     assert rec.extra["three_way"] is None
+    with restored(ctx):
+        ctx.memo.clear()
+        for claim in (cft.rms_prediction, cft.jitter_radius):
+            r = claim(ctx)
+            assert r.values["mujoco"] is None and "mujoco" not in r.detail, r.id
+            assert not r.gate_failed(), r.id
 
 
 def test_growth_rate_fails_on_a_faster_growing_mujoco_run(ctx):

@@ -379,10 +379,11 @@ def rms_prediction(ctx: Context) -> Record:
     tab = table2(ctx)
     pred = predictions(ctx)
     alpha = gate.param("family_alpha")
-    n = 2 * len(ENGINES) * 3 * len(tab.active["pinocchio"])
+    engines = fmj.engines()  # MuJoCo's runs too, when it is installed
+    n = 2 * len(engines) * 3 * len(tab.active["pinocchio"])
     k = sigmas(n, alpha)
-    z = dict.fromkeys(ENGINES, 0.0)
-    for e in ENGINES:
+    z = dict.fromkeys(engines, 0.0)
+    for e in engines:
         for o in tab.active[e]:
             for kind, measured in (("passive", tab.passive[e][o]), ("active", tab.active[e][o])):
                 p = pred[kind][o]
@@ -390,14 +391,15 @@ def rms_prediction(ctx: Context) -> Record:
     o0 = TEST_ORIENTATIONS_DEG[0]
     return agreement_record(
         gate,
-        values={"analytic": None, **{e: z[e] / k for e in ENGINES}},
+        values={"analytic": None, **{e: z[e] / k for e in engines},
+                **({} if "mujoco" in engines else {"mujoco": None})},
         reference="analytic",
         deviation=max(z.values()) / k,
         detail="every RMS of the Table 2 test (passive and with the paper's controller, "
         "each channel) predicted by Parseval from the exact frequency response, the "
-        "controller as the engines run it and the excitation's spectrum, against both "
+        "controller as the engines run it and the excitation's spectrum, against the "
         "engines: largest difference "
-        + ", ".join(f"{e} {z[e]:.2f}" for e in ENGINES)
+        + ", ".join(f"{e} {z[e]:.2f}" for e in engines)
         + f" standard deviations of a {pred['active'][o0].duration:g} s record (bound "
         f"{k:.2f}: a {alpha:g} chance over {n} comparisons). Predicted at {o0} deg: passive "
         + ", ".join(f"{x:.3e}" for x in pred["passive"][o0].rms)
@@ -449,11 +451,12 @@ def _table2_row(
 def jitter_radius(ctx: Context) -> Record:
     gate = ctx.gates["feedforward.jitter_radius"]
     focal = ctx.design.optics.focal_length
+    engines = fmj.engines()  # MuJoCo's runs too, when it is installed
     clouds: list[figures_time.JitterCloud] = []
-    stats: dict[str, dict[str, dict[str, float]]] = {e: {} for e in ENGINES}
+    stats: dict[str, dict[str, dict[str, float]]] = {e: {} for e in engines}
     for rpy in pybullet_orientations(ctx):
         o = str(rpy)
-        for e in ENGINES:
+        for e in engines:
             active = runs.controlled_run(ctx, e, rpy, "paper")
             passive = runs.passive_run(ctx, e, rpy)
             pts = {
@@ -472,7 +475,7 @@ def jitter_radius(ctx: Context) -> Record:
             100.0 * (1.0 - s["active_radius_std_m"] / s["passive_radius_std_m"])
             for s in stats[e].values()
         )
-        for e in ENGINES
+        for e in engines
     }
     limit = FEEDFORWARD_REJECTION_PCT
     path, figure = ctx.figure_path("jitter.png")
@@ -482,7 +485,10 @@ def jitter_radius(ctx: Context) -> Record:
     return paper_record(
         gate,
         paper="radius standard deviation from ~1e-5 m to ~1e-7 m",
-        values={e: reduction[e] for e in ENGINES},
+        values={
+            **{e: reduction[e] for e in engines},
+            **({} if "mujoco" in engines else {"mujoco": None}),
+        },
         tolerance=limit,
         reproduced=all(v > limit for v in reduction.values()),
         figure=figure,
