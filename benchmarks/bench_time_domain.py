@@ -33,7 +33,8 @@ from pathlib import Path
 import numpy as np
 
 from _common import median_time, print_table
-from psm.control.feedforward import Delayed, DiscreteFeedforward, Kicked, gains
+from psm.control.feedforward import DiscreteFeedforward, gains
+from psm.control.wrappers import Delayed, Kicked
 from psm.design import Design, reference_design
 from psm.model.dynamics import appendix_a_model
 from psm.signals.excitation import support_wrench
