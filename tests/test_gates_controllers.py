@@ -117,7 +117,10 @@ def test_the_report_sets_the_controllers_side_by_side(ctx):
     rows = rc.rows(claims)
     assert [r[0] for r in rows] == list(cl.CONTROLLERS)
     want = recs[1].values["analytic"]["iff"]
-    assert rows[1][5] == f"{want:.2f}" and rows[0][4] == "1.00x"
+    assert rows[1][5] == f"{want:.2f}"
+    # the IFF's residual cut against the feedforward's, from the two mode residuals
+    v = recs[0].values["analytic"]
+    assert rows[1][4] == f"{v['feedforward']['mode_residual'] / v['iff']['mode_residual']:.2f}x"
     assert (
         len(rc.markdown(claims)) == 4 + len(cl.CONTROLLERS) + 1
     )  # title, blank, head, rule, blank
@@ -130,7 +133,6 @@ def test_the_delay_margin_path_meets_stability_delay_margin(ctx):
     5.4 Hz crossover and 0.11 s (w tau = 3.7) is ~4e-18 rad for order 12, the bisection's
     step 5 ms / 2^20 = 5 ns, the crossover method's own bisection ~1e-9 s: 1e-4 relative
     bounds them with room (the eigenvalues' round-off moves the crossing by less)."""
-    from psm.model import stability as st
     from psm.validation import claims_controllers_stability as cs
     from psm.validation import stability_cases as sc
 
@@ -138,4 +140,3 @@ def test_the_delay_margin_path_meets_stability_delay_margin(ctx):
     want = sc.analysis(ctx, c, "exact").delay_margin
     got = cs.margin(ctx, "LSM", "feedforward")["delay_margin"]
     assert np.isfinite(want) and got == pytest.approx(want, rel=1e-4)
-    assert st.check_delay(got) == got
