@@ -19,7 +19,7 @@ from typing import Any
 
 import numpy as np
 
-from psm.control import dvf, iff
+from psm.control import dvf, ff_damped, iff
 from psm.control import feedforward as ff
 from psm.model import stability as st
 from psm.model.sensors import sensed_realization
@@ -48,6 +48,7 @@ READS = {
     "iff": ("leg_force",),
     "dvf": ("fine_velocity",),
     "feedforward + iff": ("base_acc", "leg_force"),
+    "feedforward (damped) + iff": ff_damped.READS,
 }
 
 
@@ -74,10 +75,20 @@ def _parallel(first: StateSpace, second: StateSpace) -> StateSpace:
     )  # fmt: skip
 
 
+@memoized
+def _nominal_iff(ctx: Context) -> iff.Iff:
+    """The IFF designed on the nominal case (OSM), held in the others."""
+    return iff.design(sc.cases(ctx)[0].exact)
+
+
 def controller(ctx: Context, c: sc.Case, name: str) -> StateSpace:
     """Controller ``name`` as a continuous model from ``meas`` to the fine forces: the
-    feedforward with the case's gains (as stability.cases), IFF and DVF of the nominal."""
+    feedforward with the case's gains (as stability.cases), IFF and DVF of the nominal;
+    the feedforward for the damped strut with the gains of the case's exact plant (as
+    the paper's has its case's Appendix A gains) and the nominal's IFF."""
     nominal = sc.cases(ctx)[0].exact
+    if name == "feedforward (damped) + iff":
+        return ff_damped.design(c.exact, _nominal_iff(ctx)).state_space(sc.filters(ctx))
     parts = {
         "feedforward": ff.controller_state_space(c.gains, sc.filters(ctx)),
         "iff": iff.design(nominal).state_space(),

@@ -1,7 +1,10 @@
 """The shipped controllers of :mod:`psm.control` closed around one plant in the frequency
 domain, the same algebra for the analytic model and for Pinocchio's linearization: the
 paper's feedforward (Eq. 47-55, Appendix A gains), decentralized IFF
-(:mod:`psm.control.iff`), DVF (:mod:`psm.control.dvf`) and the feedforward plus IFF.
+(:mod:`psm.control.iff`), DVF (:mod:`psm.control.dvf`), the feedforward plus IFF, and
+the feedforward designed for the IFF-damped strut with the IFF
+(:mod:`psm.control.ff_damped`: ``K_b = HP (K_dis + s K_vel) + (1 - H) M s^2 K_acc`` with
+exact gains, and the IFF's ``K_d``, ``K_u``).
 
 Every controller is written as ``F_f = K_b q_b + K_d d_f + K_u F_f`` in the plant's own
 outputs, the base motion ``q_b`` and the fine-leg displacements ``d_f``, and its own
@@ -30,7 +33,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from psm.control import decentralized as dc
-from psm.control import dvf, iff
+from psm.control import dvf, ff_damped, iff
 from psm.control import feedforward as ff
 from psm.model import transmissibility as tr
 from psm.model.sensors import sensed_realization
@@ -44,7 +47,7 @@ CArray = NDArray[np.complex128]
 Rpy = tuple[float, float, float]
 
 #: The shipped controllers, in report order.
-CONTROLLERS = ("feedforward", "iff", "dvf", "feedforward + iff")
+CONTROLLERS = ("feedforward", "iff", "dvf", "feedforward + iff", "feedforward (damped) + iff")
 #: The sources closed around: the analytic exact plant and Pinocchio's linearization.
 SOURCES = ("analytic", "pinocchio")
 
@@ -132,7 +135,8 @@ def close(p: Plant, k: Gains | None) -> Closed:
 
 @dataclass(frozen=True)
 class Designs:
-    """The designs of one orientation: the paper's gains and filters, the IFF, the DVF."""
+    """The designs of one orientation: the paper's gains and filters, the IFF, the DVF,
+    the feedforward for the damped strut."""
 
     ff_gains: ff.Gains
     filters: ff.Filters
@@ -140,20 +144,24 @@ class Designs:
     dvf: dvf.Dvf
     k_f: Array
     c_f: Array
+    ff_damped: ff_damped.FfDamped
 
 
 @memoized
 def designs(ctx: Context, rpy: Rpy) -> Designs:
     """Each shipped controller designed as its module says, for the orientation: the
-    feedforward on Appendix A (the paper's), the IFF and DVF on the exact plant."""
+    feedforward on Appendix A (the paper's), the IFF, DVF and the feedforward for the
+    damped strut on the exact plant."""
     case = pose_case(ctx, ctx.design, rpy)
+    k_iff = iff.design(case.exact)
     return Designs(
         ff.gains(case.analytic.linear, "Appendix A"),
         ff.Filters.from_control(ctx.design.control),
-        iff.design(case.exact),
+        k_iff,
         dvf.design(case.exact),
         np.asarray(case.exact.k_f),
         np.asarray(case.exact.c_f),
+        ff_damped.design(case.exact, k_iff),
     )
 
 
@@ -172,6 +180,9 @@ def gains(d: Designs, name: str, freq_hz: Array) -> Gains:
         return Gains(np.zeros((n, 3, 6), dtype=complex), -d.dvf.c * s * eye, z3)
     if name == "feedforward + iff":
         return gains(d, "feedforward", freq_hz) + gains(d, "iff", freq_hz)
+    if name == "feedforward (damped) + iff":
+        k = gains(d, "iff", freq_hz)
+        return Gains(d.ff_damped.k_b(d.filters, freq_hz), k.k_d, k.k_u)
     raise ValueError(f"unknown controller {name!r}")
 
 
