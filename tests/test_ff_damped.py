@@ -206,3 +206,31 @@ def test_pinocchio_with_it_meets_the_discrete_linear_loop(ctx, designs, discrete
     assert np.abs(h.fine_force).max() > 0.0
     rel = float(np.sqrt(np.mean((h.platform - theta) ** 2)) / np.sqrt(np.mean(theta**2)))
     assert rel < 5e-5, rel
+
+
+def test_it_is_a_users_controller_and_exports(ctx):
+    """``psm.control.ff_damped:factory`` through the user's path (psm.control.user.build:
+    the shapes and a first step on a measurement at rest, which must carry the fine
+    velocity it reads), and ``psm export``'s closed loop with it (built on the plant with
+    the leg sensors' outputs) stepped from rest against psm.control.loop's simulation of
+    the same loop: the same products regrouped, 1e-12 of the peak (as
+    tests/test_export.py)."""
+    from psm.control import export
+    from psm.control import ff_damped as fd
+    from psm.control.user import Setting, build
+
+    exact = pose_case(ctx, ctx.design, RPY).exact
+    lo, hi = ctx.design.actuators.fine_stroke
+    setting = Setting("test", exact, exact, ctx.design.control, DT, min(-lo, hi))
+    ctrl = build("psm.control.ff_damped:factory", setting)
+    assert ctrl.reads == fd.DISCRETE_READS
+    m = export.closed_loop(ctx.design, RPY, "psm.control.ff_damped:factory")
+    w = np.random.default_rng(16).normal(size=(200, 6))
+    ss = sensed_realization(export.linear_model(ctx.design, RPY))
+    want = np.hstack(lp.simulate_discrete_loop(lp.discrete_loop(ss, ctrl, DT), w))
+    z = np.zeros(m.a.shape[0])
+    got = np.empty_like(want)
+    for k in range(w.shape[0]):
+        got[k] = m.c @ z + m.d @ w[k]
+        z = m.a @ z + m.b @ w[k]
+    np.testing.assert_allclose(got, want, rtol=0, atol=1e-12 * np.abs(want).max())

@@ -45,6 +45,7 @@ from psm.errors import ParameterError
 from psm.model import stability as st
 from psm.model.dynamics import LinearModel, appendix_a_model
 from psm.model.kinetic import exact_model_at
+from psm.model.sensors import sensed_realization
 from psm.model.transmissibility import check_frequencies, laplace
 
 Array = NDArray[np.float64]
@@ -129,7 +130,9 @@ def closed_loop(
     """The discrete closed loop (module docstring) with the paper's feedforward or the
     user's ``factory``."""
     ctrl = controller_for(design, rpy_deg, factory)
-    ss = st.realization(linear_model(design, rpy_deg, model))
+    # with the leg sensors' outputs (fine, fine_velocity, leg_force) for a controller that
+    # reads them; the states, inputs and the other outputs are st.realization's
+    ss = sensed_realization(linear_model(design, rpy_deg, model))
     dt = design.disturbance.time_step
     # the controller's own latency: its forces pass a buffer of delay_steps steps
     delay = int(getattr(ctrl, "delay_steps", 0))

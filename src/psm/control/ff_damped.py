@@ -66,6 +66,7 @@ from scipy.signal import cont2discrete
 from psm.control import feedforward as ff
 from psm.control import iff as iff_mod
 from psm.control.base import FORCES, DiscreteStateSpace, LinearController
+from psm.control.user import Setting
 from psm.design import Control
 from psm.model import transmissibility as tr
 from psm.model.dynamics import LinearModel
@@ -191,3 +192,11 @@ def design(model: LinearModel, iff: iff_mod.Iff | None = None) -> FfDamped:
         k_f=np.asarray(model.k_f, dtype=float),
         c_f=np.asarray(model.c_f, dtype=float),
     )
+
+
+def factory(setting: Setting) -> LinearController:
+    """The discrete controller as a user's controller (:mod:`psm.control.user`):
+    ``psm validate --controller psm.control.ff_damped:factory`` runs it through the
+    control claims in the paper's controller's place; designed on the case's exact model
+    at the engines' step."""
+    return design(setting.exact).controller(setting.control, setting.dt)

@@ -185,5 +185,7 @@ def _number(spec: str, what: str, value: Any) -> float:
 
 
 def _at_rest() -> Measurement:
+    """A measurement at rest with every group of :data:`psm.control.base.MEASUREMENTS`
+    (``fine_velocity`` too: a controller reading it is checked like any other)."""
     z6, z3 = np.zeros(6), np.zeros(3)
-    return Measurement(0.0, z6, z6, z6, z3, z3)
+    return Measurement(0.0, z6, z6, z6, z3, z3, z3)

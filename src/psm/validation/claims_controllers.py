@@ -1,5 +1,6 @@
 """Claims ``controllers.*``: every shipped controller (the paper's feedforward, IFF, DVF,
-the feedforward plus IFF; :mod:`psm.validation.controller_loops`) through the same checks,
+the feedforward plus IFF, the feedforward for the IFF-damped strut with IFF;
+:mod:`psm.validation.controller_loops`) through the same checks,
 the analytic exact plant against Pinocchio's linearization closed with the same continuous
 controller: the transmissibility's deepest attenuation, its 100-700 Hz amplification and
 the fine-leg modes' residual (``controllers.transmissibility``), Table 2's RMS rejection
