@@ -9,8 +9,9 @@ the payload's compliance, passive and active (``controllers.compliance``), and t
 issue-16 goal measured on them (in the records' ``goal`` entry; reported, never gated).
 
 The engines' time domain with these controllers (IFF and DVF in Pinocchio and PyBullet) is
-checked against the same linear loops by tests/test_leg_measurements.py, not yet by a
-claim; the paper's feedforward has its own (``feedforward.*``).
+checked against the same linear loops by tests/test_leg_measurements.py (the feedforward
+for the damped strut in Pinocchio by tests/test_ff_damped.py), not yet by a claim; the
+paper's feedforward has its own (``feedforward.*``).
 """
 
 from __future__ import annotations

@@ -22,7 +22,11 @@ SECTIONS = (
     ("transmissibility", "Disturbance transmissibility (paper Eq. 29-46, Fig. 8, 11)"),
     ("feedforward", "Feedforward isolation (paper Eq. 47-55, Sec. 4.2, Fig. 8, 9, Table 2)"),
     ("stability", "Stability of the internal loop (paper Eq. 56-64, Sec. 4.2, Fig. 10, 11)"),
-    ("controllers", "Controllers side by side: feedforward, IFF, DVF, feedforward + IFF"),
+    (
+        "controllers",
+        "Controllers side by side: feedforward, IFF, DVF, feedforward + IFF, "
+        "feedforward (damped) + IFF (docs/controllers.md)",
+    ),
     ("sweep", "Manufacturing tolerances: a quick Monte Carlo sweep (docs/tolerances.md)"),
 )
 CALIBRATION_NOTE = (
