@@ -234,3 +234,34 @@ def test_it_is_a_users_controller_and_exports(ctx):
         got[k] = m.c @ z + m.d @ w[k]
         z = m.a @ z + m.b @ w[k]
     np.testing.assert_allclose(got, want, rtol=0, atol=1e-12 * np.abs(want).max())
+
+
+def test_stepped_controller_meets_its_continuous_gains_on_the_strut(designs, discrete):
+    """The controller stepped (LinearController.step, Measurement by Measurement) under
+    a sampled 4.3 Hz strut motion ``d = sin(w t)`` (``fine``) with its rate
+    (``fine_velocity``), no base motion, against the continuous controller's steady
+    state ``Re((E - K_u)^-1 K_d e^(j w t))`` over the last 0.2 s of 1.5 s. The IFF's
+    transient decays as ``e^(-(omega_i + g) t)``, 1e-11 after 1.5 s; what is left is the
+    discretization of test_discrete_controller_meets_its_continuous_gains, ``w dt +
+    (w dt)^2 / 12`` relative to the response's amplitude (measured 0.45 of it)."""
+    from psm.signals.timedomain import Measurement
+
+    w = 2 * np.pi * 4.3
+    n = round(1.5 / DT)
+    t = DT * np.arange(n)
+    leg = np.array([1.0, -0.5, 0.25]) * 1e-6  # [m], one amplitude per leg
+    z6, z3 = np.zeros(6), np.zeros(3)
+    discrete.reset()
+    got = np.array([
+        discrete.step(Measurement(tk, z6, z6, z6, z3, leg * np.sin(w * tk),
+                                  leg * w * np.cos(w * tk)))
+        for tk in t
+    ])  # fmt: skip
+    g = cl.gains(designs, NAME, np.array([w / (2 * np.pi)]))
+    k = np.linalg.solve(np.eye(3) - g.k_u[0], g.k_d[0]) @ leg
+    want = np.real(np.exp(1j * w * t)[:, None] * (-1j) * k)  # sin = Re(-j e^(j w t))
+    tail = t > 1.3
+    amp = np.abs(k).max()
+    wdt = w * DT
+    err = np.abs(got[tail] - want[tail]).max() / amp
+    assert err <= wdt + wdt**2 / 12, err / wdt
