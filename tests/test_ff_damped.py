@@ -186,6 +186,23 @@ def test_rms_rejection_gate_fails_when_pinocchio_moves(ctx):
     assert bad.agreement["status"] == "fail" and bad.gate_failed()
 
 
+def test_compliance_gate_fails_when_pinocchio_moves(ctx):
+    """controllers.compliance with this controller: passes, and fails when Pinocchio's
+    payload loop with it moves its platform rotation by 1e-6 relative (the deviation
+    becomes 6e-6 of the passive compliance's sigma_max, 60x the bound 1e-7: at 0.1 Hz the
+    payload's rotation is several times the passive compliance there)."""
+    rec = cc.compliance(ctx)
+    assert rec.agreement["status"] == "pass", rec.agreement
+    loops = result(ctx, cl.loops, (RPY, "payload"))
+    pin = dict(loops.active["pinocchio"])
+    c = pin[NAME]
+    pin[NAME] = replace(c, theta_w=c.theta_w * (1 + 1e-6))
+    moved = replace(loops, active={**loops.active, "pinocchio": pin})
+    with perturbed(ctx, cl.loops, (RPY, "payload"), moved):
+        bad = cc.compliance(ctx)
+    assert bad.agreement["status"] == "fail" and bad.gate_failed()
+
+
 def test_pinocchio_with_it_meets_the_discrete_linear_loop(ctx, designs, discrete):
     """Pinocchio's simulator with the discrete controller in the loop (0.2 s at 1e-4 s,
     semi-implicit Euler, the acceleration measured over the previous step, the force held,
