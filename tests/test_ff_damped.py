@@ -282,3 +282,13 @@ def test_stepped_controller_meets_its_continuous_gains_on_the_strut(designs, dis
     wdt = w * DT
     err = np.abs(got[tail] - want[tail]).max() / amp
     assert err <= wdt + wdt**2 / 12, err / wdt
+
+
+@pytest.mark.parametrize("dt", [0.0, -1e-4, float("nan"), 1e-3])
+def test_a_bad_step_is_refused_by_name(ctx, designs, dt):
+    """A step that is not positive and finite, or one whose Nyquist frequency (500 Hz at
+    1e-3 s) falls below the low-pass's 1000 Hz stop edge: a ParameterError naming it."""
+    from psm.errors import ParameterError
+
+    with pytest.raises(ParameterError, match=r"dt|lowpass_stop"):
+        designs.ff_damped.controller(ctx.design.control, dt)

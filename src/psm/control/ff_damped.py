@@ -68,6 +68,7 @@ from psm.control import iff as iff_mod
 from psm.control.base import FORCES, DiscreteStateSpace, LinearController
 from psm.control.user import Setting
 from psm.design import Control
+from psm.errors import ParameterError
 from psm.model import transmissibility as tr
 from psm.model.dynamics import LinearModel
 from psm.signals.statespace import StateSpace
@@ -134,6 +135,8 @@ class FfDamped:
         F_(k-1) - K_f d_k - C_f d_k' - (Ce x_k + De a_k)`` and ``F_k = C1 x_k + D1 a_k +
         ci x_i + di e``."""
         ff.check_gains(self.gains)
+        if not (np.isfinite(dt) and dt > 0.0):
+            raise ParameterError("dt", dt, "must be positive and finite [s]")
         channel = _digital_channel(control, dt)
         a1, b1, c1, d1 = ff._assemble(self.gains, channel)
         _, _, ce, de = ff._assemble(_inertial(self.gains), channel)
