@@ -1,5 +1,6 @@
 """Claims ``controllers.*``: every shipped controller (the paper's feedforward, IFF, DVF,
-the feedforward plus IFF; :mod:`psm.validation.controller_loops`) through the same checks,
+the feedforward plus IFF, the feedforward for the IFF-damped strut with IFF;
+:mod:`psm.validation.controller_loops`) through the same checks,
 the analytic exact plant against Pinocchio's linearization closed with the same continuous
 controller: the transmissibility's deepest attenuation, its 100-700 Hz amplification and
 the fine-leg modes' residual (``controllers.transmissibility``), Table 2's RMS rejection
@@ -8,8 +9,9 @@ the payload's compliance, passive and active (``controllers.compliance``), and t
 issue-16 goal measured on them (in the records' ``goal`` entry; reported, never gated).
 
 The engines' time domain with these controllers (IFF and DVF in Pinocchio and PyBullet) is
-checked against the same linear loops by tests/test_leg_measurements.py, not yet by a
-claim; the paper's feedforward has its own (``feedforward.*``).
+checked against the same linear loops by tests/test_leg_measurements.py (the feedforward
+for the damped strut in Pinocchio by tests/test_ff_damped.py), not yet by a claim; the
+paper's feedforward has its own (``feedforward.*``).
 """
 
 from __future__ import annotations
