@@ -140,3 +140,30 @@ def test_the_delay_margin_path_meets_stability_delay_margin(ctx):
     want = sc.analysis(ctx, c, "exact").delay_margin
     got = cs.margin(ctx, "LSM", "feedforward")["delay_margin"]
     assert np.isfinite(want) and got == pytest.approx(want, rel=1e-4)
+
+
+@pytest.mark.parametrize("name", ["feedforward + iff", "iff", "dvf"])
+def test_a_controllers_loop_algebra_is_its_state_space_loop(ctx, name):
+    """The ``K_b, K_d, K_u`` algebra of controller_loops (the sum of two controllers' K
+    for "feedforward + iff") against the controller's continuous state space (the
+    feedforward's and the IFF's realizations in parallel for the sum) closed around the
+    sensed exact plant by StateSpace.feedback, the stability claim's path: two algebras of
+    one loop, on the OSM case at (0, 0, 0) deg, whose plant and Appendix A gains are the
+    loops'. Round-off of a ~110-state solve: 1e-9 of the passive peak."""
+    from psm.model.sensors import sensed_realization
+    from psm.model.transmissibility import singular_values
+    from psm.validation import claims_controllers_stability as cs
+    from psm.validation import stability_cases as sc
+
+    c = sc.cases(ctx)[0]
+    assert c.name == "OSM"
+    loops = cl.loops(ctx, RPY, "plot")
+    k = cs.controller(ctx, c, name)
+    plant = cs._measured(sensed_realization(c.exact), cs.READS[name])
+    loop = plant.feedback(k, "fine_force", "meas")
+    theta = loop.frequency_response(loops.freq, "platform", "wrench")
+    base = loop.frequency_response(loops.freq, "base", "wrench")
+    got = theta @ np.linalg.inv(base)
+    want = loops.active["analytic"][name].transmissibility
+    scale = singular_values(loops.passive["analytic"].transmissibility)[:, 0].max()
+    np.testing.assert_allclose(got, want, rtol=0, atol=1e-9 * scale)
