@@ -362,6 +362,17 @@ def rejection_pct(
     G_P C) K Q_b = theta0 + A u`` for the fine force ``u = K Q_b = (E - K C)^-1 K Q_b0``
     (push-through of ``(E - C K)^-1``): one 3x3 solve per frequency for what
     :func:`psm.control.feedforward.closed_loop_wrench_response` solves 6x6."""
+    active = active_rms(g, errors, passive, design.disturbance.duration).rms
+    rej = 100.0 * (1.0 - active / passive.rms)
+    return {f"rejection_pct[{i + 1}]": float(rej[i]) for i in range(3)}
+
+
+def active_rms(
+    g: ff.Gains, errors: LoopErrors, passive: Passive, duration: float
+) -> jitter.RmsPrediction:
+    """Parseval's active RMS per platform angle [rad] of the sampled controller ``g`` with
+    ``errors`` on the plant of ``passive``, and its spread over a record of ``duration``
+    [s] (:func:`rejection_pct`, which divides it by the passive RMS)."""
     f = passive.freq
     s = tr.laplace(f)
     delay = np.exp(-s * errors.extra_delay)
@@ -369,10 +380,7 @@ def rejection_pct(
             for w, gx in zip(passive.terms, (g.dis, g.vel, g.acc), strict=True))  # fmt: skip
     u = np.linalg.solve(np.eye(3) - k @ passive.c, k @ passive.base0)
     theta = passive.theta0 + passive.a @ u
-    g_y = jitter.output_psd(theta, passive.psd)
-    active = jitter.predict_rms(f, g_y, design.disturbance.duration).rms
-    rej = 100.0 * (1.0 - active / passive.rms)
-    return {f"rejection_pct[{i + 1}]": float(rej[i]) for i in range(3)}
+    return jitter.predict_rms(f, jitter.output_psd(theta, passive.psd), duration)
 
 
 # --------------------------------------------------------------------------------------

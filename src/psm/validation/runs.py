@@ -370,7 +370,27 @@ def _controlled_job(ctx: Context, rpy_deg: tuple[float, float, float], kind: str
 
 
 def _controlled(ctx: Context, engine: str, rpy_deg: Rpy, kind: str, amplitude: float) -> Any:
-    job = _controlled_job(ctx, rpy_deg, kind)
+    return _run_controlled(ctx, engine, rpy_deg, _controlled_job(ctx, rpy_deg, kind), amplitude)
+
+
+def run_with_controller(
+    ctx: Context, engine: str, rpy_deg: Rpy, spec: ControllerSpec, samples: int, label: str
+) -> TimeHistory:
+    """The orientation's support-wrench history (its first ``samples``) in ``engine``
+    (``pinocchio``, ``pybullet`` or ``mujoco``) with the controller of ``spec`` in the loop:
+    the controlled run of :func:`controlled` with a controller given by the caller (e.g.
+    a tolerance sweep's flown controller on a drawn design), made here, not a Need."""
+    if engine not in PASSIVE_ENGINES:
+        raise ValueError(f"no controlled run of {engine!r}")
+    w = excitation(ctx, rpy_deg)
+    job = replace(_passive_job(ctx, rpy_deg), label=label, wrench=w.wrench[:samples],
+                  controller=spec)  # fmt: skip
+    return _run_controlled(ctx, engine, rpy_deg, job, 1.0)
+
+
+def _run_controlled(
+    ctx: Context, engine: str, rpy_deg: Rpy, job: PyBulletJob, amplitude: float
+) -> Any:
     if engine == "pybullet":
         return run_pybullet_job(job)
     if engine == "mujoco":

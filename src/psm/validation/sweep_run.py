@@ -23,6 +23,7 @@ import hashlib
 import math
 import time
 import traceback
+from collections.abc import Callable
 from dataclasses import dataclass
 from functools import lru_cache
 from typing import Any
@@ -166,6 +167,18 @@ def chunks(n: int, size: int) -> list[tuple[int, ...]]:
     return [tuple(range(a, min(n, a + size))) for a in range(0, n, size)]
 
 
+@dataclass(frozen=True)
+class SampleRef:
+    """What a worker needs to rebuild sample ``index`` of ``plan``: the files' text and
+    where the tolerances came from (:func:`prepared`)."""
+
+    design_text: str
+    tolerances_text: str
+    source: str
+    plan: Plan
+    index: int
+
+
 @dataclass
 class SweepResult:
     rows: list[dict[str, Any]]  # main plan, by sample index
@@ -175,6 +188,14 @@ class SweepResult:
     sensitivity: Plan | None
     tolerances: Tolerances
     cost: dict[str, Any]
+    #: the engines' time domain on the worst samples (psm.validation.sweep_engines), or None
+    engine_check: dict[str, Any] | None = None
+
+
+#: ``checks(scheduler, rows, ref_of) -> record``: work on the rows of the main plan, on the
+#: same graph (``ref_of(index)``: what a worker needs to rebuild main sample ``index``),
+#: e.g. :class:`psm.validation.sweep_engines.EngineCheck`.
+Checks = Callable[[Scheduler, list[dict[str, Any]], Callable[[int], Any]], Any]
 
 
 def run_sweep(
@@ -190,8 +211,12 @@ def run_sweep(
     chunk: int = DEFAULT_CHUNK,
     source: str = "tolerances",
     verbose: bool = False,
+    checks: Checks | None = None,
 ) -> SweepResult:
-    """Run the sweep (module docstring) and return its rows; nothing is written."""
+    """Run the sweep (module docstring) and return its rows; nothing is written.
+    ``checks``: what runs on the main rows once they are made, on the same graph (its
+    record in :attr:`SweepResult.engine_check`; each row's ``checks`` column names what
+    ran on it, from the record's ``samples``)."""
     samples = sampling.check_samples(samples)
     if method not in sampling.METHODS:
         raise ToleranceError("--method", method, f"must be one of {sampling.METHODS}")
@@ -220,6 +245,16 @@ def run_sweep(
                 raise bad[0]
             out[kind] = [r for v in values for r in v]
         nominal = sched.value(nominal_ref)
+        record = None
+        if checks is not None:
+            record = checks(
+                sched,
+                out["main"],
+                lambda i: SampleRef(design_text, tolerances_text, source, plan, i),
+            )
+        ran = {int(s["sample"]): s["checks"] for s in (record or {}).get("samples", [])}
+        for r in out["main"]:
+            r["checks"] = ran.get(int(r["sample"]), "")
         wall = time.perf_counter() - t0
         cost = sched.report(wall)
     return SweepResult(
@@ -230,4 +265,5 @@ def run_sweep(
         sensitivity=sens,
         tolerances=tol,
         cost=cost,
+        engine_check=record,
     )
