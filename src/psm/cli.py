@@ -214,10 +214,13 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     from psm.design.reader import shipped_design_text
     from psm.design.tolerances import shipped_tolerances_text
     from psm.sweep.sampling import check_samples
+    from psm.validation.sweep_engines import EngineCheck
     from psm.validation.sweep_report import write_outputs
     from psm.validation.sweep_run import run_sweep
 
     check_samples(args.samples)
+    checks = EngineCheck(args.engine_samples, quick=args.engine_quick)
+    checks.check()
     design_text = (
         shipped_design_text("reference") if args.design is None else _text(args.design, "--design")
     )
@@ -241,11 +244,16 @@ def cmd_sweep(args: argparse.Namespace) -> int:
         chunk=args.chunk,
         source=source,
         verbose=True,
+        checks=checks,
     )
     summary = write_outputs(result, out)
     for name, y in summary["yields"].items():
         print(f"{name}: yield {100 * y['yield']:.1f} % [{100 * y['low']:.1f}, "
               f"{100 * y['high']:.1f}] ({y['passes']}/{y['samples']})")  # fmt: skip
+    check = summary.get("engine_check")
+    if check:
+        print(f"engine check ({check['record']} record, {len(check['samples'])} samples): "
+              f"{'pass' if check['passed'] else 'FAIL'}")  # fmt: skip
     print(out / "sweep.json")
     return 0
 
@@ -282,6 +290,19 @@ def _add_sweep(add: Any) -> None:
         help="evaluations of the sensitivity design (default: --samples; 0: none)",
     )
     p.add_argument("--chunk", type=int, default=8, help="samples per task (default 8)")
+    p.add_argument(
+        "--engine-samples",
+        type=int,
+        default=3,
+        metavar="K",
+        help="run the engines' time domain on the worst samples of the isolation metrics, "
+        "at most K of them (default 3; 0: none)",
+    )
+    p.add_argument(
+        "--engine-quick",
+        action="store_true",
+        help="the engine check's records as long as a quick validation's (a quarter)",
+    )
     p.add_argument(
         "--workers",
         type=int,

@@ -332,7 +332,7 @@ def collect(
         "k_sigma": k,
         "record": "quick" if quick else "full",
         "orientation_deg": list(RPY),
-        "controller": "flown: the nominal design's Appendix A gains with the sample's loop "
+        "controller": "as flown: the nominal design's Appendix A gains with the sample's loop "
         "errors (F K S, extra latency), the sample's discrete filters",
         "picks": [m for m, _e, _s in PICKS],
         "samples": samples,
@@ -350,11 +350,15 @@ class EngineCheck:
     quick: bool = False
     gates: dict[str, Gate] | None = None
 
+    def check(self) -> None:
+        """Refuse a negative or fractional ``--engine-samples``."""
+        if isinstance(self.samples, bool) or self.samples < 0 or self.samples != int(self.samples):
+            raise ToleranceError("--engine-samples", self.samples, "must be a whole number >= 0")
+
     def __call__(
         self, sched: Scheduler, rows: list[dict[str, Any]], ref_of: Any
     ) -> dict[str, Any] | None:
-        if self.samples < 0 or self.samples != int(self.samples):
-            raise ToleranceError("--engine-samples", self.samples, "must be a whole number >= 0")
+        self.check()
         if self.samples == 0:
             return None
         from psm.validation.feedforward_mujoco import engines

@@ -115,3 +115,53 @@ def worst_figure(freq: np.ndarray, curves: dict[str, np.ndarray], path: Path, ti
     ax.grid(alpha=0.3, which="both")
     ax.legend(fontsize=8)
     return _save(fig, path)
+
+
+ENGINE_STYLE = {"pinocchio": ("o", "#2ca02c"), "pybullet": ("s", "#d62728"),
+                "mujoco": ("^", "#9467bd")}  # fmt: skip
+
+
+def engine_check_figure(check: dict[str, Any], path: Path) -> Figure:
+    """The engine check (:mod:`psm.validation.sweep_engines`), the samples side by side:
+    per platform angle the Parseval prediction of the passive and the active RMS with the
+    gate's band (``k_sigma`` standard deviations of the record) and each engine's
+    measured RMS. A sample without a prediction or a run shows its error."""
+    samples = check["samples"]
+    fig, axes = plt.subplots(1, max(len(samples), 1), figsize=(4.6 * max(len(samples), 1), 4.6),
+                             squeeze=False)  # fmt: skip
+    k = float(check["k_sigma"])
+    x = np.arange(3)
+    for ax, s in zip(axes[0], samples, strict=False):
+        picked = ", ".join(s["picked_by"])
+        verdict = "pass" if s["passed"] else "FAIL"
+        ax.set_title(f"sample {s['sample']}: {verdict}\nworst {picked}", fontsize=8)
+        pred = s["prediction"]
+        if pred.get("status") != "ok":
+            ax.text(0.5, 0.5, pred.get("error", ""), ha="center", wrap=True, fontsize=7,
+                    transform=ax.transAxes)  # fmt: skip
+            continue
+        for kind, dx, color in (("passive", -0.15, "0.4"), ("active", 0.15, "#1f77b4")):
+            p = np.asarray(pred[kind]["rms"])
+            band = k * np.asarray(pred[kind]["spread"])
+            lo = np.maximum(p - band, p * 1e-2)
+            ax.errorbar(x + dx, p, yerr=[p - lo, band], fmt="_", markersize=14, capsize=4,
+                        color=color, label=f"Parseval, {kind} (+-{k:.2f} sd)")  # fmt: skip
+            for j, (e, per) in enumerate(s["measured"].items()):
+                run = per["passive" if kind == "passive" else "controlled"]
+                if run.get("status") != "ok" or "rms" not in run:
+                    continue
+                marker, c = ENGINE_STYLE.get(e, ("x", "k"))
+                ax.plot(x + dx + 0.06 * (j - 1), run["rms"], marker, color=c, markersize=5,
+                        fillstyle="none", label=f"{e}" if kind == "passive" else None)  # fmt: skip
+        ax.set_yscale("log")
+        ax.set_xticks(x, ["theta_p1", "theta_p2", "theta_p3"])
+        ax.set_ylabel(f"RMS over the last {pred['window_s']:g} s [rad]")
+        ax.grid(alpha=0.3, which="both", axis="y")
+        failed = [f"{e} {r}: {m['error']}" for e, per in s["measured"].items()
+                  for r, m in per.items() if m.get("status") != "ok"]  # fmt: skip
+        if failed:
+            ax.text(0.02, 0.02, "\n".join(failed)[:300], fontsize=6, transform=ax.transAxes)
+    axes[0][0].legend(fontsize=7, loc="lower left")
+    fig.suptitle(f"engines' time domain on the worst samples, flown controller, "
+                 f"{check['record']} record (gate {check['gate']})", fontsize=9)  # fmt: skip
+    return _save(fig, path)

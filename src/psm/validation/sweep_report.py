@@ -76,6 +76,8 @@ def write_outputs(result: SweepResult, out: Path) -> dict[str, Any]:
             f"flown controller at (0, 0, 0) deg: the sample of the smallest largest "
             f"attenuation ({float(worst['flown.max_attenuation_db']):.1f} dB)",
         )  # fmt: skip
+    if summary.get("engine_check"):
+        sweep_figures.engine_check_figure(summary["engine_check"], out / "engine_check.png")
     (out / "report.md").write_text(report(summary))
     return summary
 
@@ -123,6 +125,52 @@ def report(summary: dict[str, Any]) -> str:
         for metric, m in sens["metrics"].items():
             top = ", ".join(f"{r['parameter']} ({r['score']:.3g})" for r in m["ranking"][:3])
             lines.append(f"- {metric} ({m['score']}): {top}")
+    lines += engine_lines(summary.get("engine_check"))
     lines += ["", "Figures: metrics.png (ECDF per spec), yield_convergence.png, drivers.png, "
-              "worst_transmissibility.png.", ""]  # fmt: skip
+              "worst_transmissibility.png" + (", engine_check.png"
+              if summary.get("engine_check") else "") + ".", ""]  # fmt: skip
     return "\n".join(lines)
+
+
+def _channels(values: list[float], fmt: str = "{:.2f}") -> str:
+    return ", ".join(fmt.format(v) for v in values)
+
+
+def engine_lines(check: dict[str, Any] | None) -> list[str]:
+    """The engine check's part of the report (:mod:`psm.validation.sweep_engines`)."""
+    if not check:
+        return ["", "Engine check: not run (`--engine-samples 0`)."]
+    lines = ["", "### The engines on the worst samples", "",
+             f"The worst sample of each of {', '.join(check['picks'])} (deduplicated) run in "
+             f"the time domain with the controller {check['controller']}, at "
+             f"{tuple(check['orientation_deg'])} deg, {check['record']} record; every RMS "
+             f"(passive and active, each platform angle, each engine) held to the sweep's "
+             f"Parseval prediction as `{check['gate']}`: the largest difference over "
+             f"{check['k_sigma']:.2f} standard deviations of the record (a "
+             f"{check['family_alpha']:g} chance over {check['comparisons']} comparisons) "
+             f"must not exceed {check['tolerance']:g}. Verdict: "
+             f"**{'pass' if check['passed'] else 'FAIL'}**.", "",
+             "| sample | worst of | engines | run | predicted rejection [%] | measured "
+             "rejection [%] | value | verdict | CPU [s] |",
+             "|---|---|---|---|---|---|---|---|---|"]  # fmt: skip
+    integrators = sorted({r["integrator"] for s in check["samples"]
+                          for per in s["measured"].values() for r in per.values()
+                          if "integrator" in r})  # fmt: skip
+    for s in check["samples"]:
+        runs: dict[str, Any] = next((r for per in s["measured"].values() for r in per.values()
+                                     if r.get("status") == "ok"), {})  # fmt: skip
+        how = (f"dt {runs['dt']:g} s, latency {runs['latency_s']:g} s, {runs['record_s']:g} s "
+               f"record, RMS over the last {runs['window_s']:g} s") if runs else "-"  # fmt: skip
+        pred = s["prediction"].get("rejection_pct")
+        meas = "; ".join(f"{e} {_channels(v)}"
+                         for e, v in s.get("measured_rejection_pct", {}).items())  # fmt: skip
+        value = "-" if s["value"] is None else f"{s['value']:.2f}"
+        verdict = "pass" if s["passed"] else f"FAIL {s['error']}".strip()
+        lines.append(
+            f"| {s['sample']} | {', '.join(s['picked_by'])} | {', '.join(s['engines'])} | "
+            f"{how} | {_channels(pred) if pred else '-'} | {meas or '-'} | {value} | "
+            f"{verdict} | {s['cpu_seconds']:.1f} |"
+        )
+    if integrators:
+        lines += ["", "Integrators: " + "; ".join(integrators) + "."]
+    return lines

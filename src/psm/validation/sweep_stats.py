@@ -195,6 +195,7 @@ def summary(result: SweepResult) -> dict[str, Any]:
             "sensitivity": sensitivity(result),
             "nominal": _finite(nominal),
             "cost": {k: v for k, v in result.cost.items() if k != "tasks"},
+            "engine_check": result.engine_check,
         }
     )
 
