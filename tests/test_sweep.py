@@ -444,7 +444,8 @@ def test_psm_sweep_writes_its_outputs(tmp_path):
     )
     out = tmp_path / "out"
     argv = ["sweep", "--tolerances", str(tol), "--samples", "2", "--method", "mc",
-            "--sensitivity-samples", "6", "--workers", "0", "--out", str(out)]  # fmt: skip
+            "--sensitivity-samples", "6", "--engine-samples", "0", "--workers", "0",
+            "--out", str(out)]  # fmt: skip
     assert main(argv) == 0
     table = pq.read_table(out / "samples.parquet").to_pylist()
     assert [r["sample"] for r in table] == [0, 1] and {r["status"] for r in table} == {"ok"}

@@ -154,7 +154,12 @@ def test_the_engines_run_the_flown_controller(swept):
     assert np.max(np.abs(own.acc - g.acc)) > 1e-6 * np.max(np.abs(g.acc))
 
 
-def test_bad_engine_sample_counts_are_refused():
+def test_bad_engine_sample_counts_are_refused(tmp_path, capsys):
+    from psm.cli import main
+
     for k in (-1, 1.5):
         with pytest.raises(ToleranceError, match="--engine-samples"):
             se.EngineCheck(k).check()  # type: ignore[arg-type]
+    argv = ["sweep", "--samples", "2", "--engine-samples", "-2", "--out", str(tmp_path)]
+    assert main(argv) == 2
+    assert "--engine-samples = -2: must be a whole number >= 0" in capsys.readouterr().err
