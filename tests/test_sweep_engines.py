@@ -132,6 +132,14 @@ def test_picked_sample_is_the_worst_of_its_metric(swept):
             assert worst[metric] == p.index
             assert value == next(r[metric] for r in ok if r["sample"] == p.index)
     assert se.pick(rows, 0) == []
+    failed = [{**r, "status": "DesignError"} for r in rows]
+    assert se.pick(failed, 3) == []  # no computed sample, nothing picked
+
+
+def test_nothing_checked_is_not_a_pass():
+    """A sweep none of whose samples was computed checks nothing, and says so."""
+    record = se.collect(None, [], load_gates(), True)  # type: ignore[arg-type]
+    assert record["samples"] == [] and record["passed"] is False and record["note"]
 
 
 def test_the_engines_run_the_flown_controller(swept):

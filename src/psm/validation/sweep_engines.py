@@ -336,7 +336,9 @@ def collect(
         "errors (F K S, extra latency), the sample's discrete filters",
         "picks": [m for m, _e, _s in PICKS],
         "samples": samples,
-        "passed": all(s["passed"] for s in samples),
+        # nothing checked (no sample of the sweep was computed) is not a pass
+        "passed": bool(samples) and all(s["passed"] for s in samples),
+        "note": "" if samples else "no sample of the sweep was computed: nothing to check",
     }
 
 

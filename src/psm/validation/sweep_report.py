@@ -149,7 +149,7 @@ def engine_lines(check: dict[str, Any] | None) -> list[str]:
              f"{check['k_sigma']:.2f} standard deviations of the record (a "
              f"{check['family_alpha']:g} chance over {check['comparisons']} comparisons) "
              f"must not exceed {check['tolerance']:g}. Verdict: "
-             f"**{'pass' if check['passed'] else 'FAIL'}**.", "",
+             f"**{'pass' if check['passed'] else 'FAIL'}**. {check.get('note', '')}", "",
              "| sample | worst of | engines | run | predicted rejection [%] | measured "
              "rejection [%] | value | verdict | CPU [s] |",
              "|---|---|---|---|---|---|---|---|---|"]  # fmt: skip
