@@ -30,8 +30,10 @@ row's ``flown.rejection_pct[i]``, recomputed). :func:`judge` holds it to each en
 passive and active RMS per channel as ``feedforward.rms_prediction`` does: the largest
 difference in standard deviations over the Bonferroni multiple ``k`` for a
 ``family_alpha`` chance over every comparison of the check (samples x engines x 2 x 3),
-within the gate's tolerance (both from gates.toml). Its power is that gate's: only an
-error of a factor ~2.5 in an RMS is caught in a quick record.
+within the gate's tolerance (both from gates.toml). Its power is that gate's: the RMS of
+a full record's 12 s window scatters by 25-35 % (measured on the reference's worst
+sample: 29 % passive, 36 % active), so an RMS must be off by a factor ~2.5 to be caught;
+a quick record's 3 s scatter by 60-75 %, and an RMS too low is not caught at all.
 
 A sample whose geometry is refused, whose run raises or ends early, or whose RMS is not
 finite gets that as its outcome (psm's own error text), never a crash of the sweep.
