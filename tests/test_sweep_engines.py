@@ -65,6 +65,14 @@ def test_engine_check_end_to_end(swept, tmp_path):
         rtol=0.0, atol=1e-9,
     )  # fmt: skip
     assert s["passed"] and 0.0 < s["value"] <= 1.0
+    # the engines ran the flown controller: their rejection is the flown prediction's, not
+    # the redesigned one's (sample 1: 91-93 % flown against 99 % redesigned)
+    flown = np.array([row[f"flown.rejection_pct[{i}]"] for i in (1, 2, 3)])
+    redesigned = np.array([row[f"redesigned.rejection_pct[{i}]"] for i in (1, 2, 3)])
+    for e, measured in s["measured_rejection_pct"].items():
+        assert np.all(
+            np.abs(np.array(measured) - flown) < np.abs(np.array(measured) - redesigned)
+        ), e
     assert check["passed"]
     checked = [r["sample"] for r in swept.rows if r["checks"]]
     assert checked == [s["sample"]] and "pass" in row["checks"]
