@@ -122,22 +122,25 @@ def test_failed_run_is_the_samples_outcome(swept):
 
 
 def test_picked_sample_is_the_worst_of_its_metric(swept):
-    """pick(): with K = 1 the sample of the smallest flown attenuation (the first metric);
-    with K = 3 the set of every metric's worst (numpy argmin/argmax over the rows)."""
+    """pick(), against numpy's ordering of the rows: with K = 1 the sample of the smallest
+    flown attenuation (the first metric); with K = 3 every metric's worst among the
+    picks, three distinct samples, and each named with its rank in that metric."""
     rows = swept.rows
     ok = [r for r in rows if r["status"] == "ok"]
     assert len(ok) == SAMPLES
     index = np.array([r["sample"] for r in ok])
-    worst = {}
+    order = {}
     for metric, end, _spec in se.PICKS:
         v = np.array([r[metric] for r in ok], dtype=float)
-        worst[metric] = int(index[np.argmin(v) if end == "min" else np.argmax(v)])
-    assert swept.engine_check["samples"][0]["sample"] == worst["flown.max_attenuation_db"]
+        order[metric] = list(index[np.argsort(v if end == "min" else -v, kind="stable")])
+    assert swept.engine_check["samples"][0]["sample"] == order["flown.max_attenuation_db"][0]
+    assert [p.index for p in se.pick(rows, 1)] == [order["flown.max_attenuation_db"][0]]
     picks = se.pick(rows, 3)
-    assert {p.index for p in picks} == set(worst.values())
+    assert len({p.index for p in picks}) == len(picks) == 3
+    assert {o[0] for o in order.values()} <= {p.index for p in picks}
     for p in picks:
         for metric, value in p.metrics.items():
-            assert worst[metric] == p.index
+            assert order[metric][p.ranks[metric] - 1] == p.index
             assert value == next(r[metric] for r in ok if r["sample"] == p.index)
     assert se.pick(rows, 0) == []
     failed = [{**r, "status": "DesignError"} for r in rows]

@@ -84,27 +84,52 @@ RUNS = ("passive", "controlled")
 
 @dataclass(frozen=True)
 class Pick:
-    """A sample to check and the metrics it is the worst of (``metric`` -> its value)."""
+    """A sample to check, the metrics it was picked for (``metric`` -> its value) and its
+    rank in each (1: the worst)."""
 
     index: int
     metrics: dict[str, float]
+    ranks: dict[str, int]
+
+    def why(self) -> str:
+        """``"worst flown.x, 2nd worst flown.y"``."""
+        return ", ".join(f"{_ordinal(self.ranks[m])}worst {m}" for m in self.metrics)
+
+
+def _ordinal(rank: int) -> str:
+    if rank == 1:
+        return ""
+    suffix = {2: "nd", 3: "rd"}.get(rank if rank < 20 else rank % 10, "th")
+    return f"{rank}{suffix} "
 
 
 def pick(rows: list[dict[str, Any]], k: int) -> list[Pick]:
-    """The worst computed sample of each metric of :data:`PICKS` (ties: the lowest index),
-    deduplicated, at most ``k`` samples (the first metrics first)."""
+    """At most ``k`` computed samples: the worst of each metric of :data:`PICKS` (in that
+    order; ties: the lowest index), then while fewer than ``k`` distinct samples are
+    picked the second worst of each, and so on. A sample picked for two metrics is
+    checked once and named for both."""
     ok = [r for r in rows if r.get("status") == "ok"]
-    out: dict[int, dict[str, float]] = {}
+    ranked: dict[str, list[tuple[float, int]]] = {}
     for metric, end, _spec in PICKS:
-        vals = [(float(r[metric]), int(r["sample"])) for r in ok if np.isfinite(float(r[metric]))]
-        if not vals:
-            continue
         sign = 1.0 if end == "min" else -1.0
-        value, index = min(vals, key=lambda v: (sign * v[0], v[1]))
-        if index not in out and len(out) >= k:
-            continue
-        out.setdefault(index, {})[metric] = value
-    return [Pick(i, m) for i, m in out.items()]
+        vals = [(float(r[metric]), int(r["sample"])) for r in ok if np.isfinite(float(r[metric]))]
+        ranked[metric] = sorted(vals, key=lambda v: (sign * v[0], v[1]))
+    metrics: dict[int, dict[str, float]] = {}
+    ranks: dict[int, dict[str, int]] = {}
+    depth = max((len(v) for v in ranked.values()), default=0)
+    for rank in range(depth):
+        if rank > 0 and len(metrics) >= k:
+            break
+        for metric, order in ranked.items():
+            if rank >= len(order):
+                continue
+            value, index = order[rank]
+            if index not in metrics and len(metrics) >= k:
+                continue
+            if metric not in metrics.setdefault(index, {}):
+                metrics[index][metric] = value
+                ranks.setdefault(index, {})[metric] = rank + 1
+    return [Pick(i, m, ranks[i]) for i, m in metrics.items()]
 
 
 def sample_design(ref: SampleRef) -> tuple[Tolerances, Draw, Design]:
@@ -318,11 +343,13 @@ def collect(
         samples.append({
             "sample": p.pick.index,
             "picked_by": p.pick.metrics,
+            "rank": p.pick.ranks,
+            "why": p.pick.why(),
             "engines": list(p.runs),
             "prediction": pred,
             "measured": measured,
             **verdict,
-            "checks": f"engines {'+'.join(p.runs)} (worst {', '.join(p.pick.metrics)}): "
+            "checks": f"engines {'+'.join(p.runs)} ({p.pick.why()}): "
             f"{'pass' if verdict['passed'] else 'FAIL'}",
             "cpu_seconds": float(sum(c for c in cpu if c is not None)),
         })  # fmt: skip

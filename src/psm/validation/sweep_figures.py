@@ -132,9 +132,8 @@ def engine_check_figure(check: dict[str, Any], path: Path) -> Figure:
     k = float(check["k_sigma"])
     x = np.arange(3)
     for ax, s in zip(axes[0], samples, strict=False):
-        picked = ", ".join(s["picked_by"])
         verdict = "pass" if s["passed"] else "FAIL"
-        ax.set_title(f"sample {s['sample']}: {verdict}\nworst {picked}", fontsize=8)
+        ax.set_title(f"sample {s['sample']}: {verdict}\n{s['why']}", fontsize=7)
         pred = s["prediction"]
         if pred.get("status") != "ok":
             ax.text(0.5, 0.5, pred.get("error", ""), ha="center", wrap=True, fontsize=7,

@@ -141,7 +141,9 @@ def engine_lines(check: dict[str, Any] | None) -> list[str]:
     if not check:
         return ["", "Engine check: not run (`--engine-samples 0`)."]
     lines = ["", "### The engines on the worst samples", "",
-             f"The worst sample of each of {', '.join(check['picks'])} (deduplicated) run in "
+             f"The worst sample of each of {', '.join(check['picks'])} (a sample worst in "
+             "two checked once; then the second worst of each, and so on, up to "
+             f"`--engine-samples`) run in "
              f"the time domain with the controller {check['controller']}, at "
              f"{tuple(check['orientation_deg'])} deg, {check['record']} record; every RMS "
              f"(passive and active, each platform angle, each engine) held to the sweep's "
@@ -167,7 +169,7 @@ def engine_lines(check: dict[str, Any] | None) -> list[str]:
         value = "-" if s["value"] is None else f"{s['value']:.2f}"
         verdict = "pass" if s["passed"] else f"FAIL {s['error']}".strip()
         lines.append(
-            f"| {s['sample']} | {', '.join(s['picked_by'])} | {', '.join(s['engines'])} | "
+            f"| {s['sample']} | {s['why']} | {', '.join(s['engines'])} | "
             f"{how} | {_channels(pred) if pred else '-'} | {meas or '-'} | {value} | "
             f"{verdict} | {s['cpu_seconds']:.1f} |"
         )
