@@ -14,7 +14,9 @@ scheme, when the budget gives at least :data:`SOBOL_MIN_BASE` base points) or Mo
 screening otherwise, on the unit hypercube of the tolerances (each coordinate is one
 tolerance's probability, so an index ranks the tolerance over its whole stated range).
 The statistics, figures and report are :mod:`psm.validation.sweep_stats` and
-:mod:`psm.validation.sweep_figures`.
+:mod:`psm.validation.sweep_figures`. Work on the finished rows runs on the same graph
+through ``checks`` (:class:`psm.validation.sweep_engines.EngineCheck`: the engines' time
+domain on the worst samples, each rebuilt on its worker from a :class:`SampleRef`).
 """
 
 from __future__ import annotations
