@@ -182,3 +182,23 @@ def test_bad_engine_sample_counts_are_refused(tmp_path, capsys):
     argv = ["sweep", "--samples", "2", "--engine-samples", "-2", "--out", str(tmp_path)]
     assert main(argv) == 2
     assert "--engine-samples = -2: must be a whole number >= 0" in capsys.readouterr().err
+
+
+def test_the_check_is_the_same_on_a_local_cluster(swept):
+    """A local cluster of one worker process: the tasks travel (the sample rebuilt on the
+    worker from its plan and index) and give the same check (one BLAS thread in both
+    modes; equal to round-off)."""
+    other = sweep_run.run_sweep(
+        DESIGN, TOLERANCES, samples=SAMPLES, sensitivity_budget=0, workers=1,
+        checks=se.EngineCheck(1, quick=True),
+    ).engine_check  # fmt: skip
+    a, b = swept.engine_check["samples"][0], other["samples"][0]
+    assert (a["sample"], a["engines"], a["why"]) == (b["sample"], b["engines"], b["why"])
+    for e in a["engines"]:
+        for run in se.RUNS:
+            np.testing.assert_allclose(b["measured"][e][run]["rms"], a["measured"][e][run]["rms"],
+                                       rtol=1e-12)  # fmt: skip
+    for kind in ("passive", "active"):
+        np.testing.assert_allclose(b["prediction"][kind]["rms"], a["prediction"][kind]["rms"],
+                                   rtol=1e-12)  # fmt: skip
+    assert b["value"] == pytest.approx(a["value"], rel=1e-9) and b["passed"] == a["passed"]
