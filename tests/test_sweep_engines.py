@@ -119,6 +119,11 @@ def test_failed_run_is_the_samples_outcome(swept):
     measured["pinocchio"]["passive"] = out
     verdict = se.judge(s["prediction"], measured, 3.0, 1.0)
     assert not verdict["passed"] and "no-such-engine" in verdict["error"]
+    assert verdict["per_engine"]["pinocchio"]["value"] is None
+    # the engines that ran are still judged, with the values of the whole check
+    assert verdict["per_engine"]["pybullet"] == se.judge(
+        s["prediction"], s["measured"], 3.0, 1.0)["per_engine"]["pybullet"]  # fmt: skip
+    assert verdict["per_engine"]["pybullet"]["value"] is not None
 
 
 def test_picked_sample_is_the_worst_of_its_metric(swept):

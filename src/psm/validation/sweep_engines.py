@@ -255,16 +255,23 @@ def judge(
     """The verdict of one sample: for each engine (``measured[engine][run]``, the
     :func:`engine_run` results) and each of passive and active, each channel's
     ``|measured - predicted| / spread``; the largest over ``k_sigma`` must not exceed
-    ``tolerance``. A failed prediction or run fails the sample with its error."""
+    ``tolerance``. Each engine is judged on its own (``per_engine``: its value, or the
+    error of a run that failed); the sample passes when every engine does, so a failed
+    run or prediction fails it with its error, and the engines that ran still show
+    their values."""
     if pred.get("status") != "ok":
-        return {"passed": False, "value": None, "error": f"prediction: {pred.get('error')}"}
-    errors = [f"{e} {r}: {m['error']}" for e, per in measured.items() for r, m in per.items()
-              if m.get("status") != "ok"]  # fmt: skip
-    if errors:
-        return {"passed": False, "value": None, "error": "; ".join(errors)}
+        return {"passed": False, "value": None, "error": f"prediction: {pred.get('error')}",
+                "per_engine": {}}  # fmt: skip
     z: dict[str, list[float]] = {}
     rejection: dict[str, list[float]] = {}
+    per_engine: dict[str, dict[str, Any]] = {}
+    errors = []
     for e, per in measured.items():
+        failed = [f"{e} {r}: {m.get('error')}" for r, m in per.items() if m.get("status") != "ok"]
+        if failed:
+            errors += failed
+            per_engine[e] = {"passed": False, "value": None, "error": "; ".join(failed)}
+            continue
         zs = []
         for run, kind in (("passive", "passive"), ("controlled", "active")):
             m = np.asarray(per[run]["rms"], dtype=float)
@@ -272,11 +279,19 @@ def judge(
             sd = np.asarray(pred[kind]["spread"], dtype=float)
             zs.append(np.abs(m - p) / sd)
         z[e] = np.max(zs, axis=0).tolist()
+        value_e = max(z[e]) / k_sigma
+        per_engine[e] = {"passed": bool(value_e <= tolerance), "value": value_e, "error": ""}
         passive, active = (np.asarray(per[r]["rms"], dtype=float) for r in RUNS)
         rejection[e] = (100.0 * (1.0 - active / passive)).tolist()
-    value = max(max(v) for v in z.values()) / k_sigma
-    return {"passed": bool(value <= tolerance), "value": value, "error": "",
-            "z_per_channel": z, "measured_rejection_pct": rejection}  # fmt: skip
+    values = [v["value"] for v in per_engine.values() if v["value"] is not None]
+    return {
+        "passed": bool(per_engine) and all(v["passed"] for v in per_engine.values()),
+        "value": max(values) if values else None,
+        "error": "; ".join(errors),
+        "per_engine": per_engine,
+        "z_per_channel": z,
+        "measured_rejection_pct": rejection,
+    }
 
 
 @dataclass

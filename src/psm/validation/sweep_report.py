@@ -153,7 +153,7 @@ def engine_lines(check: dict[str, Any] | None) -> list[str]:
              f"must not exceed {check['tolerance']:g}. Verdict: "
              f"**{'pass' if check['passed'] else 'FAIL'}**. {check.get('note', '')}", "",
              "| sample | worst of | engines | run | predicted rejection [%] | measured "
-             "rejection [%] | value | verdict | CPU [s] |",
+             "rejection [%] | value per engine | verdict | CPU [s] |",
              "|---|---|---|---|---|---|---|---|---|"]  # fmt: skip
     integrators = sorted({r["integrator"] for s in check["samples"]
                           for per in s["measured"].values() for r in per.values()
@@ -166,7 +166,8 @@ def engine_lines(check: dict[str, Any] | None) -> list[str]:
         pred = s["prediction"].get("rejection_pct")
         meas = "; ".join(f"{e} {_channels(v)}"
                          for e, v in s.get("measured_rejection_pct", {}).items())  # fmt: skip
-        value = "-" if s["value"] is None else f"{s['value']:.2f}"
+        value = ", ".join(f"{e} {'-' if v['value'] is None else format(v['value'], '.2f')}"
+                          for e, v in s.get("per_engine", {}).items()) or "-"  # fmt: skip
         verdict = "pass" if s["passed"] else f"FAIL {s['error']}".strip()
         lines.append(
             f"| {s['sample']} | {s['why']} | {', '.join(s['engines'])} | "
