@@ -168,7 +168,8 @@ def engine_lines(check: dict[str, Any] | None) -> list[str]:
                          for e, v in s.get("measured_rejection_pct", {}).items())  # fmt: skip
         value = ", ".join(f"{e} {'-' if v['value'] is None else format(v['value'], '.2f')}"
                           for e, v in s.get("per_engine", {}).items()) or "-"  # fmt: skip
-        verdict = "pass" if s["passed"] else f"FAIL {s['error']}".strip()
+        error = " ".join(str(s["error"]).split()).replace("|", "/")  # one table cell
+        verdict = "pass" if s["passed"] else f"FAIL {error}".strip()
         lines.append(
             f"| {s['sample']} | {s['why']} | {', '.join(s['engines'])} | "
             f"{how} | {_channels(pred) if pred else '-'} | {meas or '-'} | {value} | "
