@@ -6,6 +6,7 @@ returns the figure."""
 
 from __future__ import annotations
 
+import textwrap
 from pathlib import Path
 from typing import Any
 
@@ -123,12 +124,13 @@ ENGINE_STYLE = {"pinocchio": ("o", "#2ca02c"), "pybullet": ("s", "#d62728"),
 
 def engine_check_figure(check: dict[str, Any], path: Path) -> Figure:
     """The engine check (:mod:`psm.validation.sweep_engines`), the samples side by side:
-    per platform angle the Parseval prediction of the passive and the active RMS with the
-    gate's band (``k_sigma`` standard deviations of the record) and each engine's
-    measured RMS. A sample without a prediction or a run shows its error."""
+    per platform angle, passive and active, each engine's measured RMS over the sweep's
+    Parseval prediction, with the gate's band (``1 +- k_sigma`` relative standard
+    deviations of the record's RMS, from 0 where it reaches below). A sample without a
+    prediction or a run shows its error."""
     samples = check["samples"]
-    fig, axes = plt.subplots(1, max(len(samples), 1), figsize=(4.6 * max(len(samples), 1), 4.6),
-                             squeeze=False)  # fmt: skip
+    n = max(len(samples), 1)
+    fig, axes = plt.subplots(1, n, figsize=(max(6.4, 4.8 * n), 5.0), squeeze=False)
     k = float(check["k_sigma"])
     x = np.arange(3)
     for ax, s in zip(axes[0], samples, strict=False):
@@ -139,28 +141,35 @@ def engine_check_figure(check: dict[str, Any], path: Path) -> Figure:
             ax.text(0.5, 0.5, pred.get("error", ""), ha="center", wrap=True, fontsize=7,
                     transform=ax.transAxes)  # fmt: skip
             continue
-        for kind, dx, color in (("passive", -0.15, "0.4"), ("active", 0.15, "#1f77b4")):
+        for kind, dx, color in (("passive", -0.18, "0.4"), ("active", 0.18, "#1f77b4")):
             p = np.asarray(pred[kind]["rms"])
-            band = k * np.asarray(pred[kind]["spread"])
-            lo = np.maximum(p - band, p * 1e-2)
-            ax.errorbar(x + dx, p, yerr=[p - lo, band], fmt="_", markersize=14, capsize=4,
-                        color=color, label=f"Parseval, {kind} (+-{k:.2f} sd)")  # fmt: skip
+            band = k * np.asarray(pred[kind]["spread"]) / p
+            ax.errorbar(x + dx, np.ones(3), yerr=[np.minimum(band, 1.0), band], fmt="_",
+                        markersize=16, capsize=4, color=color,
+                        label=f"Parseval, {kind} (+-{k:.2f} sd)")  # fmt: skip
             for j, (e, per) in enumerate(s["measured"].items()):
                 run = per["passive" if kind == "passive" else "controlled"]
                 if run.get("status") != "ok" or "rms" not in run:
                     continue
                 marker, c = ENGINE_STYLE.get(e, ("x", "k"))
-                ax.plot(x + dx + 0.06 * (j - 1), run["rms"], marker, color=c, markersize=5,
-                        fillstyle="none", label=f"{e}" if kind == "passive" else None)  # fmt: skip
-        ax.set_yscale("log")
-        ax.set_xticks(x, ["theta_p1", "theta_p2", "theta_p3"])
-        ax.set_ylabel(f"RMS over the last {pred['window_s']:g} s [rad]")
-        ax.grid(alpha=0.3, which="both", axis="y")
+                ax.plot(x + dx + 0.06 * (j - 1), np.asarray(run["rms"]) / p, marker, color=c,
+                        markersize=5, fillstyle="none",
+                        label=f"{e}" if kind == "passive" else None)  # fmt: skip
+        rej = pred["rejection_pct"]
+        ax.set_xticks(x, [f"theta_p{i + 1}\npredicted {r:.1f} %" for i, r in enumerate(rej)],
+                      fontsize=7)  # fmt: skip
+        ax.set_ylim(bottom=0.0)
+        ax.set_ylabel(f"RMS over the last {pred['window_s']:g} s / Parseval [-]")
+        ax.grid(alpha=0.3, axis="y")
         failed = [f"{e} {r}: {m['error']}" for e, per in s["measured"].items()
                   for r, m in per.items() if m.get("status") != "ok"]  # fmt: skip
         if failed:
-            ax.text(0.02, 0.02, "\n".join(failed)[:300], fontsize=6, transform=ax.transAxes)
-    axes[0][0].legend(fontsize=7, loc="lower left")
-    fig.suptitle(f"engines' time domain on the worst samples, flown controller, "
-                 f"{check['record']} record (gate {check['gate']})", fontsize=9)  # fmt: skip
+            text = textwrap.fill(" ".join(" ".join(failed).split()), 55)
+            ax.text(0.02, 0.98, "\n".join(text.splitlines()[:4]), fontsize=6, va="top",
+                    transform=ax.transAxes, bbox={"facecolor": "white", "alpha": 0.8})  # fmt: skip
+    axes[0][0].legend(fontsize=7, loc="upper right")
+    title = (f"engines' time domain on the worst samples, flown controller, {check['record']} "
+             f"record (gate {check['gate']}): each engine's RMS over the sweep's Parseval "
+             "prediction, passive (left) and active (right) per angle")  # fmt: skip
+    fig.suptitle(textwrap.fill(title, 85 * n), fontsize=9)
     return _save(fig, path)
