@@ -240,20 +240,20 @@ def run_sweep(
             Task("sweep", nominal_row, (design_text, tolerances_text, source), label="nominal")
         )
         out: dict[str, list[dict[str, Any]]] = {}
-        for kind, rs in refs.items():
+        record = None
+        for kind, rs in refs.items():  # the main plan first
             values = sched.values(rs)
             bad = [v for v in values if isinstance(v, TaskError)]
             if bad:  # a chunk's own errors are rows; this is a lost task
                 raise bad[0]
             out[kind] = [r for v in values for r in v]
+            if kind == "main" and checks is not None:  # while the sensitivity design runs
+                record = checks(
+                    sched,
+                    out["main"],
+                    lambda i: SampleRef(design_text, tolerances_text, source, plan, i),
+                )
         nominal = sched.value(nominal_ref)
-        record = None
-        if checks is not None:
-            record = checks(
-                sched,
-                out["main"],
-                lambda i: SampleRef(design_text, tolerances_text, source, plan, i),
-            )
         ran = {int(s["sample"]): s["checks"] for s in (record or {}).get("samples", [])}
         for r in out["main"]:
             r["checks"] = ran.get(int(r["sample"]), "")
