@@ -51,13 +51,28 @@ def pin_case(pin_model):
     return pin_model.solve_closed_loop(np.r_[COARSE, 0.0, 0.0, 0.0]).q
 
 
-def test_tree_mass_matrix_equals_pinocchio(urdf):
+@pytest.fixture(scope="module")
+def mirror_urdf(tmp_path_factory) -> Path:
+    from psm.design import mirror_design
+
+    return write_urdf(mirror_design(), tmp_path_factory.mktemp("urdf") / "mirror.urdf")
+
+
+@pytest.mark.parametrize("which", ["reference", "mirror"])
+def test_tree_mass_matrix_equals_pinocchio(urdf, mirror_urdf, which):
     """Support fixed, every joint at zero: MuJoCo's platform slides (base axes) and ball
     (local axes) are Pinocchio's free-flyer ``[v; omega]`` where the platform is not
-    turned, so the matrices are equal entry by entry, joints mapped by name."""
+    turned, so the matrices are equal entry by entry, joints mapped by name. The mirror
+    variant's two-axis hinge link is massless in the URDF, which MuJoCo does not compile:
+    the adapter gives it BOUND_MASS and BOUND_INERTIA (1e-14), far below the tolerance."""
     import pinocchio as pin
 
+    urdf = urdf if which == "reference" else mirror_urdf
     mm = mj_engine.MujocoModel(urdf, fixed_support=True)
+    if which == "mirror":
+        hinge = mm.model.body("secondary_mirror_hinge")
+        assert hinge.mass[0] == mj_engine.BOUND_MASS
+        assert np.all(hinge.inertia == mj_engine.BOUND_INERTIA)
     m_mj = mm.tree_mass_matrix(mm.neutral())
     model = pin.buildModelFromUrdf(str(urdf))
     m_pin = pin.crba(model, model.createData(), pin.neutral(model))

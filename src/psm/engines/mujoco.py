@@ -103,6 +103,17 @@ RUN_CLOSURE_BOUND = 1e-8
 #: full run's 'pitch-yaw' adjustment path ended a 2 s settle at 2.6e-12 m/s.
 SETTLE_SPEED = 1e-11
 SETTLE_MAX_TIME = 2.0
+#: Mass [kg] and principal inertias [kg m^2] given to a massless body with a joint.
+#: MuJoCo refuses a moving body whose mass or inertia is not above ``mjMINVAL`` (1e-15),
+#: and a generated URDF may hold massless links between two joints (a payload mode's
+#: two-axis hinge, ``<link>`` with mass 0): they get these, every other body is left as
+#: the file has it. 1e-14 against the
+#: lightest joint's inertia the link rides on (a 0.6 kg mirror, ~2e-3 kg m^2 about its
+#: hinge) is 5e-12 of it, and of a mass matrix's largest entry ~1e-17: below every gate.
+BOUND_MASS = 1e-14
+BOUND_INERTIA = 1e-14
+#: MuJoCo's ``mjMINVAL``.
+MJ_MINVAL = 1e-15
 #: Platform joints that replace the ``floating`` one (module docstring).
 PLATFORM_JOINTS = ("platform_x", "platform_y", "platform_z", "platform_ball")
 
@@ -150,6 +161,17 @@ class ClosedState:
     iterations: int
 
 
+def _bound_massless(spec: Any) -> None:
+    """Give each massless body with a joint of its own :data:`BOUND_MASS` and
+    :data:`BOUND_INERTIA` (MuJoCo compiles no moving body without mass); every other body
+    is left as the file has it."""
+    for body in spec.bodies:
+        if len(body.joints) and body.mass <= MJ_MINVAL:
+            body.explicitinertial = True
+            body.mass = BOUND_MASS
+            body.inertia = [max(float(x), BOUND_INERTIA) for x in body.inertia]
+
+
 class MujocoModel:
     """The manipulator URDF in MuJoCo (module docstring).
 
@@ -179,6 +201,7 @@ class MujocoModel:
             spec = mj.MjSpec.from_file(str(self.urdf_path))
         except ValueError as exc:
             raise UrdfError(f"MuJoCo cannot load {self.urdf_path}: {exc}") from None
+        _bound_massless(spec)
         self._options(spec)
         self._platform_joints(spec)
         self._sites(spec)
@@ -551,6 +574,7 @@ def mass_matrix(
         spec = mj.MjSpec.from_file(str(urdf_path))
     except ValueError as exc:
         raise UrdfError(f"MuJoCo cannot load {urdf_path}: {exc}") from None
+    _bound_massless(spec)
     spec.option.gravity = [0.0, 0.0, 0.0]
     spec.compiler.inertiafromgeom = mj.mjtInertiaFromGeom.mjINERTIAFROMGEOM_FALSE
     for geom in list(spec.geoms):
