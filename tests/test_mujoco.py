@@ -52,22 +52,26 @@ def pin_case(pin_model):
 
 
 @pytest.fixture(scope="module")
-def mirror_urdf(tmp_path_factory) -> Path:
-    from psm.design import mirror_design
+def variant_urdfs(tmp_path_factory) -> dict[str, Path]:
+    from psm.design import ideal_design, mirror_design
 
-    return write_urdf(mirror_design(), tmp_path_factory.mktemp("urdf") / "mirror.urdf")
+    out = tmp_path_factory.mktemp("urdf")
+    return {"mirror": write_urdf(mirror_design(), out / "mirror.urdf"),
+            "ideal": write_urdf(ideal_design(), out / "ideal.urdf")}  # fmt: skip
 
 
-@pytest.mark.parametrize("which", ["reference", "mirror"])
-def test_tree_mass_matrix_equals_pinocchio(urdf, mirror_urdf, which):
+@pytest.mark.parametrize("which", ["reference", "mirror", "ideal"])
+def test_tree_mass_matrix_equals_pinocchio(urdf, variant_urdfs, which):
     """Support fixed, every joint at zero: MuJoCo's platform slides (base axes) and ball
     (local axes) are Pinocchio's free-flyer ``[v; omega]`` where the platform is not
     turned, so the matrices are equal entry by entry, joints mapped by name. The mirror
-    variant's two-axis hinge link is massless in the URDF, which MuJoCo does not compile:
-    the adapter gives it BOUND_MASS and BOUND_INERTIA (1e-14), far below the tolerance."""
+    variant's two-axis hinge link and the ideal variant's U-joint crosses are massless and
+    the ideal variant's thin legs have no inertia about their axes, which MuJoCo does not
+    compile: the adapter bounds them by BOUND_MASS and BOUND_INERTIA (1e-14), far below
+    the tolerance."""
     import pinocchio as pin
 
-    urdf = urdf if which == "reference" else mirror_urdf
+    urdf = urdf if which == "reference" else variant_urdfs[which]
     mm = mj_engine.MujocoModel(urdf, fixed_support=True)
     if which == "mirror":
         hinge = mm.model.body("secondary_mirror_hinge")

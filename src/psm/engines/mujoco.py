@@ -103,11 +103,12 @@ RUN_CLOSURE_BOUND = 1e-8
 #: full run's 'pitch-yaw' adjustment path ended a 2 s settle at 2.6e-12 m/s.
 SETTLE_SPEED = 1e-11
 SETTLE_MAX_TIME = 2.0
-#: Mass [kg] and principal inertias [kg m^2] given to a massless body with a joint.
-#: MuJoCo refuses a moving body whose mass or inertia is not above ``mjMINVAL`` (1e-15),
-#: and a generated URDF may hold massless links between two joints (a payload mode's
-#: two-axis hinge, ``<link>`` with mass 0): they get these, every other body is left as
-#: the file has it. 1e-14 against the
+#: Mass [kg] and smallest principal inertia [kg m^2] of a body with a joint (MuJoCo
+#: refuses a moving body whose mass or inertia is not above ``mjMINVAL``, 1e-15): a
+#: generated URDF may hold massless links between two joints (a payload mode's two-axis
+#: hinge, the ideal variant's U-joint crosses) and inertias with a zero eigenvalue (the
+#: ideal variant's thin legs about their axes); they get these, every other body is left
+#: as the file has it. 1e-14 against the
 #: lightest joint's inertia the link rides on (a 0.6 kg mirror, ~2e-3 kg m^2 about its
 #: hinge) is 5e-12 of it, and of a mass matrix's largest entry ~1e-17: below every gate.
 BOUND_MASS = 1e-14
@@ -162,14 +163,26 @@ class ClosedState:
 
 
 def _bound_massless(spec: Any) -> None:
-    """Give each massless body with a joint of its own :data:`BOUND_MASS` and
-    :data:`BOUND_INERTIA` (MuJoCo compiles no moving body without mass); every other body
-    is left as the file has it."""
+    """Give each body with a joint of its own at least :data:`BOUND_MASS` and principal
+    inertias of at least :data:`BOUND_INERTIA` (MuJoCo compiles no moving body without
+    mass, nor one whose inertia has an eigenvalue of zero, such as an ideal thin leg's
+    about its axis): a full inertia whose smallest eigenvalue is below the bound is
+    shifted by it (``I + BOUND_INERTIA E``). Every other body is left as the file has it."""
     for body in spec.bodies:
-        if len(body.joints) and body.mass <= MJ_MINVAL:
+        if not len(body.joints):
+            continue
+        if body.mass <= MJ_MINVAL:
             body.explicitinertial = True
             body.mass = BOUND_MASS
+        full = np.asarray(body.fullinertia, dtype=float)
+        if np.isnan(full[0]):  # principal inertias
             body.inertia = [max(float(x), BOUND_INERTIA) for x in body.inertia]
+            continue
+        ixx, iyy, izz, ixy, ixz, iyz = full
+        tensor = np.array([[ixx, ixy, ixz], [ixy, iyy, iyz], [ixz, iyz, izz]])
+        if np.linalg.eigvalsh(tensor)[0] < BOUND_INERTIA:
+            full[:3] += BOUND_INERTIA
+            body.fullinertia = full
 
 
 class MujocoModel:
