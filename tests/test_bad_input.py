@@ -463,3 +463,24 @@ def test_a_stop_band_beyond_the_stability_runs_nyquist(tmp_path, reference_table
         Context(design=design, out_dir=tmp_path / "o", quick=True, verbose=False)
     assert info.value.field == "control.lowpass_stop" and info.value.value == 3000.0
     assert "0.0002 s time step, 2500 Hz" in info.value.rule
+
+
+def test_validate_refuses_a_design_with_a_payload_mode(tmp_path, capsys):
+    """The mirror variant carries a payload mode the analytic model leaves out (it reads
+    the payload as one rigid body): psm validate says so by name before any work, instead
+    of failing a dozen agreement gates on the mode (4.9 dB of G_P)."""
+    from psm.design import mirror_design
+
+    out = tmp_path / "out"
+    code = main(["validate", "--quick", "--design", str(_shipped("mirror", tmp_path)),
+                 "--out", str(out)])  # fmt: skip
+    err = capsys.readouterr().err
+    assert code != 0 and "payload_mode = 'secondary_mirror'" in err, err
+    assert "no payload mode" in err and not (out / "results.json").exists()
+    assert mirror_design().payload_mode is not None
+
+
+def _shipped(name: str, tmp_path: Path) -> Path:
+    path = tmp_path / f"{name}.toml"
+    path.write_text(shipped_design_text(name), encoding="utf-8")
+    return path

@@ -18,7 +18,7 @@ from pathlib import Path
 from typing import Any
 
 from psm.design import Design
-from psm.errors import ParameterError
+from psm.errors import DesignError, ParameterError
 from psm.model.workspace import AXES
 from psm.validation import claims_adjustment as adj
 from psm.validation import claims_controllers as ctl
@@ -169,6 +169,23 @@ def selected(only: str | None) -> list[Claim]:
     return chosen
 
 
+def check_validatable(design: Design) -> None:
+    """Refuse a design psm validate cannot judge: one with a ``[payload_mode]``. The
+    analytic model reads ``parts.payload`` as one rigid body (the mode's stiff limit) while
+    the URDF and the engines carry the mode, so every analytic-against-engine gate would
+    measure the mode (4.9 dB of G_P on the shipped mirror variant), not our code."""
+    if design.payload_mode is not None:
+        raise DesignError(
+            "payload_mode",
+            design.payload_mode.name,
+            "psm validate compares the analytic model, which has no payload mode (it reads "
+            "parts.payload as one rigid body), with the engines, which carry it: validate "
+            "the design without its [payload_mode] table (stability.unmodeled_mode studies "
+            "the shipped mirror variant's mode; psm sweep and psm export take the design "
+            "as it is)",
+        )
+
+
 def _seed_value(seed: bytes) -> bytes:
     """The plan's memoized results (:func:`psm.validation.tasks.plan_seed`), a task's
     result so that each worker fetches them once."""
@@ -234,6 +251,7 @@ def run(
     existing Dask cluster). Writes results.json, timings.json, the reports and figures."""
     from threadpoolctl import threadpool_limits
 
+    check_validatable(design)
     start = time.perf_counter()
     cpu0 = os.times()
     main0 = time.thread_time()
