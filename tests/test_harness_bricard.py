@@ -287,3 +287,63 @@ def test_claim_without_mujoco_is_not_judged_but_computed(tmp_path, monkeypatch):
     assert record.status == "finding" and record.agreement["status"] == "not judged"
     assert not record.gate_failed()
     assert (tmp_path / record.figure).is_file()
+
+
+# --------------------------------------------------- the benchmark's reference plot
+
+
+def test_reference_file_reads_as_the_published_start_and_ranges():
+    """The digitized reference (psm.bricard.reference_p3) against what the benchmark's
+    plot shows by eye and its text states, independent of psm's engines: the start at
+    rest at (1, -1, 0) (the first points lie within 0.02 m of it: 0.065 s of motion from
+    rest under gravity moves P3 by g t^2 / 2 ~ 0.02 m at most), x within (-1, 1) and
+    past +-0.9 (points within 3 px of the frame, 0.0126 m of +-1, and where the y curve
+    borders x's at x = -1 are not read), z (-0.5, 0), y (-1, -0.86); and every point lies
+    inside the 10 s."""
+    ref = bricard.reference_p3()
+    assert (ref.px_per_s, ref.px_per_m) == (62.0, 238.0)
+    for k, start in zip("xyz", (1.0, -1.0, 0.0), strict=True):
+        pts = ref.points[k]
+        assert len(pts) > 50, k
+        assert np.all(np.diff(pts[:, 0]) > 0) and pts[0, 0] > 0 and pts[-1, 0] < 10.0
+        assert abs(pts[np.argmin(pts[:, 0]), 1] - start) < 0.02, k
+    x, y, z = (ref.points[k][:, 1] for k in "xyz")
+    assert -1.0 < x.min() < -0.9 and 0.9 < x.max() < 1.0
+    assert -0.52 < z.min() < -0.48 and -0.02 < z.max() <= 0.0 + 0.01
+    assert y.min() > -1.0 and -0.88 < y.max() < -0.85
+
+
+def test_reference_distance_is_the_pixel_distance_to_the_curve():
+    """reference_distances on a curve written here: P3 = (t, 0, 0) against points on it
+    and 3 px off it, perpendicularly in the plot's pixels (62 px/s, 238 px/m: the line's
+    slope in pixels is 238/62; a point offset by d along its normal is at distance d; the
+    curve is drawn every 5e-4 s, 0.031 px, so the distance is exact to 0.02 px)."""
+    times = np.arange(0.0, 10.0 + 1e-9, 0.01)
+    run = bricard.Run(times, np.column_stack([times, 0 * times, 0 * times]), times, times, 0.0, 0)
+    normal = np.array([-238.0, 62.0]) / np.hypot(238.0, 62.0)  # (t px, x px)
+    on = np.array([[2.0, 2.0], [5.0, 5.0]])
+    off = on + 3.0 * normal / np.array([62.0, 238.0])
+    pts = {"x": np.vstack([on, off]), "y": np.array([[1.0, 0.0]]), "z": np.array([[1.0, 0.0]])}
+    d = cb.reference_distances(run, bricard.Reference(pts, 62.0, 238.0))
+    np.testing.assert_allclose(d["x"], [0, 0, 3, 3], atol=0.02)
+    late = {**pts, "x": np.array([[9.95, 9.95]])}  # within END_MARGIN of the end: left out
+    assert cb.reference_distances(run, bricard.Reference(late, 62.0, 238.0))["x"].size == 0
+    np.testing.assert_allclose(d["y"], [0.0], atol=0.02)
+
+
+def test_reference_part_fails_on_a_slower_period(gate, measured):
+    """Pinocchio's P3 played 3 % slow at both steps (t -> 1.03 t: a period 3 % long,
+    and its own step error unchanged; over these 2 s it lags ~0.057 s at the last point
+    compared, 3.5 px, where x falls at ~4.6 px per px, ~3.4 px off its curve, against the
+    gate's 1.5 px): the reference part fails, while the unperturbed runs pass it."""
+    _, deviation = _status(gate, measured)
+    assert deviation["reference"] <= 1.5
+    runs, half = dict(measured.runs), dict(measured.half)
+    for out in (runs, half):
+        r = out["pinocchio"]
+        slow = np.column_stack(
+            [np.interp(r.times / 1.03, r.times, r.point[:, k]) for k in range(3)]
+        )
+        out["pinocchio"] = r._replace(point=slow)
+    status, deviation = _status(gate, replace(measured, runs=runs, half=half))
+    assert deviation["reference"] > 1.5 and status == "fail"

@@ -48,6 +48,8 @@ it, axes parallel to the world's at the start (all joint angles zero).
 
 from __future__ import annotations
 
+import re
+from importlib import resources
 from pathlib import Path
 from typing import NamedTuple
 
@@ -83,6 +85,9 @@ JOINT_LIMIT = 4.0 * np.pi
 #: The point the benchmark reports: rod 2's end, in rod 2's frame [m].
 P3_LINK = "rod2"
 P3_OFFSET = POINTS[2] - POINTS[1]
+#: The benchmark's reference P3 trajectory, digitized from its published plot (see
+#: :func:`reference_p3`), a file of the package.
+REFERENCE_FILE = "bricard_a04_p3.csv"
 
 
 def rod_inertia(direction: np.ndarray) -> np.ndarray:
@@ -174,3 +179,32 @@ class Run(NamedTuple):
     potential: np.ndarray
     closure_error: float
     steps: int
+
+
+class Reference(NamedTuple):
+    """The benchmark's reference P3 trajectory as digitized from its published plot:
+    per component ``x``, ``y``, ``z`` the points ``(t [s], value [m])`` (n, 2), and the
+    plot's scale, pixels per second and per metre (the reading resolution is a pixel)."""
+
+    points: dict[str, np.ndarray]
+    px_per_s: float
+    px_per_m: float
+
+
+def reference_p3() -> Reference:
+    """Read :data:`REFERENCE_FILE`: the black "Reference" curves of the A04 plot of
+    RehabEngGroup/MBSbenchmarksInOpenSim (``help/images/A04_kinematics.png``, commit
+    c76fa61), read pixel by pixel by ``validation/reference/digitize_bricard_a04.py``
+    (its docstring says how). The benchmark publishes no table of its solution that psm
+    could reach; the plot's numbers are the reference, to within its pixels."""
+    text = (resources.files("psm") / REFERENCE_FILE).read_text(encoding="utf-8")
+    scale = re.search(r"scale: ([0-9.]+) px/s, ([0-9.]+) px/m", text)
+    if scale is None:
+        raise ValueError(f"{REFERENCE_FILE}: no 'scale: ... px/s, ... px/m' header line")
+    rows: dict[str, list[tuple[float, float]]] = {"x": [], "y": [], "z": []}
+    for line in text.splitlines():
+        if line.startswith(("#", "t_s")) or not line.strip():
+            continue
+        t, component, value = line.split(",")
+        rows[component].append((float(t), float(value)))
+    return Reference({k: np.array(v) for k, v in rows.items()}, float(scale[1]), float(scale[2]))

@@ -20,6 +20,17 @@ tolerance is what it is):
   integrator's and vanishes with the step). The P3 trajectories are compared pairwise at
   ``dt``, each pair's largest distance over the run against the sum of the two engines'
   own step errors, estimated as ``2 max |P3(t; dt) - P3(t; dt/2)|`` (first order).
+- ``reference``: the benchmark's reference P3, published as a plot and digitized
+  (:func:`psm.bricard.reference_p3`): each engine's P3 at ``dt / 2`` against the
+  digitized points, as the distance in the plot's pixels from each point to the engine's
+  curve (drawn at the plot's scale, ``t`` and the coordinate both in pixels, so that a
+  steep stretch is not judged by its vertical offset alone). If the reference is the
+  true motion to within the reading resolution ``r``, a point lies within ``r`` plus the
+  engine's own step error of its curve (triangle inequality); that error, to first
+  order the distance of the ``dt / 2`` curve to the ``dt`` curve, is measured in the
+  same pixels (:func:`step_error_pixels`). The deviation is the largest over the
+  engines of (the largest point distance less the engine's step error) [px], gated at
+  ``r``.
 """
 
 from __future__ import annotations
@@ -84,6 +95,57 @@ def step_error(run: Run, half: Run) -> float:
     return float(2.0 * np.max(np.linalg.norm(run.point - half.point, axis=1)))
 
 
+#: How finely an engine's curve is drawn for the pixel distance [s], and how far on each
+#: side of a point it is searched [s] (a point farther than this from every sample is at
+#: least 0.5 s * 62 px/s = 31 px away: the window's edge distance is kept).
+CURVE_STEP = 5e-4
+SEARCH = 0.5
+#: Points this close to a run's end [s] are left out: the curve beyond it, which the
+#: nearest distance may need, is not there (0.1 s is 6 px, four times the gate).
+END_MARGIN = 0.1
+
+
+def _pixel_distances(
+    points: Array, times: Array, values: Array, px_per_s: float, px_per_m: float
+) -> Array:
+    """Each point ``(t, v)``'s distance in pixels to the curve ``values(times)``, drawn
+    every :data:`CURVE_STEP`; points after the curve's end less :data:`END_MARGIN` are
+    left out."""
+    fine = np.arange(times[0], times[-1] + 0.5 * CURVE_STEP, CURVE_STEP)
+    curve = np.interp(fine, times, values)
+    dist = []
+    for t, v in points:
+        if t > times[-1] - END_MARGIN:
+            continue
+        near = np.abs(fine - t) <= SEARCH
+        gap = np.hypot((fine[near] - t) * px_per_s, (curve[near] - v) * px_per_m)
+        dist.append(float(np.min(gap)))
+    return np.array(dist)
+
+
+def reference_distances(run: Run, ref: bricard.Reference) -> dict[str, Array]:
+    """Per component, each digitized reference point's distance to ``run``'s P3 curve in
+    the plot's pixels (module docstring; the tests' runs are shorter than 10 s: points
+    past a run's end are left out)."""
+    return {
+        k: _pixel_distances(ref.points[k], run.times, run.point[:, i], ref.px_per_s, ref.px_per_m)
+        for i, k in enumerate("xyz")
+    }
+
+
+def step_error_pixels(run: Run, half: Run, ref: bricard.Reference) -> float:
+    """The first-order step error of the ``half``-step run in the plot's pixels: the
+    largest distance of its P3 samples (every 0.05 s) to the ``dt`` run's curve, at the
+    plot's scale (the error of P3(dt/2) is P3(dt) - P3(dt/2) to first order)."""
+    every = max(1, round(0.05 / float(half.times[1] - half.times[0])))
+    worst = 0.0
+    for i in range(3):
+        pts = np.column_stack([half.times[::every], half.point[::every, i]])
+        d = _pixel_distances(pts, run.times, run.point[:, i], ref.px_per_s, ref.px_per_m)
+        worst = max(worst, float(np.max(d)))
+    return worst
+
+
 def p3_distance(a: Run, b: Run) -> float:
     """Largest distance between two runs' P3 at the same times [m]."""
     return float(np.max(np.linalg.norm(a.point - b.point, axis=1)))
@@ -99,14 +161,21 @@ class Measured:
     half: dict[str, Run]
 
 
-def judge(measured: Measured) -> tuple[dict[str, float | None], dict[str, Any]]:
+def judge(
+    measured: Measured, reference: bricard.Reference | None = None
+) -> tuple[dict[str, float | None], dict[str, Any]]:
     """The agreement part's deviations (module docstring) and the numbers the detail
-    reports."""
+    reports; ``reference`` defaults to the digitized benchmark reference."""
     m = measured
+    ref = bricard.reference_p3() if reference is None else reference
+    ref_dist = {e: reference_distances(r, ref) for e, r in m.half.items()}
+    ref_max = {e: float(max(np.max(d) for d in v.values())) for e, v in ref_dist.items()}
+    ref_step = {e: step_error_pixels(m.runs[e], m.half[e], ref) for e in m.half}
+    ref_mean = {e: {k: float(np.mean(d)) for k, d in v.items()} for e, v in ref_dist.items()}
     dof = {e: mobility(j) for e, (j, _) in m.matrices.items()}
     mass = {e: reduced_mass(j, mm) for e, (j, mm) in m.matrices.items()}
-    ref = mass["pinocchio"]
-    rel = {e: abs(v - ref) / ref for e, v in mass.items() if e != "pinocchio"}
+    base = mass["pinocchio"]
+    rel = {e: abs(v - base) / base for e, v in mass.items() if e != "pinocchio"}
     energy = {e: energy_deviation(m.runs[e], m.half[e]) for e in m.runs}
     drift = {e: float(np.max(np.abs(r.energy - r.energy[0]))) for e, r in m.runs.items()}
     drift_half = {e: float(np.max(np.abs(r.energy - r.energy[0]))) for e, r in m.half.items()}
@@ -119,12 +188,15 @@ def judge(measured: Measured) -> tuple[dict[str, float | None], dict[str, Any]]:
         "mass_matrix": max(rel.values()) if rel else None,
         **{f"energy_{e}": energy.get(e) for e in FIRST_ORDER},
         "p3": max(ratios.values()) if len(ratios) else None,
+        "reference": max(ref_max[e] - ref_step[e] for e in ref_max),
     }
     numbers: dict[str, Any] = {
         "dof": dof, "reduced_mass": mass, "mass_relative": rel, "energy_ratio": energy,
         "energy_variation_dt": drift, "energy_variation_half_dt": drift_half,
         "energy_order": order, "p3_step_error": errors, "p3_pairwise": pairs,
-        "p3_ratio": ratios,
+        "p3_ratio": ratios, "reference_px_max": ref_max, "reference_px_mean": ref_mean,
+        "reference_step_px": ref_step,
+        "reference_points": {k: len(v) for k, v in ref.points.items()},
         "odd_one_out": three_way.odd_of_pairs(pairs, min(errors.values()))
         if len(pairs) == 3 else None,
     }  # fmt: skip
@@ -194,9 +266,21 @@ def _detail(n: Mapping[str, Any], dt: float, mujoco: bool) -> str:
         + "; "
         + three_way.describe({"pairwise": n["p3_pairwise"], "odd_one_out": n["odd_one_out"]}, "m")
         + ("" if mujoco else f"; MuJoCo: {three_way.NOT_INSTALLED}")
-        + ". Reference: the benchmark publishes P3 only as a plot (no numbers here); "
-        "read by eye it starts at (1, -1, 0), x reaches -1 near 2.5 s and 1 again near "
-        "5 s, z swings between 0 and -0.5, y between -1 and about -0.87."
+        + ". Reference: the benchmark's P3, published as a plot, digitized ("
+        + f(f"{v} {k}" for k, v in n["reference_points"].items())
+        + " points of the black reference curves of RehabEngGroup/MBSbenchmarksInOpenSim's "
+        "A04_kinematics.png, 62 px/s, 238 px/m); largest distance of a point to each "
+        f"engine's curve at dt = {dt / 2:g} s "
+        + f(f"{e} {v:.2f} px" for e, v in n["reference_px_max"].items())
+        + ", less the engine's own step error in the same pixels ("
+        + f(f"{e} {v:.2f}" for e, v in n["reference_step_px"].items())
+        + ") against the reading resolution 1.5 px"
+        + " (mean per component "
+        + f(
+            f"{e} " + "/".join(f"{d:.2f}" for d in v.values())
+            for e, v in n["reference_px_mean"].items()
+        )
+        + " px for x/y/z)."
     )
 
 
@@ -209,7 +293,7 @@ def bricard_a04(ctx: Context) -> Record:
     measured = measure(path, dt, engines, progress=ctx.progress)
     deviation, numbers = judge(measured)
     path, rel = ctx.figure_path("harness_bricard.png")
-    figures_bricard.bricard(measured.runs, measured.half, path)
+    figures_bricard.bricard(measured.runs, measured.half, path, bricard.reference_p3())
     detail = _detail(numbers, dt, mujoco)
     drift = numbers["energy_variation_dt"]
     values: dict[str, Any] = {e: drift.get(e) for e in ENGINES}

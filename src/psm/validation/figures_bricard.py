@@ -12,17 +12,22 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 from matplotlib.figure import Figure
 
-from psm.bricard import Run
+from psm.bricard import Reference, Run
 from psm.validation.figures import STYLE, save
 
 _LINES = ("-", "--", ":")
 
 
-def bricard(runs: Mapping[str, Run], half: Mapping[str, Run], path: Path) -> Figure:
-    """Left: P3's x, y, z [m] against time for each engine at the claim's step (the
-    benchmark publishes its reference only as a plot, so none is drawn). Right: energy
+def bricard(
+    runs: Mapping[str, Run], half: Mapping[str, Run], path: Path, reference: Reference
+) -> Figure:
+    """Left: P3's x, y, z [m] against time for each engine at the claim's step, with the
+    benchmark's reference digitized from its published plot (dots). Right: energy
     variation ``E(t) - E(0)`` [J] at the step (solid) and at half of it (dashed)."""
     fig, (ax_p, ax_e) = plt.subplots(1, 2, figsize=(11, 4.2))
+    for k, pts in enumerate(reference.points.values()):
+        ax_p.plot(pts[:, 0], pts[:, 1], "o", color="black", markersize=2.2,
+                  label="benchmark reference (digitized plot)" if k == 0 else None)  # fmt: skip
     for i, ((engine, run), ls) in enumerate(zip(runs.items(), _LINES, strict=False)):
         color = STYLE[engine]["color"]
         for k, axis in enumerate("xyz"):
