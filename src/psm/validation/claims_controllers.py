@@ -44,6 +44,70 @@ Rpy = tuple[float, float, float]
 GOAL_REJECTION_PCT = 99.0
 GOAL_AMPLIFICATION_DB = 3.0
 GOAL_RESIDUAL_FACTOR = 10.0
+#: The issue's roll-off: above this frequency [Hz] (the paper's low-pass stop-band edge,
+#: the design's ``lowpass_stop``) every controller's gain must fall at least as far below
+#: its in-band peak as the paper's low-pass ``M`` falls below its own (reported, not a
+#: gate: :func:`rolloff`).
+ROLLOFF_BANDS_HZ = ((0.1, 1000.0), (1000.0, None))  # in band; above (to Nyquist)
+ROLLOFF_POINTS = 800
+#: The reference's own reading on the grid: ``M``'s stop band is equiripple at exactly
+#: its attenuation, and a controller built on ``M`` (the paper's) reads the same peak
+#: there, to the grid's sampling of the ripple; 0.01 dB separates "as steep" from
+#: "less steep" without calling the paper's own low-pass short of itself.
+ROLLOFF_ROUNDING_DB = 0.01
+
+
+def _peak_db(response: Any, mask: NDArray[np.bool_]) -> float:
+    """``20 log10`` of the largest singular value of ``response`` (n, r, c) on ``mask``."""
+    return float(20.0 * np.log10(np.max(np.linalg.svd(response[mask], compute_uv=False))))
+
+
+def _rolloff_blocks(
+    realization: Any, f: Array, inband: NDArray[np.bool_], above: NDArray[np.bool_]
+) -> dict[str, float]:
+    """Per measurement group a discrete realization reads: its largest gain above the
+    edge less its largest gain in band [dB]."""
+    out = {}
+    for name, _ in realization.inputs:
+        h = realization.frequency_response(f, input=name)
+        out[name] = _peak_db(h, above) - _peak_db(h, inband)
+    return out
+
+
+def rolloff(ctx: Context) -> dict[str, Any]:
+    """Per controller, per measurement it reads, the largest gain of its discrete
+    realization (the one the engines step, at the design's step, (0, 0, 0) deg) from
+    that measurement to the fine forces above the low-pass edge up to the step's Nyquist
+    frequency ``1/(2 dt)``, in dB below its largest gain in 0.1-1000 Hz; beside it the
+    same measure of the paper's low-pass ``M`` alone (continuous: its stop band is
+    equiripple at the design's attenuation), the issue's reference. A controller meets the
+    roll-off when every measurement's gain falls at least as far as ``M``: a gain that
+    stays flat or rises above 1 kHz (a rate feedback, a damper term) passes the sensors'
+    noise and excites the unmodeled high-frequency modes with full gain. ``feedforward +
+    iff`` is the two controllers side by side (their reads are disjoint)."""
+    (lo, edge), _ = ROLLOFF_BANDS_HZ
+    nyquist = 0.5 / ctx.design.disturbance.time_step
+    f = np.geomspace(lo, nyquist, ROLLOFF_POINTS)[:-1]  # z = -1 itself left out
+    inband, above = f < edge, f >= edge
+    rpy = TEST_ORIENTATIONS_DEG[0]
+    m = np.asarray(cl.designs(ctx, rpy).filters.m(f)).reshape(-1, 1, 1)
+    reference = _peak_db(m, above) - _peak_db(m, inband)
+    kinds = {"feedforward": "paper", **{v: k for k, v in runs.LEG_CONTROLLERS.items()}}
+    blocks = {
+        name: _rolloff_blocks(
+            runs.controller_spec(ctx, rpy, kind).build().realization(), f, inband, above
+        )
+        for name, kind in kinds.items()
+    }
+    blocks["feedforward + iff"] = {**blocks["feedforward"], **blocks["iff"]}
+    out: dict[str, Any] = {"lowpass_db": reference, "nyquist_hz": nyquist, "controllers": {}}
+    for name in cl.CONTROLLERS:
+        worst = max(blocks[name].values())
+        out["controllers"][name] = {
+            "blocks_db": blocks[name], "worst_db": worst,
+            "ok": worst <= reference + ROLLOFF_ROUNDING_DB,
+        }  # fmt: skip
+    return out
 
 
 def _transmissibility_deviation(ctx: Context) -> float:
@@ -96,6 +160,11 @@ def transmissibility(ctx: Context) -> Record:
         f"(the feedforward's cut {ff_res / v['mode_residual']:.2f} times)"
         for name, v in an.items()
     )
+    roll = rolloff(ctx)
+    roll_text = "; ".join(
+        f"{name} {v['worst_db']:.1f} dB{'' if v['ok'] else ' (short of it)'}"
+        for name, v in roll["controllers"].items()
+    )
     return finding_record(
         gate,
         values=values,
@@ -104,7 +173,11 @@ def transmissibility(ctx: Context) -> Record:
         "(platform rotation per base motion), 0.1-1000 Hz, continuous controllers on the "
         "exact plant, worst of the four orientations (analytic): " + rows + ". The modes' "
         "residual is the largest sigma_max of the active transmissibility within (1/2, 2) "
-        "times the passive fine-leg modes' band over the passive one's largest there",
+        "times the passive fine-leg modes' band over the passive one's largest there. "
+        f"Roll-off: each controller's largest gain from a measurement it reads to the "
+        f"fine forces in 1-{roll['nyquist_hz'] / 1000:g} kHz below its largest in "
+        f"0.1-1000 Hz (the discrete realization the engines step), against the paper's "
+        f"low-pass's {roll['lowpass_db']:.1f} dB: " + roll_text,
         agreement=agreement_part(
             gate,
             {"pinocchio": dev},
@@ -112,18 +185,22 @@ def transmissibility(ctx: Context) -> Record:
             f"sensors) against Pinocchio's linear model closed with the same controller: "
             f"largest 2-norm difference {dev:.1e} of sigma_max(G_P)",
         ),
-        extra={"per_orientation": per, "goal": _transmissibility_goal(an)},
+        extra={"per_orientation": per, "goal": _transmissibility_goal(an, roll)},
     )
 
 
-def _transmissibility_goal(an: dict[str, Any]) -> dict[str, Any]:
-    """Per controller, the goal's frequency-domain parts on the analytic values."""
+def _transmissibility_goal(an: dict[str, Any], roll: dict[str, Any]) -> dict[str, Any]:
+    """Per controller, the goal's frequency-domain parts on the analytic values, and the
+    roll-off above 1 kHz (:func:`rolloff`) against the paper's low-pass."""
     ff_res = an["feedforward"]["mode_residual"]
     return {
         name: {
             "amplification_ok": v["amplification"] <= GOAL_AMPLIFICATION_DB,
             "residual_cut_vs_feedforward": ff_res / v["mode_residual"],
             "residual_ok": ff_res / v["mode_residual"] >= GOAL_RESIDUAL_FACTOR,
+            "rolloff_db": roll["controllers"][name]["blocks_db"],
+            "rolloff_lowpass_db": roll["lowpass_db"],
+            "rolloff_ok": roll["controllers"][name]["ok"],
         }
         for name, v in an.items()
     }

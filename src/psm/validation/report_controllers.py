@@ -16,6 +16,7 @@ HEADER = [
     "residual cut vs feedforward",
     "smallest RMS rejection [%]",
     "compliance at the modes [rad/(N*m)]",
+    "gain above 1 kHz, below its in-band peak [dB] (paper's low-pass: -40)",
     "smallest RMS rejection in the engines [%]",
 ]
 
@@ -70,10 +71,20 @@ def rows(claims: list[dict[str, Any]]) -> list[list[str]]:
                 "" if cut is None else f"{cut:.2f}x",
                 "" if name not in rej else f"{rej[name]:.2f}",
                 "" if name not in comp else f"{comp[name]['modes_peak']:.3g}",
+                _rolloff(goal.get(name, {})),
                 engines.get(name, ""),
             ]
         )
     return out
+
+
+def _rolloff(goal: dict[str, Any]) -> str:
+    """The worst measurement's roll-off and whether it meets the low-pass's."""
+    db = goal.get("rolloff_db")
+    if not db:
+        return ""
+    worst = max(db, key=db.get)
+    return f"{db[worst]:.1f} ({worst}){'' if goal.get('rolloff_ok') else ', short of it'}"
 
 
 def markdown(claims: list[dict[str, Any]]) -> list[str]:
