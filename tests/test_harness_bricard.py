@@ -293,24 +293,48 @@ def test_claim_without_mujoco_is_not_judged_but_computed(tmp_path, monkeypatch):
 
 
 def test_reference_file_reads_as_the_published_start_and_ranges():
-    """The digitized reference (psm.bricard.reference_p3) against what the benchmark's
-    plot shows by eye and its text states, independent of psm's engines: the start at
-    rest at (1, -1, 0) (the first points lie within 0.02 m of it: 0.065 s of motion from
-    rest under gravity moves P3 by g t^2 / 2 ~ 0.02 m at most), x within (-1, 1) and
-    past +-0.9 (points within 3 px of the frame, 0.0126 m of +-1, and where the y curve
-    borders x's at x = -1 are not read), z (-0.5, 0), y (-1, -0.86); and every point lies
-    inside the 10 s."""
+    """The digitized reference (psm.bricard.reference_p3) against facts that do not come
+    from psm's engines: the motion starts at rest at (1, -1, 0), so z = 0 is a turning
+    point it returns to every half period: z's largest reading lies within 1 px (4.2e-3
+    m: the run centre's 0.5 px and the rendering's 0.5 px of gates.toml) of 0, and no
+    reading is above it by more; x stays within (-1, 1) and passes +-0.9 (points within 3
+    px of the frame, 0.0126 m of +-1, and where the y curve borders x's at x = -1 are not
+    read); z stays within (-0.5, 0) and y within (-1, -0.85) to the same pixel; every
+    point lies inside the 10 s, in time order per component."""
     ref = bricard.reference_p3()
+    px = 1.0 / ref.px_per_m
     assert (ref.px_per_s, ref.px_per_m) == (62.0, 238.0)
-    for k, start in zip("xyz", (1.0, -1.0, 0.0), strict=True):
+    for k in "xyz":
         pts = ref.points[k]
         assert len(pts) > 50, k
         assert np.all(np.diff(pts[:, 0]) > 0) and pts[0, 0] > 0 and pts[-1, 0] < 10.0
-        assert abs(pts[np.argmin(pts[:, 0]), 1] - start) < 0.02, k
     x, y, z = (ref.points[k][:, 1] for k in "xyz")
+    assert abs(z.max()) <= px
     assert -1.0 < x.min() < -0.9 and 0.9 < x.max() < 1.0
-    assert -0.52 < z.min() < -0.48 and -0.02 < z.max() <= 0.0 + 0.01
-    assert y.min() > -1.0 and -0.88 < y.max() < -0.85
+    assert z.min() > -0.5 - px and y.min() > -1.0 - px and y.max() < -0.85
+
+
+def test_reference_points_lie_on_smooth_curves():
+    """Each digitized point against the quadratic through its two neighbours on each side
+    (same component, all four within 0.3 s, points 0.065 s apart): a point of the wrong
+    component (a mislabelled run at a crossing) would sit tens of pixels off. The bound
+    in pixels: each reading errs by up to 1 px (the gate's resolution); the quadratic's
+    value at the middle is (-1/6, 2/3, 2/3, -1/6) of the four (points at -2, -1, 1, 2
+    steps), so it errs by up to 5/3 px, the point itself by 1 px; the curve's fourth
+    derivative over +-0.13 s adds ~A (w h)^4 / 6 with A ~ 1 m = 238 px, w ~ 2.5 rad/s
+    (the 2.5 s half period), h = 0.13 s: 4 px at the steepest x, 1 px for y and z;
+    so 3.7 px, plus the fourth-order term (5 px for x)."""
+    ref = bricard.reference_p3()
+    for k, model in zip("xyz", (4.0, 1.0, 1.0), strict=True):
+        t, v = ref.points[k].T
+        worst = 0.0
+        for i in range(2, len(t) - 2):
+            nb = np.r_[i - 2 : i, i + 1 : i + 3]
+            if t[nb[-1]] - t[nb[0]] > 0.3:
+                continue
+            fit = np.polyfit(t[nb] - t[i], v[nb], 2)
+            worst = max(worst, abs(np.polyval(fit, 0.0) - v[i]) * ref.px_per_m)
+        assert worst <= 1.0 + 5.0 / 3.0 + model, (k, worst)
 
 
 def test_reference_distance_is_the_pixel_distance_to_the_curve():
@@ -332,18 +356,24 @@ def test_reference_distance_is_the_pixel_distance_to_the_curve():
 
 
 def test_reference_part_fails_on_a_slower_period(gate, measured):
-    """Pinocchio's P3 played 3 % slow at both steps (t -> 1.03 t: a period 3 % long,
-    and its own step error unchanged; over these 2 s it lags ~0.057 s at the last point
-    compared, 3.5 px, where x falls at ~4.6 px per px, ~3.4 px off its curve, against the
-    gate's 1.5 px): the reference part fails, while the unperturbed runs pass it."""
+    """Every engine's P3 played 3 % slow at both steps (t -> 1.03 t: a period 3 % long;
+    the engines move together, so the pairwise p3 part and each engine's own step error
+    stay within their gates, and only the reference can see it). Over these 2 s it lags 0.055 s,
+    3.4 px, at the last point compared (1.9 s); a time lag of d px on a curve of slope s
+    (px per px) is d |s| / sqrt(1 + s^2) off it, at least d / sqrt(2) = 2.4 px wherever
+    |s| >= 1 (x falls at ~4.6 px per px there), against the gate's 1.0 px: the reference
+    part fails, the others pass, and the unperturbed runs pass it."""
+    tol = gate.agreement_tol("reference")
     _, deviation = _status(gate, measured)
-    assert deviation["reference"] <= 1.5
+    assert deviation["reference"] <= tol
     runs, half = dict(measured.runs), dict(measured.half)
     for out in (runs, half):
-        r = out["pinocchio"]
-        slow = np.column_stack(
-            [np.interp(r.times / 1.03, r.times, r.point[:, k]) for k in range(3)]
-        )
-        out["pinocchio"] = r._replace(point=slow)
-    status, deviation = _status(gate, replace(measured, runs=runs, half=half))
-    assert deviation["reference"] > 1.5 and status == "fail"
+        for e, r in out.items():
+            slow = np.column_stack(
+                [np.interp(r.times / 1.03, r.times, r.point[:, k]) for k in range(3)]
+            )
+            out[e] = r._replace(point=slow)
+    status, bad = _status(gate, replace(measured, runs=runs, half=half))
+    assert bad["reference"] > tol and status == "fail"
+    others = {k: v for k, v in bad.items() if k != "reference"}
+    assert agreement_part(gate, {**others, "reference": 0.0}, "")["status"] != "fail"

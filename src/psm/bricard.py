@@ -192,19 +192,29 @@ class Reference(NamedTuple):
 
 
 def reference_p3() -> Reference:
-    """Read :data:`REFERENCE_FILE`: the black "Reference" curves of the A04 plot of
-    RehabEngGroup/MBSbenchmarksInOpenSim (``help/images/A04_kinematics.png``, commit
-    c76fa61), read pixel by pixel by ``validation/reference/digitize_bricard_a04.py``
-    (its docstring says how). The benchmark publishes no table of its solution that psm
-    could reach; the plot's numbers are the reference, to within its pixels."""
+    """Read :data:`REFERENCE_FILE`: the benchmark's reference solution (Gonzalez, Dopico,
+    Lugris, Cuadrado, Multibody System Dynamics 16(2) 179-190, 2006) as the black
+    "Reference" curves of the A04 plot of RehabEngGroup/MBSbenchmarksInOpenSim
+    (``help/images/A04_kinematics.png``, commit c76fa61), read pixel by pixel by
+    ``validation/reference/digitize_bricard_a04.py`` (its docstring says how). That
+    repository is GPL-3.0: psm (BSD-3-Clause) ships only the values measured on its
+    image, not the image. The benchmark publishes no table of its solution that psm could
+    reach; the plot's numbers are the reference, to within its pixels."""
+    from psm.errors import DesignError
+
+    name = f"psm/{REFERENCE_FILE}"
     text = (resources.files("psm") / REFERENCE_FILE).read_text(encoding="utf-8")
     scale = re.search(r"scale: ([0-9.]+) px/s, ([0-9.]+) px/m", text)
     if scale is None:
-        raise ValueError(f"{REFERENCE_FILE}: no 'scale: ... px/s, ... px/m' header line")
+        raise DesignError(name, "no scale line", "needs '# scale: <px/s> px/s, <px/m> px/m'")
     rows: dict[str, list[tuple[float, float]]] = {"x": [], "y": [], "z": []}
-    for line in text.splitlines():
+    for n, line in enumerate(text.splitlines(), start=1):
         if line.startswith(("#", "t_s")) or not line.strip():
             continue
-        t, component, value = line.split(",")
-        rows[component].append((float(t), float(value)))
+        fields = line.split(",")
+        if len(fields) != 3 or fields[1] not in rows:
+            raise DesignError(
+                f"{name}:{n}", line, "expected 't_s,component,value_m' with x, y or z"
+            )
+        rows[fields[1]].append((float(fields[0]), float(fields[2])))
     return Reference({k: np.array(v) for k, v in rows.items()}, float(scale[1]), float(scale[2]))

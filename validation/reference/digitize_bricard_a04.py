@@ -5,9 +5,12 @@ The benchmark's reference solution (M. Gonzalez et al., Multibody System Dynamic
 2006; ``lim.ii.udc.es/mbsbenchmark``) is not in any library psm can reach as numbers. It is
 published as the black "Reference" curves of ``help/images/A04_kinematics.png`` in
 RehabEngGroup/MBSbenchmarksInOpenSim (commit c76fa61, file dated 2015-07-15; GPL, so the
-image is not shipped here: only the numbers read from it). Fetch that repository and run::
+image, blob 8467c346a28d1effbd784fa35fe2d91a08f8270d, is not shipped with psm, which is
+BSD-3-Clause: only the values measured on it are). Fetch that repository and run::
 
-    python validation/reference/digitize_bricard_a04.py A04_kinematics.png
+    python validation/reference/digitize_bricard_a04.py help/images/A04_kinematics.png [OUT.csv]
+
+(``OUT.csv`` defaults to the shipped ``src/psm/bricard_a04_p3.csv``).
 
 How the numbers are read (nothing of psm's own results is used):
 
@@ -15,6 +18,14 @@ How the numbers are read (nothing of psm's own results is used):
   columns 100, 224, ..., 720 (62 px/s; 0 and 10 s on the frame) and ``0.5, -0.5 m`` at
   rows 181 and 419 (238 px/m; the plot's limits are a little wider than +-1 m, so the
   frame's rows 60 and 540 are not +-1 m, and the ticks at 0 and +-1 m sit under curves);
+- the half-pixel convention: matplotlib snaps the one-pixel tick marks to whole pixels,
+  but draws the anti-aliased curves where they are, so a curve's pixel index ``k`` is at
+  ``k + 0.5`` in the ticks' pixel coordinate. Measured on features of the plot that do not
+  depend on psm: the motion starts at rest at z = 0, a turning point it returns to every
+  half period, and the fitted apexes of the black z curve near 2.5, 5 and 7.5 s are at
+  rows 299.54-299.55 (not 300); the z extrema repeat every 154.74 px, which puts t = 0
+  at column 99.52 (not 100). Without the shift every value would read 0.0021 m high and
+  every time 0.008 s early;
 - "black" pixels: all three channels below 80 of 255 (the coloured curves under the
   reference are lighter in at least one channel); the plot frame (3 px on each side) and
   the legend box are left out;
@@ -24,8 +35,9 @@ How the numbers are read (nothing of psm's own results is used):
   it (the legend's colours, within 30 of 255 per channel, looked for 4 px above and
   below the run); a run bordered by no colour or by two (curves crossing) is left out.
 
-The rows are ``t [s], component (x, y or z), value [m]``; the reading resolution is
-stated in the CSV's header and used by ``harness.bricard``'s ``reference`` part.
+The rows are ``t [s], component (x, y or z), value [m]``; the CSV's header states the
+plot's scale (one pixel in s and m); the reading resolution in pixels is derived in
+``validation/gates.toml`` (``harness.bricard``'s ``reference`` part).
 """
 
 from __future__ import annotations
@@ -91,25 +103,30 @@ def trace(path: Path) -> list[tuple[float, str, float]]:
                 continue
             k = label(rgb, col, first, last)
             if k is not None:
-                out.append((ta + tb * col, k, va + vb * 0.5 * (first + last)))
+                # the half-pixel convention (module docstring)
+                out.append((ta + tb * (col + 0.5), k, va + vb * (0.5 * (first + last) + 0.5)))
     return out
 
 
 def main(argv: list[str]) -> None:
     rows = trace(Path(argv[1]))
+    out = Path(argv[2]) if len(argv) > 2 else OUT
     tb = axis(X_TICKS)[1]
     vb = axis(Y_TICKS)[1]
     lines = [
         "# IFToMM A04 (Bricard's mechanism): reference P3 trajectory, digitized",
-        "# source: RehabEngGroup/MBSbenchmarksInOpenSim c76fa61, help/images/A04_kinematics.png",
-        "# (the black 'Reference' curves); method: validation/reference/digitize_bricard_a04.py",
+        "# reference solution of the IFToMM benchmark (M. Gonzalez, D. Dopico, U. Lugris,",
+        "# J. Cuadrado, Multibody System Dynamics 16(2) 179-190, 2006), as drawn in",
+        "# RehabEngGroup/MBSbenchmarksInOpenSim c76fa61, help/images/A04_kinematics.png",
+        "# (blob 8467c346; GPL-3.0: the image is not redistributed, only values measured on",
+        "# it); the black 'Reference' curves; method: validation/reference/digitize_bricard_a04.py",
         f"# scale: {abs(1 / tb):.4f} px/s, {abs(1 / vb):.4f} px/m (one pixel: "
         f"{abs(tb):.5f} s, {abs(vb):.5f} m)",
         "t_s,component,value_m",
     ]
     lines += [f"{t:.4f},{k},{v:.5f}" for t, k, v in sorted(rows, key=lambda r: (r[1], r[0]))]
-    OUT.write_text("\n".join(lines) + "\n", encoding="utf-8")
-    print(f"{len(rows)} points -> {OUT}")
+    out.write_text("\n".join(lines) + "\n", encoding="utf-8")
+    print(f"{len(rows)} points -> {out}")
 
 
 if __name__ == "__main__":

@@ -28,9 +28,10 @@ tolerance is what it is):
   true motion to within the reading resolution ``r``, a point lies within ``r`` plus the
   engine's own step error of its curve (triangle inequality); that error, to first
   order the distance of the ``dt / 2`` curve to the ``dt`` curve, is measured in the
-  same pixels (:func:`step_error_pixels`). The deviation is the largest over the
-  engines of (the largest point distance less the engine's step error) [px], gated at
-  ``r``.
+  same pixels at each point (:func:`reference_excess`). The deviation is the largest
+  over the points and the first-order engines (:data:`FIRST_ORDER`: the step-error
+  estimate is first order; PyBullet's is reported) of the point's distance less that
+  error [px], gated at ``r``.
 """
 
 from __future__ import annotations
@@ -105,22 +106,29 @@ SEARCH = 0.5
 END_MARGIN = 0.1
 
 
-def _pixel_distances(
-    points: Array, times: Array, values: Array, px_per_s: float, px_per_m: float
-) -> Array:
+def _nearest(
+    points: Array,
+    times: Array,
+    values: Array,
+    px_per_s: float,
+    px_per_m: float,
+    margin: float = END_MARGIN,
+) -> tuple[Array, Array]:
     """Each point ``(t, v)``'s distance in pixels to the curve ``values(times)``, drawn
-    every :data:`CURVE_STEP`; points after the curve's end less :data:`END_MARGIN` are
-    left out."""
+    every :data:`CURVE_STEP`, and the curve's point ``(t, v)`` nearest to it (n, 2);
+    points after the curve's end less ``margin`` are left out."""
     fine = np.arange(times[0], times[-1] + 0.5 * CURVE_STEP, CURVE_STEP)
     curve = np.interp(fine, times, values)
-    dist = []
+    dist, near_pts = [], []
     for t, v in points:
-        if t > times[-1] - END_MARGIN:
+        if t > times[-1] - margin:
             continue
-        near = np.abs(fine - t) <= SEARCH
+        near = np.flatnonzero(np.abs(fine - t) <= SEARCH)
         gap = np.hypot((fine[near] - t) * px_per_s, (curve[near] - v) * px_per_m)
+        j = near[int(np.argmin(gap))]
         dist.append(float(np.min(gap)))
-    return np.array(dist)
+        near_pts.append((fine[j], curve[j]))
+    return np.array(dist), np.array(near_pts).reshape(-1, 2)
 
 
 def reference_distances(run: Run, ref: bricard.Reference) -> dict[str, Array]:
@@ -128,22 +136,24 @@ def reference_distances(run: Run, ref: bricard.Reference) -> dict[str, Array]:
     the plot's pixels (module docstring; the tests' runs are shorter than 10 s: points
     past a run's end are left out)."""
     return {
-        k: _pixel_distances(ref.points[k], run.times, run.point[:, i], ref.px_per_s, ref.px_per_m)
+        k: _nearest(ref.points[k], run.times, run.point[:, i], ref.px_per_s, ref.px_per_m)[0]
         for i, k in enumerate("xyz")
     }
 
 
-def step_error_pixels(run: Run, half: Run, ref: bricard.Reference) -> float:
-    """The first-order step error of the ``half``-step run in the plot's pixels: the
-    largest distance of its P3 samples (every 0.05 s) to the ``dt`` run's curve, at the
-    plot's scale (the error of P3(dt/2) is P3(dt) - P3(dt/2) to first order)."""
-    every = max(1, round(0.05 / float(half.times[1] - half.times[0])))
-    worst = 0.0
-    for i in range(3):
-        pts = np.column_stack([half.times[::every], half.point[::every, i]])
-        d = _pixel_distances(pts, run.times, run.point[:, i], ref.px_per_s, ref.px_per_m)
-        worst = max(worst, float(np.max(d)))
-    return worst
+def reference_excess(run: Run, half: Run, ref: bricard.Reference) -> dict[str, Array]:
+    """Per component and point, the point's pixel distance to the ``half``-step curve
+    less that curve's own step error there: the distance, in the same pixels, from the
+    ``half`` curve's point nearest to the reference point to the ``dt`` curve (the error
+    of P3(dt/2) is P3(dt) - P3(dt/2) to first order) (module docstring)."""
+    out: dict[str, Array] = {}
+    for i, k in enumerate("xyz"):
+        d, near = _nearest(ref.points[k], half.times, half.point[:, i], ref.px_per_s,
+                           ref.px_per_m)  # fmt: skip
+        # every nearest point is kept (margin 0): it lies on the half-step curve itself
+        e, _ = _nearest(near, run.times, run.point[:, i], ref.px_per_s, ref.px_per_m, 0.0)
+        out[k] = d - e
+    return out
 
 
 def p3_distance(a: Run, b: Run) -> float:
@@ -170,7 +180,8 @@ def judge(
     ref = bricard.reference_p3() if reference is None else reference
     ref_dist = {e: reference_distances(r, ref) for e, r in m.half.items()}
     ref_max = {e: float(max(np.max(d) for d in v.values())) for e, v in ref_dist.items()}
-    ref_step = {e: step_error_pixels(m.runs[e], m.half[e], ref) for e in m.half}
+    excess = {e: reference_excess(m.runs[e], m.half[e], ref) for e in m.half}
+    ref_excess = {e: float(max(np.max(d) for d in v.values())) for e, v in excess.items()}
     ref_mean = {e: {k: float(np.mean(d)) for k, d in v.items()} for e, v in ref_dist.items()}
     dof = {e: mobility(j) for e, (j, _) in m.matrices.items()}
     mass = {e: reduced_mass(j, mm) for e, (j, mm) in m.matrices.items()}
@@ -188,14 +199,14 @@ def judge(
         "mass_matrix": max(rel.values()) if rel else None,
         **{f"energy_{e}": energy.get(e) for e in FIRST_ORDER},
         "p3": max(ratios.values()) if len(ratios) else None,
-        "reference": max(ref_max[e] - ref_step[e] for e in ref_max),
+        "reference": max(ref_excess[e] for e in FIRST_ORDER if e in ref_excess),
     }
     numbers: dict[str, Any] = {
         "dof": dof, "reduced_mass": mass, "mass_relative": rel, "energy_ratio": energy,
         "energy_variation_dt": drift, "energy_variation_half_dt": drift_half,
         "energy_order": order, "p3_step_error": errors, "p3_pairwise": pairs,
         "p3_ratio": ratios, "reference_px_max": ref_max, "reference_px_mean": ref_mean,
-        "reference_step_px": ref_step,
+        "reference_excess_px": ref_excess,
         "reference_points": {k: len(v) for k, v in ref.points.items()},
         "odd_one_out": three_way.odd_of_pairs(pairs, min(errors.values()))
         if len(pairs) == 3 else None,
@@ -272,9 +283,9 @@ def _detail(n: Mapping[str, Any], dt: float, mujoco: bool) -> str:
         "A04_kinematics.png, 62 px/s, 238 px/m); largest distance of a point to each "
         f"engine's curve at dt = {dt / 2:g} s "
         + f(f"{e} {v:.2f} px" for e, v in n["reference_px_max"].items())
-        + ", less the engine's own step error in the same pixels ("
-        + f(f"{e} {v:.2f}" for e, v in n["reference_step_px"].items())
-        + ") against the reading resolution 1.5 px"
+        + "; less each curve's own step error at the point, in the same pixels: "
+        + f(f"{e} {v:.2f} px" for e, v in n["reference_excess_px"].items())
+        + " (gated for the first-order engines, PyBullet's reported)"
         + " (mean per component "
         + f(
             f"{e} " + "/".join(f"{d:.2f}" for d in v.values())
