@@ -1,8 +1,9 @@
-"""controllers.time_domain: the shipped leg controllers (IFF, DVF, the feedforward for the
-damped strut) in every engine's time domain against Parseval on the same discrete loop.
-The prediction's loop against psm.control.loop's stepped loop of the same realization,
-the Schur response against the realization's own, the gate shown to fail when an engine
-or the prediction is off, and an engine's error as the record's failure."""
+"""controllers.time_domain: the shipped leg controllers (IFF, DVF, the paper's feedforward
+plus IFF, the feedforward for the damped strut) in every engine's time domain against
+Parseval on the same discrete loop. The prediction's loop against psm.control.loop's
+stepped loop of the same realization, the Schur response against the realization's own,
+the gate shown to fail when an engine or the prediction is off, and an engine's error as
+the record's failure."""
 
 from __future__ import annotations
 
@@ -12,6 +13,7 @@ import numpy as np
 import pytest
 
 from perturb import overridden, perturbed, result
+from psm.control import ff_damped
 from psm.control import loop as lp
 from psm.signals import jitter
 from psm.validation import claims_controllers_time as ctt
@@ -48,6 +50,7 @@ def test_the_engines_run_the_controllers_the_frequency_claims_close(ctx, rpy):
         "iff": d.iff.controller(exact, dt).realization(),
         "dvf": d.dvf.controller(dt).realization(),
         "ff_damped": d.ff_damped.realization(ctx.design.control, dt),
+        "ff_iff": ff_damped.plain_sum(d.ff_gains, d.iff, exact).realization(ctx.design.control, dt),
     }
     for kind, r in want.items():
         got = runs.leg_controller_spec(ctx, rpy, kind).build().realization()
@@ -164,7 +167,7 @@ def test_an_engine_error_is_the_records_failure(ctx, rpy, record):
 
 def test_the_report_shows_each_engines_rejection(ctx, record):
     """The report's controllers table gets each engine's smallest measured rejection
-    from this record's JSON (the feedforward plus IFF, not run in the engines, none)."""
+    from this record's JSON, for every leg controller it runs."""
     from psm.validation import claims_controllers as cc
     from psm.validation import report_controllers as rc
 
@@ -175,7 +178,7 @@ def test_the_report_shows_each_engines_rejection(ctx, record):
         for e in fmj.engines():
             want = min(min(row[name][e]["rejection"]) for row in per.values())
             assert f"{e} {want:.2f}" in last[name], (kind, last[name])
-    assert last["feedforward + iff"] == ""
+    assert set(runs.LEG_CONTROLLERS.values()) <= set(last)
 
 
 @pytest.mark.parametrize("engine", ["pinocchio", "pybullet"])

@@ -92,6 +92,9 @@ class FfDamped:
     iff: iff_mod.Iff
     k_f: Array
     c_f: Array
+    #: False for the plain sum of the feedforward and the IFF (:func:`plain_sum`): the
+    #: force sensor's expected inertial force is not taken out of the IFF's input.
+    correction: bool = True
 
     def h(self, s: CArray) -> CArray:
         """The IFF ``H(s) = -g / (s + omega_i)`` at ``s`` (any shape)."""
@@ -108,6 +111,8 @@ class FfDamped:
         s = tr.laplace(freq_hz)
         m = 1.0 if filters is None else filters.m(freq_hz)[:, None, None]
         paper = ff.k_we_at(self.gains, filters, s)
+        if not self.correction:
+            return np.asarray(paper)
         return np.asarray(paper - self.h(s) * m * s * s * self.gains.acc)
 
     def state_space(self, filters: ff.Filters) -> StateSpace:
@@ -115,7 +120,7 @@ class FfDamped:
         the fine forces: states the paper's filter bank's, then the IFF's three."""
         channel = _analog_channel(filters)
         a1, b1, c1, d1 = ff._assemble(self.gains, channel)
-        _, _, ce, de = ff._assemble(_inertial(self.gains), channel)
+        _, _, ce, de = ff._assemble(self._inertial(), channel)
         n1 = a1.shape[0]
         g, wi = self.iff.g, self.iff.omega_i
         eye, z = np.eye(3), np.zeros
@@ -139,7 +144,7 @@ class FfDamped:
             raise ParameterError("dt", dt, "must be positive and finite [s]")
         channel = _digital_channel(control, dt)
         a1, b1, c1, d1 = ff._assemble(self.gains, channel)
-        _, _, ce, de = ff._assemble(_inertial(self.gains), channel)
+        _, _, ce, de = ff._assemble(self._inertial(), channel)
         ai, bi, ci, di, _ = cont2discrete(
             (-self.iff.omega_i * np.eye(3), np.eye(3), -self.iff.g * np.eye(3), np.zeros((3, 3))),
             dt, method="bilinear",
@@ -154,6 +159,15 @@ class FfDamped:
                        z((3, 3))]), f_x])  # fmt: skip
         b = np.vstack([np.hstack([b1, z((n1, 6))]), bi @ e_u, f_u])
         return DiscreteStateSpace(a, b, f_x, f_u, dt, DISCRETE_READS, FORCES)
+
+    def _inertial(self) -> ff.Gains:
+        """The gains of the force the IFF's input is corrected by: the expected inertial
+        strut force, or none for the plain sum."""
+        g = _inertial(self.gains)
+        if self.correction:
+            return g
+        zero = np.zeros_like(g.acc)
+        return ff.Gains(acc=zero, vel=zero, dis=zero, source=g.source)
 
     def controller(self, control: Control, dt: float) -> LinearController:
         """:meth:`realization` stepped (:class:`psm.control.base.LinearController`)."""
@@ -195,6 +209,19 @@ def design(model: LinearModel, iff: iff_mod.Iff | None = None) -> FfDamped:
         k_f=np.asarray(model.k_f, dtype=float),
         c_f=np.asarray(model.c_f, dtype=float),
     )
+
+
+def plain_sum(gains: ff.Gains, iff: iff_mod.Iff, model: LinearModel) -> FfDamped:
+    """The paper's feedforward of ``gains`` and the IFF ``iff`` side by side on the
+    strut of ``model``, with nothing taken out of the force sensor: ``F = K_we q_b + H
+    (F - K_f d_f - C_f d_f')``, the frequency-domain ``feedforward + iff`` of
+    :mod:`psm.validation.controller_loops`. Its discrete realization (:meth:`FfDamped.
+    realization`, :attr:`FfDamped.correction` False) feeds the IFF the previous total
+    force, as the force sensor sees it."""
+    return FfDamped(
+        gains=gains, iff=iff, k_f=np.asarray(model.k_f, dtype=float),
+        c_f=np.asarray(model.c_f, dtype=float), correction=False,
+    )  # fmt: skip
 
 
 def factory(setting: Setting) -> LinearController:

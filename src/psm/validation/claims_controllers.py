@@ -83,8 +83,7 @@ def rolloff(ctx: Context) -> dict[str, Any]:
     equiripple at the design's attenuation), the issue's reference. A controller meets the
     roll-off when every measurement's gain falls at least as far as ``M``: a gain that
     stays flat or rises above 1 kHz (a rate feedback, a damper term) passes the sensors'
-    noise and excites the unmodeled high-frequency modes with full gain. ``feedforward +
-    iff`` is the two controllers side by side (their reads are disjoint)."""
+    noise and excites the unmodeled high-frequency modes with full gain."""
     (lo, edge), _ = ROLLOFF_BANDS_HZ
     nyquist = 0.5 / ctx.design.disturbance.time_step
     f = np.geomspace(lo, nyquist, ROLLOFF_POINTS)[:-1]  # z = -1 itself left out
@@ -99,7 +98,6 @@ def rolloff(ctx: Context) -> dict[str, Any]:
         )
         for name, kind in kinds.items()
     }
-    blocks["feedforward + iff"] = {**blocks["feedforward"], **blocks["iff"]}
     out: dict[str, Any] = {"lowpass_db": reference, "nyquist_hz": nyquist, "controllers": {}}
     for name in cl.CONTROLLERS:
         worst = max(blocks[name].values())

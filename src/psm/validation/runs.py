@@ -305,7 +305,10 @@ CONTROLLERS = ("paper", "exact", "ideal")
 #: The shipped controllers that read the fine legs (psm.validation.controller_loops), run
 #: in the engines over the full record by controllers.time_domain: kind -> the name of
 #: the controller in :data:`psm.validation.controller_loops.CONTROLLERS`.
-LEG_CONTROLLERS = {"iff": "iff", "dvf": "dvf", "ff_damped": "feedforward (damped) + iff"}
+LEG_CONTROLLERS = {
+    "iff": "iff", "dvf": "dvf", "ff_iff": "feedforward + iff",
+    "ff_damped": "feedforward (damped) + iff",
+}  # fmt: skip
 #: The exact-gain and ideal-controller runs are this fraction of the record length (they
 #: are findings; the paper's controller gets the full record).
 VARIANT_FRACTION = 0.25
@@ -371,6 +374,11 @@ def _leg_realization(ctx: Context, rpy_deg: Rpy, kind: str) -> Any:
         return k_iff.controller(exact, dt).realization()
     if kind == "dvf":
         return dvf.design(exact).controller(dt).realization()
+    if kind == "ff_iff":
+        from psm.control import feedforward as ff
+
+        paper = ff.gains(pose_case(ctx, ctx.design, rpy_deg).analytic.linear, "Appendix A")
+        return ff_damped.plain_sum(paper, k_iff, exact).realization(ctx.design.control, dt)
     return ff_damped.design(exact, k_iff).realization(ctx.design.control, dt)
 
 
