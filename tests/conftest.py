@@ -10,14 +10,16 @@ import copy
 import importlib
 import json
 import os
+import subprocess
 import tomllib
-from collections.abc import Mapping, Sequence
+from collections.abc import Iterator, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
 import pytest
 from hypothesis import HealthCheck, settings
 
+import cluster
 from psm.design import Design, ideal_design, reference_design, shipped_design_text
 from psm.model.kinematics import Geometry
 
@@ -87,6 +89,14 @@ def reference_tables() -> dict[str, Any]:
 #: psm.design.generate.generate(0)'s text, committed: a generated design whose numbers
 #: are the same on every CPU (tests/data/generated_0.toml says why).
 GENERATED_0 = Path(__file__).parent / "data" / "generated_0.toml"
+
+
+@pytest.fixture
+def external_cluster(tmp_path) -> Iterator[tuple[str, list[subprocess.Popen[bytes]]]]:
+    """A ``dask scheduler`` and two ``dask worker`` processes (tests/cluster.py), as a
+    user starts them; all stopped afterwards."""
+    with cluster.external_cluster(tmp_path) as found:
+        yield found
 
 
 @pytest.fixture(scope="session")

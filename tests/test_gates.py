@@ -598,6 +598,26 @@ def test_map_fails_when_its_margins_are_off(ctx, monkeypatch):
             monkeypatch.undo()
 
 
+def test_map_fails_when_its_grid_path_parts_from_it(ctx):
+    """The record's grid part (psm.validation.map_grid): the grid sweep's delay margin at
+    the map's lightest, least damped point moved by 1e-6 relative (ten times the 1e-7
+    tolerance): the record's agreement fails on grid_margin, the other parts as they
+    were."""
+    from psm.validation import map_grid as mg
+
+    before = cmap.stability_map(ctx).agreement
+    assert before["status"] == "pass" and before["deviation"]["grid_margin"] < 1e-7
+    need = mg.grid_point_need(ctx, 0, 0)
+    row = dict(ctx.result(need))
+    row[mg.MARGIN_KEY] *= 1.0 + 1e-6
+    with overridden(ctx, need, row):
+        part = cmap.stability_map(ctx).agreement
+    assert part["status"] == "fail"
+    assert part["deviation"]["grid_margin"] == pytest.approx(1e-6, rel=1e-3)
+    for other in ("exactness", "pybullet", "grid_verdicts"):
+        assert part["deviation"][other] == before["deviation"][other], other
+
+
 def test_unmodeled_mode_fails_on_a_stretched_record(ctx):
     """PyBullet's run of the variant read on a time axis 10 % too long: its 4.47 Hz mode
     looks 0.40 Hz lower, far beyond the bound (1/window ~ 0.7 rad/s = 0.1 Hz)."""

@@ -15,12 +15,12 @@ import signal
 import subprocess
 import sys
 import time
-from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
 import pytest
 
+from cluster import PROCESS_SECONDS
 from psm.design import reference_design
 from psm.validation.runner import run
 
@@ -29,9 +29,6 @@ PSM = str(Path(sys.executable).with_name("psm"))
 #: How long the Ctrl-C test lets the cluster work before the interrupt [s]: far inside a
 #: quick run (over 40 s on two cores).
 CLUSTER_UP_SECONDS = 3.0
-#: How long a cluster process may take to start or to go away [s] (process start-up and
-#: Dask's own close timeouts are a few seconds; this is an upper bound, not a measurement).
-PROCESS_SECONDS = 60.0
 
 
 def _records(payload: dict[str, Any], prefix: str) -> str:
@@ -112,37 +109,6 @@ def _wait_gone(pids: set[int]) -> set[int]:
     while time.monotonic() < deadline and any(_alive(p) for p in pids):
         time.sleep(0.2)
     return {p for p in pids if _alive(p)}
-
-
-@pytest.fixture
-def external_cluster(tmp_path) -> Iterator[tuple[str, list[subprocess.Popen[bytes]]]]:
-    """A ``dask scheduler`` and two ``dask worker`` processes (one thread, no nanny: a
-    killed worker stays dead), as a user starts them; all stopped afterwards."""
-    file = tmp_path / "scheduler.json"
-    dask = [sys.executable, "-m", "dask"]
-    quiet = {"stdout": subprocess.DEVNULL, "stderr": subprocess.DEVNULL}
-    scheduler = subprocess.Popen(
-        [*dask, "scheduler", "--scheduler-file", str(file), "--port", "0",
-         "--dashboard-address", ":0"], **quiet,
-    )  # fmt: skip
-    procs = [scheduler]
-    try:
-        deadline = time.monotonic() + PROCESS_SECONDS
-        while not file.exists() and time.monotonic() < deadline:
-            time.sleep(0.2)
-        address = json.loads(file.read_text())["address"]
-        worker = [*dask, "worker", "--scheduler-file", str(file), "--nthreads", "1",
-                  "--no-nanny", "--memory-limit", "0"]  # fmt: skip
-        procs += [subprocess.Popen(worker, **quiet) for _ in range(2)]
-        from distributed import Client
-
-        with Client(address, timeout=PROCESS_SECONDS) as client:
-            client.wait_for_workers(2, timeout=PROCESS_SECONDS)
-        yield address, procs[1:]
-    finally:
-        for p in reversed(procs):
-            p.kill()
-            p.wait()
 
 
 def _busy_worker(

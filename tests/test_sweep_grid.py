@@ -268,3 +268,53 @@ def test_the_stability_map_is_a_grid_sweep():
     np.testing.assert_array_equal(np.isfinite(got_margin), finite)
     np.testing.assert_allclose(got_margin[finite], m.delay_margin[finite], rtol=MARGIN_RTOL)
     assert np.all(np.abs(m.delay_margin[finite] / MAP_DELAY - 1.0) > 0.02)
+
+
+# --------------------------------------------------------------------------------------
+# an external scheduler
+
+#: A 2 x 2 grid for the external cluster: four points, each its own task (--chunk 1).
+CLUSTER_AXES = ("actuators.k_f=45000:55000:2", "actuators.c_f=20:30:2")
+
+
+def _parquet_rows(folder):
+    import pyarrow.parquet as pq
+
+    return pq.read_table(folder / "samples.parquet").to_pylist()
+
+
+def test_the_grid_through_an_external_scheduler_gives_the_in_process_rows(
+    external_cluster, tmp_path, capsys
+):
+    """``psm sweep --grid ... --scheduler ADDRESS`` against ``dask scheduler`` + two ``dask
+    worker`` processes (tests/cluster.py), chunks of one point, against ``--workers 0``:
+    the same table (samples.parquet: exact floats), each row's index, grid indices, field
+    values and status exactly, every metric to the round-off of _same_rows (a row
+    depends on its index alone, one BLAS thread in every mode: psm.validation.sweep_grid,
+    psm.validation.scheduler); the CSV has the same rows; sweep.json counts two workers."""
+    from psm.cli import main
+
+    address, _ = external_cluster
+    grid = [a for spec in CLUSTER_AXES for a in ("--grid", spec)]
+    here, there = tmp_path / "here", tmp_path / "there"
+    base = ["sweep", *grid, "--grid-controller", "point", "--chunk", "1"]
+    assert main([*base, "--workers", "0", "--out", str(here)]) == 0
+    assert main([*base, "--scheduler", address, "--out", str(there)]) == 0
+    capsys.readouterr()
+    a, b = _parquet_rows(here), _parquet_rows(there)
+    assert [r["sample"] for r in a] == [r["sample"] for r in b] == [0, 1, 2, 3]
+    assert [(r["grid[0]"], r["grid[1]"]) for r in b] == [(0, 0), (0, 1), (1, 0), (1, 1)]
+    for ra, rb in zip(a, b, strict=True):
+        assert list(ra) == list(rb) and ra["status"] == rb["status"] == "ok"
+        exact = [k for k, v in ra.items() if not isinstance(v, float)]
+        assert {k: ra[k] for k in exact} == {k: rb[k] for k in exact}
+        for name in CLUSTER_AXES:  # the grid's own values: the same linspace, exactly
+            field = name.split("=")[0]
+            assert ra[field] == rb[field], field
+        num = [k for k, v in ra.items() if isinstance(v, float)]
+        np.testing.assert_allclose([rb[k] for k in num], [ra[k] for k in num], rtol=1e-12)
+    assert len({round(r["flown.max_attenuation_db"], 6) for r in a}) == 4  # four designs
+    lines = [(f / "samples.csv").read_text().splitlines() for f in (here, there)]
+    assert len(lines[0]) == len(lines[1]) == 5 and lines[0][0] == lines[1][0]
+    cost = json.loads((there / "sweep.json").read_text())["cost"]
+    assert cost["workers"] == 2

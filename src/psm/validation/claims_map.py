@@ -2,7 +2,8 @@
 the fine damping with the delay (paper Eq. 64's robustness argument, which the paper
 leaves untested beyond its four points), by the exact plant on a grid, with PyBullet spot
 checks on both sides of the boundary (:func:`map_spot`, a :class:`~psm.validation.work.
-Need` per spot).
+Need` per spot), and a sub-grid of it through the grid sweep (:mod:`psm.validation.
+map_grid`, a Need per point).
 """
 
 from __future__ import annotations
@@ -18,7 +19,7 @@ from psm.errors import ParameterError
 from psm.model import stability as st
 from psm.model import stability_map as smap
 from psm.signals.timedomain import TimeHistory
-from psm.validation import figures_stability
+from psm.validation import figures_stability, map_grid
 from psm.validation.context import Context
 from psm.validation.durations import (
     MAP_SECONDS,
@@ -91,7 +92,7 @@ def stability_map_result(ctx: Context) -> MapResult:
 def map_need(ctx: Context) -> Need:
     """The stability map: a Need of its own, made once, read by the map's claim and by
     the plan of its spot checks."""
-    nm, nc = (8, 6) if ctx.quick else (24, 16)
+    nm, nc = map_grid.map_shape(ctx)
     label = f"stability map: {nm} bus masses x {nc} fine dampings"
     return Need("analytic", _stability_map, (), label)
 
@@ -99,9 +100,8 @@ def map_need(ctx: Context) -> Need:
 def _stability_map(ctx: Context) -> MapResult:
     d = ctx.design
     light = d.support_module_light.body.mass / d.support_module.body.mass
-    nm, nc = (8, 6) if ctx.quick else (24, 16)
-    fac = np.geomspace(light / 1.25, 2.0, nm)
-    dampings = np.geomspace(d.actuators.c_f, d.actuators.c_f_large, nc)
+    nm, nc = map_grid.map_shape(ctx)
+    fac, dampings = map_grid.map_axes(ctx)
     osm = cases(ctx)[0]
     body = bus_inertia(ctx)
     ctx.progress(f"stability map: {nm} bus masses x {nc} fine dampings")
@@ -277,9 +277,15 @@ def map_seconds(ctx: Context, root: complex | None = None) -> float:
 
 
 def map_needs(ctx: Context) -> list[Need]:
-    """The map and its spot checks in PyBullet (chosen from the map, so planned once the
-    map is made)."""
-    return [map_need(ctx)] + [map_spot(ctx, sp) for sp in spots(ctx)]
+    """The map, its sub-grid through the grid sweep (:mod:`psm.validation.map_grid`) and
+    its spot checks in PyBullet (chosen from the map, so planned once the map is made)."""
+    return [map_need(ctx), *map_grid.grid_needs(ctx)] + [map_spot(ctx, sp) for sp in spots(ctx)]
+
+
+def _past(ctx: Context) -> Any:
+    """Whether the map's point (``i``, ``j``) is stable again at ``tau``, past the end of
+    its first unstable interval (:func:`point_interval`)."""
+    return lambda i, j, tau: point_interval(ctx, i, j)[1] <= tau
 
 
 def map_spot_job(ctx: Context, spot: Any) -> PyBulletJob:
@@ -332,6 +338,7 @@ def stability_map(ctx: Context) -> Record:
     else:  # infinite or zero by both paths, or a difference of kind
         exactness = 0.0 if batched == per_point else np.inf
     checks = spots(ctx)
+    via_grid = map_grid.grid_check(ctx, m, _past(ctx))
     rows = []
     wrong = 0
     for sp in checks:
@@ -375,7 +382,7 @@ def stability_map(ctx: Context) -> Record:
     v_lo = float(v_finite[finite].min()) if finite.any() else None
     v_hi_any = float(v_finite[~finite].max()) if (~finite).any() else None
     path, fig = ctx.figure_path("stability_map.png")
-    _map_figure(ctx, res, checks, rows, path)
+    _map_figure(ctx, res, checks, rows, via_grid.points, path)
     n_side = {s: sum(1 for r in rows if r["map"] == s) for s in ("stable", "unstable")}
     lengths = ", ".join(f"{r['record_s']:g}" for r in rows) or "no"
     detail = (
@@ -441,7 +448,8 @@ def stability_map(ctx: Context) -> Record:
     # points near it change too slowly for a record within the budget, has none)
     crossed = spot_delay(ctx) is not None and all(n_side.values())
     # not judged (None) where a side has no decisive spot: the part's status says so
-    deviation = {"exactness": exactness, "pybullet": float(wrong) if crossed else None}
+    deviation = {"exactness": exactness, "pybullet": float(wrong) if crossed else None,
+                 "grid_margin": via_grid.margin, "grid_verdicts": via_grid.verdicts}  # fmt: skip
     return finding_record(
         gate,
         paper="not studied (the paper tests four points at 0.02 s)",
@@ -462,7 +470,7 @@ def stability_map(ctx: Context) -> Record:
                 "the budget)"
             )
             + f"; the map's margin at its lightest, least damped point against the "
-            f"per-point loci: {exactness:.1e} relative",
+            f"per-point loci: {exactness:.1e} relative; {via_grid.detail}",
         ),
         extra={
             "factors": m.factors.tolist(),
@@ -478,6 +486,13 @@ def stability_map(ctx: Context) -> Record:
             "spot_delay_s": spot_delay(ctx),
             "spots_on_the_predicted_side": len(rows) - wrong,
             "refined_windings": m.refined,
+            "grid_check": {
+                "axes": list(map_grid.grid_specs(ctx)),
+                "controller": "point",
+                "loop_delay_s": ctx.design.control.loop_delay,
+                "points": via_grid.points,
+                "reason": via_grid.reason,
+            },
         },
     )
 
@@ -490,8 +505,9 @@ def _margin_grows(m: smap.StabilityMap) -> bool:
 
 
 def _map_figure(
-    ctx: Context, res: MapResult, checks: list[Spot], rows: list[dict[str, Any]], path: Any
-) -> None:
+    ctx: Context, res: MapResult, checks: list[Spot], rows: list[dict[str, Any]],
+    grid_points: list[dict[str, Any]], path: Any,
+) -> None:  # fmt: skip
     from psm.paper import SUPPORT_CASES
 
     d = ctx.design
@@ -511,4 +527,6 @@ def _map_figure(
     figures_stability.stability_map(
         mass, m.dampings, m.delay_margin, m.peak_gain, m.mobility, MAP_DELAYS, cases_, spots_,
         checks[0].delay if checks else None, path,
+        grid_checked=[(p["factor"] * d.support_module.body.mass, p["c_f"], p["relative"])
+                      for p in grid_points],
     )  # fmt: skip

@@ -173,10 +173,14 @@ def stability_map(
     spots: Sequence[MapSpot],
     spot_delay: float | None,
     path: Path,
+    grid_checked: Sequence[tuple[float, float, float | None]] = (),
 ) -> Figure:
     """The stability map: the delay margin over support-module bus mass x fine damping
     (every delay slice is a contour of it: stable below the contour's delay), the paper's
-    four cases and PyBullet's spot checks (at ``spot_delay`` [s]) marked; and the largest
+    four cases, PyBullet's spot checks (at ``spot_delay`` [s]) and the points checked
+    through the grid sweep (``grid_checked``: bus mass [kg], damping [N*s/m], the
+    margins' relative difference, None where of different kind or not computed) marked;
+    and the largest
     loop gain against the mobile-base factor ``v`` for a few dampings. ``margin`` [s]
     (infinite: stable for any delay) and ``peak`` are (mass, damping) grids over ``mass``
     [kg] and ``dampings`` [N*s/m]; ``delays`` [s] are the slices drawn."""
@@ -202,6 +206,14 @@ def stability_map(
         ax.plot(c.bus_mass_kg, c.c_f, "r*", markersize=12, markeredgecolor="white")
         ax.annotate(c.name, (c.bus_mass_kg, c.c_f), xytext=(6, 4),
                     textcoords="offset points", color="red", fontsize=8)  # fmt: skip
+    if grid_checked:
+        rel = [r for _, _, r in grid_checked if r is not None]
+        worst = (f"margins within {max(rel):.1e} relative" if len(rel) == len(grid_checked)
+                 else "some not computed or of another kind")  # fmt: skip
+        ax.plot([g[0] for g in grid_checked], [g[1] for g in grid_checked], "s",
+                markersize=13, markerfacecolor="none", markeredgecolor="black",
+                markeredgewidth=1.2, label=f"through psm sweep --grid: {worst}")  # fmt: skip
+        ax.legend(fontsize=7, loc="best", framealpha=0.6)
     for s in spots:
         agree = s.map_verdict == s.pybullet_verdict
         ax.plot(s.bus_mass_kg, s.c_f, "o" if s.map_verdict == "stable" else "X", markersize=8,
