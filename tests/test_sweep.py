@@ -97,6 +97,18 @@ def test_the_table_is_the_same_on_a_local_cluster(prepared, in_process_rows):
     _same_rows(in_process_rows, b, prepared[0].names)
 
 
+def test_the_table_is_the_same_through_an_external_scheduler(
+    external_cluster, prepared, in_process_rows
+):
+    """``dask scheduler`` + two ``dask worker`` processes (tests/cluster.py), started as a
+    user starts them, chunks of one (one sample per task, spread over both workers): the
+    same rows as in process (sample i's draw depends on the seed and i alone)."""
+    address, _ = external_cluster
+    result = sweep_run.run_sweep(DESIGN, TOLERANCES, chunk=1, address=address, **KW)
+    assert result.cost["workers"] == 2  # ran on the cluster, not in this process
+    _same_rows(in_process_rows, result.rows, prepared[0].names)
+
+
 def test_a_failing_sample_is_recorded_not_raised():
     """A draw that puts c1's base joint onto f6's (test_tolerances): the row says so, and
     the summary counts it against every yield with no NaN anywhere."""
