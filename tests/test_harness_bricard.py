@@ -314,27 +314,81 @@ def test_reference_file_reads_as_the_published_start_and_ranges():
     assert z.min() > -0.5 - px and y.min() > -1.0 - px and y.max() < -0.85
 
 
-def test_reference_points_lie_on_smooth_curves():
-    """Each digitized point against the quadratic through its two neighbours on each side
-    (same component, all four within 0.3 s, points 0.065 s apart): a point of the wrong
-    component (a mislabelled run at a crossing) would sit tens of pixels off. The bound
-    in pixels: each reading errs by up to 1 px (the gate's resolution); the quadratic's
-    value at the middle is (-1/6, 2/3, 2/3, -1/6) of the four (points at -2, -1, 1, 2
-    steps), so it errs by up to 5/3 px, the point itself by 1 px; the curve's fourth
-    derivative over +-0.13 s adds ~A (w h)^4 / 6 with A ~ 1 m = 238 px, w ~ 2.5 rad/s
-    (the 2.5 s half period), h = 0.13 s: 4 px at the steepest x, 1 px for y and z;
-    so 3.7 px, plus the fourth-order term (5 px for x)."""
-    ref = bricard.reference_p3()
-    for k, model in zip("xyz", (4.0, 1.0, 1.0), strict=True):
-        t, v = ref.points[k].T
+#: The points a quadratic through each point's neighbours is fitted to, in steps of the
+#: digitizer's 4 columns (0.0645 s): both sides inside a run of points, and for the
+#: second and the last-but-one point of a run one side with one point, so each point
+#: but a run's first and last is checked. At the ends of a run (where the digitizer
+#: dropped the columns of a crossing) a mislabelled point lies where the two curves meet,
+#: within their separation one step away: not what this test can see.
+NEIGHBOURS = ((-2, -1, 1, 2), (-1, 1, 2), (-2, -1, 1))
+
+
+def _lagrange_sum(offsets):
+    """Sum of |weights| of the quadratic through ``offsets`` evaluated at 0."""
+    w = np.linalg.solve(
+        np.vander(np.array(offsets, float), 3).T @ np.vander(np.array(offsets, float), 3),
+        np.vander(np.array(offsets, float), 3).T,
+    )[-1]
+    return float(np.abs(w).sum())
+
+
+def _smooth_worst(ref):
+    """Per component, each checked point's worst distance [px] to the least-squares
+    quadratic through its neighbours, over the bound (below): at most 1 when smooth."""
+    step = 4.0 / ref.px_per_s
+    out = {}
+    for k, pts in ref.points.items():
+        t, v = pts.T
+        idx = np.round((t - t[0]) / step).astype(int)
+        at = {int(j): i for i, j in enumerate(idx)}
         worst = 0.0
-        for i in range(2, len(t) - 2):
-            nb = np.r_[i - 2 : i, i + 1 : i + 3]
-            if t[nb[-1]] - t[nb[0]] > 0.3:
-                continue
-            fit = np.polyfit(t[nb] - t[i], v[nb], 2)
-            worst = max(worst, abs(np.polyval(fit, 0.0) - v[i]) * ref.px_per_m)
-        assert worst <= 1.0 + 5.0 / 3.0 + model, (k, worst)
+        for i, j in enumerate(idx):
+            for offsets in NEIGHBOURS:
+                if all(j + o in at for o in offsets):
+                    nb = [at[j + o] for o in offsets]
+                    fit = np.polyfit(t[nb] - t[i], v[nb], 2)
+                    err = abs(np.polyval(fit, 0.0) - v[i]) * ref.px_per_m
+                    bound = 0.5 * (1.0 + _lagrange_sum(offsets)) + 0.03
+                    worst = max(worst, err / bound)
+                    break
+        out[k] = worst
+    return out
+
+
+def test_reference_points_lie_on_smooth_curves():
+    """Each digitized point against the quadratic through its neighbours of the same
+    component (:data:`NEIGHBOURS`): a point of the wrong component or misread would sit
+    off it. The bound: each reading's centre errs by up to 0.5 px (the gate's
+    reading_centre_px; the axes' scale errors are smooth, affine in t and v, and the
+    quadratic absorbs them exactly), the fit's value at the point by 0.5 px times the sum
+    of its |weights| (5/3 for (-2, -1, 1, 2), 5/3 for (-1, 1, 2)), the point itself by
+    0.5 px; the curve's third and fourth derivatives over +-2 steps add ~A (w h)^3 / 6
+    with A ~ 238 px, w ~ 2.5 rad/s (z's and y's 2.5 s period), h = 0.065 s: 0.03 px. The
+    same check fails when one point is moved by 10 px (the second half)."""
+    ref = bricard.reference_p3()
+    worst = _smooth_worst(ref)
+    assert all(w <= 1.0 for w in worst.values()), worst
+    for k in "xyz":
+        for i in (3, len(ref.points[k]) // 2):
+            moved = {c: p.copy() for c, p in ref.points.items()}
+            moved[k][i, 1] += 10.0 / ref.px_per_m
+            bad = _smooth_worst(bricard.Reference(moved, ref.px_per_s, ref.px_per_m))
+            assert bad[k] > 1.0, (k, i, bad[k])
+
+
+def test_a_malformed_reference_file_is_refused_by_name(tmp_path, monkeypatch):
+    """A row with an unknown component, and a file without its scale line: a DesignError
+    naming the file (and the line), not a KeyError or a silent skip."""
+    from psm.errors import DesignError
+
+    good = bricard.resources.files("psm").joinpath(bricard.REFERENCE_FILE).read_text()
+    monkeypatch.setattr(bricard.resources, "files", lambda _: tmp_path)
+    (tmp_path / bricard.REFERENCE_FILE).write_text(good + "1.0,w,0.5\n")
+    with pytest.raises(DesignError, match=r"bricard_a04_p3\.csv:"):
+        bricard.reference_p3()
+    (tmp_path / bricard.REFERENCE_FILE).write_text(good.replace("# scale:", "# none:"))
+    with pytest.raises(DesignError, match="scale"):
+        bricard.reference_p3()
 
 
 def test_reference_distance_is_the_pixel_distance_to_the_curve():
@@ -356,13 +410,13 @@ def test_reference_distance_is_the_pixel_distance_to_the_curve():
 
 
 def test_reference_part_fails_on_a_slower_period(gate, measured):
-    """Every engine's P3 played 3 % slow at both steps (t -> 1.03 t: a period 3 % long;
-    the engines move together, so the pairwise p3 part and each engine's own step error
-    stay within their gates, and only the reference can see it). Over these 2 s it lags 0.055 s,
-    3.4 px, at the last point compared (1.9 s); a time lag of d px on a curve of slope s
-    (px per px) is d |s| / sqrt(1 + s^2) off it, at least d / sqrt(2) = 2.4 px wherever
-    |s| >= 1 (x falls at ~4.6 px per px there), against the gate's 1.0 px: the reference
-    part fails, the others pass, and the unperturbed runs pass it."""
+    """Every engine's P3 played 1.2 % slow at both steps (t -> 1.012 t; the engines move
+    together, so the pairwise p3 part and each engine's own step error stay within their
+    gates, and only the reference can see it): the reference part fails, the others pass,
+    and the unperturbed runs pass it. 1.2 % is chosen to put the deviation between one
+    and one and a half times the tolerance (over these 2 s the lag reaches 0.023 s, 1.4
+    px in time, against reading resolutions of 0.7-1.5 px), so that a gate loosened by
+    half fails this test."""
     tol = gate.agreement_tol("reference")
     _, deviation = _status(gate, measured)
     assert deviation["reference"] <= tol
@@ -370,10 +424,10 @@ def test_reference_part_fails_on_a_slower_period(gate, measured):
     for out in (runs, half):
         for e, r in out.items():
             slow = np.column_stack(
-                [np.interp(r.times / 1.03, r.times, r.point[:, k]) for k in range(3)]
+                [np.interp(r.times / 1.012, r.times, r.point[:, k]) for k in range(3)]
             )
             out[e] = r._replace(point=slow)
     status, bad = _status(gate, replace(measured, runs=runs, half=half))
-    assert bad["reference"] > tol and status == "fail"
+    assert tol < bad["reference"] < 1.5 * tol and status == "fail"
     others = {k: v for k, v in bad.items() if k != "reference"}
     assert agreement_part(gate, {**others, "reference": 0.0}, "")["status"] != "fail"

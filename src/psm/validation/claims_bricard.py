@@ -25,13 +25,13 @@ tolerance is what it is):
   digitized points, as the distance in the plot's pixels from each point to the engine's
   curve (drawn at the plot's scale, ``t`` and the coordinate both in pixels, so that a
   steep stretch is not judged by its vertical offset alone). If the reference is the
-  true motion to within the reading resolution ``r``, a point lies within ``r`` plus the
-  engine's own step error of its curve (triangle inequality); that error, to first
-  order the distance of the ``dt / 2`` curve to the ``dt`` curve, is measured in the
-  same pixels at each point (:func:`reference_excess`). The deviation is the largest
-  over the points and the first-order engines (:data:`FIRST_ORDER`: the step-error
-  estimate is first order; PyBullet's is reported) of the point's distance less that
-  error [px], gated at ``r``.
+  true motion to within a point's reading resolution ``r_i``
+  (:func:`reading_allowance`), the point lies within ``r_i`` plus the engine's own step
+  error of its curve (triangle inequality); that error, to first order the distance of
+  the ``dt / 2`` curve to the ``dt`` curve, is measured in the same pixels at each point
+  (:func:`reference_excess`). The deviation is the largest over the points and the
+  first-order engines (:data:`FIRST_ORDER`: the step-error estimate is first order;
+  PyBullet's is reported) of the point's distance less that error, over ``r_i``.
 """
 
 from __future__ import annotations
@@ -141,6 +141,14 @@ def reference_distances(run: Run, ref: bricard.Reference) -> dict[str, Array]:
     }
 
 
+def reading_allowance(points: Array, allowance: tuple[float, float, float]) -> Array:
+    """Each digitized point's reading resolution [px] (gates.toml's reason): ``centre +
+    value_scale |v| + time_scale t`` for ``allowance = (centre [px], value_scale [px/m],
+    time_scale [px/s])``, the points ``(t [s], v [m])`` (n, 2)."""
+    centre, value_scale, time_scale = allowance
+    return np.asarray(centre + value_scale * np.abs(points[:, 1]) + time_scale * points[:, 0])
+
+
 def reference_excess(run: Run, half: Run, ref: bricard.Reference) -> dict[str, Array]:
     """Per component and point, the point's pixel distance to the ``half``-step curve
     less that curve's own step error there: the distance, in the same pixels, from the
@@ -172,16 +180,32 @@ class Measured:
 
 
 def judge(
-    measured: Measured, reference: bricard.Reference | None = None
+    measured: Measured,
+    reference: bricard.Reference | None = None,
+    allowance: tuple[float, float, float] | None = None,
 ) -> tuple[dict[str, float | None], dict[str, Any]]:
     """The agreement part's deviations (module docstring) and the numbers the detail
-    reports; ``reference`` defaults to the digitized benchmark reference."""
+    reports; ``reference`` defaults to the digitized benchmark reference, ``allowance``
+    (:func:`reading_allowance`) to the gate's parameters."""
     m = measured
     ref = bricard.reference_p3() if reference is None else reference
+    if allowance is None:
+        from psm.validation.gates import load_gates
+
+        g = load_gates()["harness.bricard"]
+        allowance = (g.param("reading_centre_px"), g.param("value_scale_px_per_m"),
+                     g.param("time_scale_px_per_s"))  # fmt: skip
     ref_dist = {e: reference_distances(r, ref) for e, r in m.half.items()}
     ref_max = {e: float(max(np.max(d) for d in v.values())) for e, v in ref_dist.items()}
     excess = {e: reference_excess(m.runs[e], m.half[e], ref) for e in m.half}
     ref_excess = {e: float(max(np.max(d) for d in v.values())) for e, v in excess.items()}
+    ref_ratio = {}
+    for e, per in excess.items():
+        end = m.half[e].times[-1] - END_MARGIN  # the points reference_excess kept
+        ref_ratio[e] = float(max(
+            np.max(d / reading_allowance(ref.points[k][ref.points[k][:, 0] <= end], allowance))
+            for k, d in per.items()
+        ))  # fmt: skip
     ref_mean = {e: {k: float(np.mean(d)) for k, d in v.items()} for e, v in ref_dist.items()}
     dof = {e: mobility(j) for e, (j, _) in m.matrices.items()}
     mass = {e: reduced_mass(j, mm) for e, (j, mm) in m.matrices.items()}
@@ -199,14 +223,14 @@ def judge(
         "mass_matrix": max(rel.values()) if rel else None,
         **{f"energy_{e}": energy.get(e) for e in FIRST_ORDER},
         "p3": max(ratios.values()) if len(ratios) else None,
-        "reference": max(ref_excess[e] for e in FIRST_ORDER if e in ref_excess),
+        "reference": max(ref_ratio[e] for e in FIRST_ORDER if e in ref_ratio),
     }
     numbers: dict[str, Any] = {
         "dof": dof, "reduced_mass": mass, "mass_relative": rel, "energy_ratio": energy,
         "energy_variation_dt": drift, "energy_variation_half_dt": drift_half,
         "energy_order": order, "p3_step_error": errors, "p3_pairwise": pairs,
         "p3_ratio": ratios, "reference_px_max": ref_max, "reference_px_mean": ref_mean,
-        "reference_excess_px": ref_excess,
+        "reference_excess_px": ref_excess, "reference_ratio": ref_ratio,
         "reference_points": {k: len(v) for k, v in ref.points.items()},
         "odd_one_out": three_way.odd_of_pairs(pairs, min(errors.values()))
         if len(pairs) == 3 else None,

@@ -65,7 +65,12 @@ _CHECKS: dict[str, tuple[Callable[[float], bool], str]] = {
 #: threshold shared by several claims has one home, the claim named here, and the others
 #: read it from there.
 PARAMETERS: dict[str, dict[str, str]] = {
-    "harness.bricard": {"time_step": "positive"},
+    "harness.bricard": {
+        "time_step": "positive",
+        "reading_centre_px": "positive",
+        "value_scale_px_per_m": "positive",
+        "time_scale_px_per_s": "positive",
+    },
     "kinematics.jacobian_fd": {"fd_step": "positive"},
     "kinematics.conditioning": {"max_condition": "at least one"},
     "dynamics.exact_kinetic_energy": {
