@@ -170,34 +170,49 @@ def test_a_controllers_loop_algebra_is_its_state_space_loop(ctx, name):
 
 
 def test_rolloff_reads_each_controllers_gain_above_the_lowpass_edge(ctx):
-    """The roll-off measure (claims_controllers.rolloff) against the controllers' forms,
-    from their definitions, not from psm's numbers:
+    """The roll-off measure (claims_controllers.rolloff: the largest gain above 1 kHz
+    below the largest over 100-1000 Hz) against the controllers' forms, from their
+    definitions, not from psm's numbers:
 
-    - the DVF is a constant gain on the fine velocity (F = -c d_f', psm.control.dvf): its
-      gain above 1 kHz equals its in-band gain, 0 dB to round-off (1e-9 dB: the
-      realization's D alone), short of the paper's low-pass;
-    - the paper's low-pass reference is its Chebyshev II stop band, -40 dB from the
-      design's lowpass_attenuation (equiripple: its peak on the grid meets the bound to
-      the grid's sampling of the ripple, 0.01 dB);
+    - the paper's low-pass reference is its Chebyshev II: flat pass band, stop band
+      equiripple at the design's lowpass_attenuation from the 1 kHz edge (0.01 dB: the
+      grid's sampling of the ripple);
+    - the DVF is a constant gain on the fine velocity (F = -c d_f', psm.control.dvf): 0 dB
+      to round-off (1e-9 dB: the realization's D alone), short of the low-pass;
+    - the ideal feedforward (the paper's gains with its filters removed: static gains on
+      the base motion) is flat too, 0 dB on each measurement, short of it: the measure
+      does not pass a controller whose filters were taken out;
     - the IFF drives each leg from its force sensor formed from the previous output and
       the sampled strut (F = -h (F_prev - K_f d - C_f d'), h = g / (s + omega_i),
-      psm.control.iff): from the strut's motion that is h / (1 + h) = g / (s + omega_i +
-      g), a first-order low-pass, whose gain at the 1 kHz edge lies 20 log10(|j w + a| /
-      a), a = omega_i + g, below its DC peak. The realization departs from it by the
-      bilinear warp at the edge (20 log10(tan(w dt / 2) / (w dt / 2)), computed here,
-      ~0.29 dB, lower), the grid's first point above 1 kHz (the 800-point grid steps by
-      1.4 %, up to 0.12 dB lower) and the inner loop's one-step delay (|h| ~ 2e-3 at the
-      edge: 0.02 dB either way)."""
+      psm.control.iff): from the strut's motion h / (1 + h) = g / (s + a), a = omega_i +
+      g, a first-order low-pass falling 20 log10(|j w1 + a| / |j w0 + a|) from 100 Hz
+      (w0) to 1 kHz (w1), both on the grid. The realization departs from it by the
+      bilinear warp at each end (20 log10(tan(w dt / 2) / (w dt / 2)), computed here:
+      0.29 dB more fall at 1 kHz, 0.003 dB at 100 Hz) and the inner loop's one-step
+      delay (|h| ~ 2e-3 at 1 kHz, 2e-2 at 100 Hz: 0.2 dB at most either way), short of
+      the low-pass."""
+    from psm.validation import runs
+
     roll = cc.rolloff(ctx)
     assert abs(roll["lowpass_db"] + ctx.design.control.lowpass_attenuation) < 0.01
     dvf = roll["controllers"]["dvf"]
     assert set(dvf["blocks_db"]) == {"fine_velocity"}
     assert abs(dvf["blocks_db"]["fine_velocity"]) < 1e-9 and not dvf["ok"]
+    lo, edge = cc.ROLLOFF_BANDS_HZ[0]
+    f = np.union1d(np.geomspace(lo, 5000.0, cc.ROLLOFF_POINTS)[:-1], [edge])
+    ideal = runs.controller_spec(ctx, RPY, "ideal").build().realization()
+    flat = cc._rolloff_blocks(ideal, f, f < edge, f >= edge)
+    assert max(abs(v) for v in flat.values()) < 1e-9 and max(flat.values()) > roll["lowpass_db"]
     k = cl.designs(ctx, RPY).iff
-    w, a, dt = 2 * np.pi * 1000.0, k.omega_i + k.g, ctx.design.disturbance.time_step
-    continuous = -20 * np.log10(np.hypot(w, a) / a)
-    warp = 20 * np.log10(np.tan(w * dt / 2) / (w * dt / 2))
-    step = 20 * np.log10((5000 / 0.1) ** (1 / 799))
-    for v in roll["controllers"]["iff"]["blocks_db"].values():
-        assert continuous - warp - step - 0.02 <= v <= continuous + 0.02, (v, continuous)
-    assert roll["controllers"]["iff"]["ok"]
+    a, dt = k.omega_i + k.g, ctx.design.disturbance.time_step
+    w0, w1 = 2 * np.pi * lo, 2 * np.pi * edge
+    continuous = -20 * np.log10(np.hypot(w1, a) / np.hypot(w0, a))
+
+    def warp(w):
+        return 20 * np.log10(np.tan(w * dt / 2) / (w * dt / 2))
+
+    want = continuous - warp(w1) + warp(w0)
+    iff_roll = roll["controllers"]["iff"]
+    for v in iff_roll["blocks_db"].values():
+        assert abs(v - want) <= 0.2, (v, want)
+    assert not iff_roll["ok"]

@@ -44,16 +44,17 @@ Rpy = tuple[float, float, float]
 GOAL_REJECTION_PCT = 99.0
 GOAL_AMPLIFICATION_DB = 3.0
 GOAL_RESIDUAL_FACTOR = 10.0
-#: The issue's roll-off: above this frequency [Hz] (the paper's low-pass stop-band edge,
-#: the design's ``lowpass_stop``) every controller's gain must fall at least as far below
-#: its in-band peak as the paper's low-pass ``M`` falls below its own (reported, not a
-#: gate: :func:`rolloff`).
-ROLLOFF_BANDS_HZ = ((0.1, 1000.0), (1000.0, None))  # in band; above (to Nyquist)
+#: The issue's roll-off: above the paper's low-pass stop-band edge (the design's
+#: ``lowpass_stop``, 1 kHz) every controller's gain must fall at least as far below its
+#: gain over the decade below the edge (the top of the isolation band) as the paper's
+#: low-pass ``M`` falls below its own there (reported, not a gate: :func:`rolloff`).
+ROLLOFF_BANDS_HZ = ((100.0, 1000.0), (1000.0, None))  # the decade below; above (to Nyquist)
 ROLLOFF_POINTS = 800
-#: The reference's own reading on the grid: ``M``'s stop band is equiripple at exactly
-#: its attenuation, and a controller built on ``M`` (the paper's) reads the same peak
-#: there, to the grid's sampling of the ripple; 0.01 dB separates "as steep" from
-#: "less steep" without calling the paper's own low-pass short of itself.
+#: How close to ``M``'s own fall a controller counts as falling as far: the paper's
+#: feedforward, built on ``M``, falls 0.008 dB less than ``M`` alone (its velocity and
+#: displacement branches pass beside ``M``, falling at 20 and 40 dB per decade from their
+#: small share at 100 Hz); 0.01 dB counts the paper's controller as steep as its own
+#: low-pass, and a first-order fall (20 dB over the decade) far from it.
 ROLLOFF_ROUNDING_DB = 0.01
 
 
@@ -78,15 +79,18 @@ def rolloff(ctx: Context) -> dict[str, Any]:
     """Per controller, per measurement it reads, the largest gain of its discrete
     realization (the one the engines step, at the design's step, (0, 0, 0) deg) from
     that measurement to the fine forces above the low-pass edge up to the step's Nyquist
-    frequency ``1/(2 dt)``, in dB below its largest gain in 0.1-1000 Hz; beside it the
-    same measure of the paper's low-pass ``M`` alone (continuous: its stop band is
-    equiripple at the design's attenuation), the issue's reference. A controller meets the
-    roll-off when every measurement's gain falls at least as far as ``M``: a gain that
-    stays flat or rises above 1 kHz (a rate feedback, a damper term) passes the sensors'
-    noise and excites the unmodeled high-frequency modes with full gain."""
+    frequency ``1/(2 dt)``, in dB below its largest gain over the decade below the edge
+    (100-1000 Hz); beside it the same measure of the paper's low-pass ``M`` alone
+    (continuous: its stop band is equiripple at the design's attenuation, its pass band
+    flat), the issue's reference. A controller meets the roll-off when every
+    measurement's gain falls at least as far as ``M``'s: a gain that falls only as a
+    first-order low-pass does (20 dB over the decade), stays flat (a rate feedback, a
+    controller with its filters removed) or rises above 1 kHz passes the sensors' noise
+    and excites the unmodeled high-frequency modes with that gain. The grid holds both
+    band edges exactly."""
     (lo, edge), _ = ROLLOFF_BANDS_HZ
     nyquist = 0.5 / ctx.design.disturbance.time_step
-    f = np.geomspace(lo, nyquist, ROLLOFF_POINTS)[:-1]  # z = -1 itself left out
+    f = np.union1d(np.geomspace(lo, nyquist, ROLLOFF_POINTS)[:-1], [edge])  # z = -1 out
     inband, above = f < edge, f >= edge
     rpy = TEST_ORIENTATIONS_DEG[0]
     m = np.asarray(cl.designs(ctx, rpy).filters.m(f)).reshape(-1, 1, 1)
@@ -174,7 +178,7 @@ def transmissibility(ctx: Context) -> Record:
         "times the passive fine-leg modes' band over the passive one's largest there. "
         f"Roll-off: each controller's largest gain from a measurement it reads to the "
         f"fine forces in 1-{roll['nyquist_hz'] / 1000:g} kHz below its largest in "
-        f"0.1-1000 Hz (the discrete realization the engines step), against the paper's "
+        f"100-1000 Hz (the discrete realization the engines step), against the paper's "
         f"low-pass's {roll['lowpass_db']:.1f} dB: " + roll_text,
         agreement=agreement_part(
             gate,
