@@ -36,7 +36,8 @@ def test_discrete_controller_meets_the_frequency_domain_sum(ctx):
     on the base motion, the IFF's on the strut and on the total force), per frequency
     over 0.1-1000 Hz, relative in the 2-norm; the same bound as the damped-strut
     feedforward's (tests/test_ff_damped.py), for the same reasons: the IFF's input takes
-    the previous step's total force (one step in a loop of gain < 1: at most ``w dt``),
+    the previous step's total force (one step in a loop of gain |H / (1 - H)| = g / |s +
+    omega_i + g| < 1: at most ``w dt``),
     the digital low-pass departs from ``M`` by its phase error (base path only), the
     bilinear maps warp by ``(w dt)^2 / 12``."""
     dt = ctx.design.disturbance.time_step

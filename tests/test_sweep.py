@@ -101,11 +101,13 @@ def test_the_table_is_the_same_through_an_external_scheduler(
     external_cluster, prepared, in_process_rows
 ):
     """``dask scheduler`` + two ``dask worker`` processes (tests/cluster.py), started as a
-    user starts them, chunks of one (one sample per task, spread over both workers): the
-    same rows as in process (sample i's draw depends on the seed and i alone)."""
+    user starts them, chunks of one (one sample per task; Dask places them, on one worker
+    or both): the same rows as in process (sample i's draw depends on the seed and i
+    alone)."""
     address, _ = external_cluster
     result = sweep_run.run_sweep(DESIGN, TOLERANCES, chunk=1, address=address, **KW)
     assert result.cost["workers"] == 2  # ran on the cluster, not in this process
+    assert "in-process" not in result.cost["workers_detail"]
     _same_rows(in_process_rows, result.rows, prepared[0].names)
 
 
