@@ -221,6 +221,17 @@ def simulate_delayed_loop(
     return theta, applied
 
 
+def stepped_response(plant: StateSpace, ctrl: Controller, dt: float, freq_hz: ArrayLike) -> CArray:
+    """The platform rotation per support wrench (n, 3, 6) of :func:`discrete_loop` (the
+    loop exactly as the engines step it, linear, with the controller's own delay) on
+    ``freq_hz``: ``C (z E - Phi)^-1 Gamma`` at ``z = e^(j w dt)`` (:func:`schur_response`;
+    the sample's timing, a factor ``z``, leaves ``|H|`` as it is)."""
+    phi, gam, c, _ = discrete_loop(plant, ctrl, dt)
+    stepped = DiscreteStateSpace(phi, gam, c[:3], np.zeros((3, 6)), dt, (("wrench", 6),),
+                                 (("platform", 3),))  # fmt: skip
+    return schur_response(stepped, freq_hz)
+
+
 def step_average(freq_hz: ArrayLike, dt: float) -> CArray:
     """``(1 - e^(-s dt)) / (s dt)``: the mean of a signal over the step that ends now,
     and the zero-order hold of a force over the step that starts now (n, 1, 1)."""

@@ -28,7 +28,6 @@ import numpy as np
 from numpy.typing import NDArray
 
 from psm.control import loop as lp
-from psm.control.base import DiscreteStateSpace
 from psm.model.sensors import sensed_realization
 from psm.signals import jitter
 from psm.signals.timedomain import TimeHistory
@@ -79,11 +78,7 @@ def discrete_loop(ctx: Context, rpy: Rpy, kind: str, freq_hz: Array | None = Non
     f = parseval_grid() if freq_hz is None else freq_hz
     ctrl = runs.leg_controller_spec(ctx, rpy, kind).build()
     plant = sensed_realization(pose_case(ctx, ctx.design, rpy).exact)
-    dt = ctx.design.disturbance.time_step
-    phi, gam, c, _ = lp.discrete_loop(plant, ctrl, dt)
-    stepped = DiscreteStateSpace(phi, gam, c[:3], np.zeros((3, 6)), dt, (("wrench", 6),),
-                                 (("platform", 3),))  # fmt: skip
-    return lp.schur_response(stepped, f)
+    return lp.stepped_response(plant, ctrl, ctx.design.disturbance.time_step, f)
 
 
 def sampled_loop(ctx: Context, rpy: Rpy, kind: str, freq_hz: Array) -> cl.Closed:
@@ -94,9 +89,8 @@ def sampled_loop(ctx: Context, rpy: Rpy, kind: str, freq_hz: Array) -> cl.Closed
     the feedforward claims' way (:func:`psm.control.loop.sampled_response`), which
     :func:`discrete_loop` replaces here (tests compare the two)."""
     ctrl = runs.leg_controller_spec(ctx, rpy, kind).build()
-    k_b, k_d = lp.sampled_leg_response(ctrl, freq_hz)
     p = cl.plant_from(sensed_realization(pose_case(ctx, ctx.design, rpy).exact), freq_hz)
-    return cl.close(p, cl.Gains(k_b, k_d, np.zeros_like(k_d)))
+    return cl.close(p, cl.sampled_gains(ctrl, freq_hz))
 
 
 @memoized

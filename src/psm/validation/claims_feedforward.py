@@ -144,13 +144,10 @@ def _engine_identification(ctx: Context, engine: str, rpy: Rpy) -> tuple[Array, 
     return p.freq[ok], sv_a[ok], sv_p[ok]
 
 
-def _agreement(ctx: Context) -> tuple[dict[str, float], dict[str, Any]]:
-    """Analytic (exact plant, paper's controller) against Pinocchio's closed loop, as a
-    2-norm difference over ``sigma_max(G_P)``; and PyBullet's identified active
-    transmissibility against the Pinocchio simulator's, identified the same way from the
-    same realization, as a ratio to the resolution of the time-domain check
-    (``pybullet_pinocchio`` of :func:`model_agreement`): a resolution, not an error bound;
-    a relative difference per frequency held to a broadband one."""
+def analytic_agreement(ctx: Context) -> float:
+    """The analytic part of :func:`_agreement`: the active transmissibility on the exact
+    plant (the paper's controller, or the user's) against Pinocchio's closed loop, the
+    largest 2-norm difference over ``sigma_max`` of the passive one, four orientations."""
     dev_p = 0.0
     for rpy in TEST_ORIENTATIONS_DEG:
         lp = loop(ctx, rpy)
@@ -159,6 +156,17 @@ def _agreement(ctx: Context) -> tuple[dict[str, float], dict[str, Any]]:
         )
         scale = tr.singular_values(lp.passive["exact"])[:, 0]
         dev_p = max(dev_p, float(np.max(diff / scale)))
+    return dev_p
+
+
+def _agreement(ctx: Context) -> tuple[dict[str, float], dict[str, Any]]:
+    """Analytic (exact plant, paper's controller) against Pinocchio's closed loop, as a
+    2-norm difference over ``sigma_max(G_P)``; and PyBullet's identified active
+    transmissibility against the Pinocchio simulator's, identified the same way from the
+    same realization, as a ratio to the resolution of the time-domain check
+    (``pybullet_pinocchio`` of :func:`model_agreement`): a resolution, not an error bound;
+    a relative difference per frequency held to a broadband one."""
+    dev_p = analytic_agreement(ctx)
     bounds = {o: v["bound"] for o, v in model_agreement(ctx, "paper")["pybullet_pinocchio"].items()}
     ratio, judged, lowest = 0.0, 0, np.inf
     for rpy in pybullet_orientations(ctx):

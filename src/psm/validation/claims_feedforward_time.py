@@ -17,6 +17,7 @@ from psm.control import feedforward as ff
 from psm.control import loop as cl
 from psm.model import transmissibility as tr
 from psm.model.rotations import skew
+from psm.model.sensors import sensed_realization
 from psm.model.support import body_com_in_base
 from psm.paper import (
     FEEDFORWARD_REJECTION_PCT,
@@ -25,6 +26,7 @@ from psm.paper import (
 )
 from psm.signals import jitter
 from psm.signals.excitation import at_base_origin
+from psm.validation import controller_loops as cls
 from psm.validation import feedforward_mujoco as fmj
 from psm.validation import figures_time, runs
 from psm.validation.claims_transmissibility import (
@@ -129,10 +131,12 @@ def predictions(ctx: Context, kind: str = "paper") -> dict[str, dict[Rpy, jitter
         out["passive"][rpy] = jitter.predict_rms(f, jitter.output_psd(theta0 @ t, psd), length)
         ctrl = runs.controller(ctx, rpy, kind)
         if isinstance(ctrl, ff.DiscreteFeedforward):
-            k = ff.sampled_controller(ctrl, f)
-        else:  # a user's controller, from its realization
-            k = cl.sampled_response(ctrl, f)
-        theta, _ = ff.closed_loop_wrench_response(case.exact, k, f)
+            theta, _ = ff.closed_loop_wrench_response(case.exact, ff.sampled_controller(ctrl, f), f)
+        elif cls.reads_legs(ctrl):  # a user's reading the fine legs: the loop as stepped
+            plant = sensed_realization(case.exact)
+            theta = cl.stepped_response(plant, ctrl, ctx.design.disturbance.time_step, f)
+        else:  # a user's controller of the base motion, from its realization
+            theta, _ = ff.closed_loop_wrench_response(case.exact, cl.sampled_response(ctrl, f), f)
         out["active"][rpy] = jitter.predict_rms(f, jitter.output_psd(theta @ t, psd), length)
     return out
 

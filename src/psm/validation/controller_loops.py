@@ -35,11 +35,15 @@ from numpy.typing import NDArray
 from psm.control import decentralized as dc
 from psm.control import dvf, ff_damped, iff
 from psm.control import feedforward as ff
+from psm.control.loop import sampled_leg_response
+from psm.errors import ControllerError
 from psm.model import transmissibility as tr
 from psm.model.sensors import sensed_realization
 from psm.signals.statespace import StateSpace
 from psm.validation.context import Context
 from psm.validation.dynamics_cases import pose_case, state_space
+from psm.validation.loop_grids import grid as plot_grid
+from psm.validation.loop_grids import in_band, parseval_grid
 from psm.validation.work import memoized
 
 Array = NDArray[np.float64]
@@ -50,6 +54,10 @@ Rpy = tuple[float, float, float]
 CONTROLLERS = ("feedforward", "iff", "dvf", "feedforward + iff", "feedforward (damped) + iff")
 #: The sources closed around: the analytic exact plant and Pinocchio's linearization.
 SOURCES = ("analytic", "pinocchio")
+#: The measurement groups of a linear controller these loops close: the base motion
+#: (``K_b``) and the fine legs (``K_d``), :func:`psm.control.loop.sampled_leg_response`.
+BASE_READS = ("base", "base_velocity", "base_acc")
+LEG_READS = ("fine", "fine_velocity")
 
 
 @dataclass(frozen=True)
@@ -186,13 +194,46 @@ def gains(d: Designs, name: str, freq_hz: Array) -> Gains:
     raise ValueError(f"unknown controller {name!r}")
 
 
-def plants(ctx: Context, rpy: Rpy, freq_hz: Array) -> dict[str, Plant]:
-    """The analytic exact plant (with its leg sensors) and Pinocchio's linearization."""
-    case = pose_case(ctx, ctx.design, rpy)
+def reads_legs(ctrl: Any) -> bool:
+    """Whether the controller ``ctrl`` reads a fine leg (:data:`LEG_READS`), so that its
+    loop closes through the leg sensors (:func:`close`) rather than on the base motion
+    alone. A group of :attr:`~psm.control.base.Controller.reads` outside
+    :data:`BASE_READS` and :data:`LEG_READS` (the platform rotation) is a
+    :class:`~psm.errors.ControllerError` naming the controller, the group and what the
+    loops close."""
+    known = BASE_READS + LEG_READS
+    names = tuple(str(name) for name, _ in ctrl.reads)
+    for name in names:
+        if name not in known:
+            raise ControllerError(
+                str(getattr(ctrl, "spec", type(ctrl).__name__)), "reads", name,
+                f"the frequency-domain loops close a controller reading {', '.join(known)}"
+                " (the base motion and the fine legs) only",
+            )  # fmt: skip
+    return any(name in LEG_READS for name in names)
+
+
+def sampled_gains(ctrl: Any, freq_hz: Array) -> Gains:
+    """A linear controller as the engines run it (:func:`psm.control.loop.
+    sampled_leg_response`: the force held, the base acceleration over the last step, the
+    fine displacement and rate sampled) as the ``K`` of :func:`close`, ``K_u = 0``: a
+    realization forms any force sensor it reads from its own previous force."""
+    k_b, k_d = sampled_leg_response(ctrl, freq_hz)
+    return Gains(k_b, k_d, np.zeros_like(k_d))
+
+
+def case_plants(ctx: Context, case: Any, freq_hz: Array) -> dict[str, Plant]:
+    """The analytic exact plant of the pose case ``case`` (with its leg sensors) and
+    Pinocchio's linearization of it."""
     return {
         "analytic": plant_from(sensed_realization(case.exact), freq_hz),
         "pinocchio": plant_from(state_space(ctx, case), freq_hz),
     }
+
+
+def plants(ctx: Context, rpy: Rpy, freq_hz: Array) -> dict[str, Plant]:
+    """The analytic exact plant (with its leg sensors) and Pinocchio's linearization."""
+    return case_plants(ctx, pose_case(ctx, ctx.design, rpy), freq_hz)
 
 
 @dataclass(frozen=True)
@@ -222,9 +263,6 @@ def loops(ctx: Context, rpy: Rpy, grid: str) -> Loops:
     """The loops on the transmissibility grid (``grid="plot"``, 0.1-1000 Hz), on the
     Parseval grid (``"parseval"``, 1e-3 Hz to Nyquist at 1e-4 s), or driven by a payload
     torque on the transmissibility grid (``"payload"``, :func:`payload_plant`)."""
-    from psm.validation.feedforward_loops import grid as plot_grid
-    from psm.validation.feedforward_loops import parseval_grid
-
     f = parseval_grid() if grid == "parseval" else plot_grid(ctx)
     return _loops(ctx, rpy, f, payload=grid == "payload")
 
@@ -250,8 +288,6 @@ def metrics(ctx: Context, rpy: Rpy, src: str, name: str) -> dict[str, Any]:
     """Deepest attenuation, 100-700 Hz amplification [dB] and the fine-leg modes'
     residual: the largest sigma_max of the active transmissibility in :func:`mode_band`
     over the passive one's largest there [-]."""
-    from psm.validation.feedforward_loops import in_band
-
     lp = loops(ctx, rpy, "plot")
     act, pas = lp.active[src][name], lp.passive[src]
     r = sigma_ratio_db(act, pas)

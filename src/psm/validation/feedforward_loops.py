@@ -4,6 +4,11 @@ controller without filters), the closed loop in the analytic model and in Pinocc
 linear model, the H1 identification per support wrench, and the time-domain settings
 (the settled window of a record, its RMS) shared by the frequency- and time-domain
 claims.
+
+A user's controller (``[control] controller``) takes the paper's place: one that reads
+the base motion alone per unit base motion, as the paper's; one that reads the fine legs
+closed through the leg sensors by :mod:`psm.validation.controller_loops`, as the shipped
+IFF and DVF are (:func:`leg_loops`).
 """
 
 from __future__ import annotations
@@ -18,13 +23,12 @@ from psm.control import feedforward as ff
 from psm.control import loop as cl
 from psm.engines import pinocchio_dynamics as pd
 from psm.model import transmissibility as tr
+from psm.model.sensors import sensed_realization
 from psm.model.support import body_com_in_base
-from psm.paper import (
-    FEEDFORWARD_AMPLIFICATION_BAND_HZ,
-)
 from psm.signals import jitter
 from psm.signals.excitation import at_base_origin
 from psm.signals.timedomain import TimeHistory
+from psm.validation import controller_loops as cls
 from psm.validation import runs
 from psm.validation.claims_transmissibility import (
     BAND,
@@ -33,6 +37,9 @@ from psm.validation.context import Context
 from psm.validation.durations import segment_seconds
 from psm.validation.dynamics_cases import pose_case, state_space
 from psm.validation.identification import H1Estimate, h1
+from psm.validation.loop_grids import grid as grid
+from psm.validation.loop_grids import in_band as in_band
+from psm.validation.loop_grids import parseval_grid as parseval_grid
 from psm.validation.work import memoized
 
 Array = NDArray[np.float64]
@@ -61,18 +68,6 @@ def settle_fraction(ctx: Context) -> float:
     """The fraction of a record dropped before its RMS is taken (the suspension modes'
     decay; gates.toml)."""
     return method_param(ctx, "settle_fraction")
-
-
-def grid(ctx: Context) -> Array:
-    return np.logspace(np.log10(BAND[0]), np.log10(BAND[1]), 400 if ctx.quick else 2000)
-
-
-def parseval_grid() -> Array:
-    """Frequencies of the RMS predictions [Hz]: 1e-3 Hz to Nyquist at 1e-4 s, dense
-    enough (4e-4 relative spacing, 25 points per half-power bandwidth) for the 0.5 %-
-    damped array modes and the ~0.7 %-damped suspension modes, whose half-power
-    bandwidths are 2 zeta f ~ 1e-2 f."""
-    return np.geomspace(1e-3, 5000.0, 40_000)
 
 
 @dataclass
@@ -113,11 +108,9 @@ def controller_response(g: ff.Gains, filters: ff.Filters | None, f: Array) -> CA
     return ff.k_wop(g, f) if filters is None else ff.k_we(g, filters, f)
 
 
-def user_response(design: Any, case: Any, rpy_deg: Rpy, f: Array) -> CArray | None:
-    """The user's controller of ``design`` (``[control] controller``) at ``case`` per unit
-    base motion as the engines run it (:func:`psm.control.loop.sampled_response`: held
-    force, averaged acceleration, below the Nyquist frequency), or ``None`` for the
-    paper's."""
+def user_controller(design: Any, case: Any, rpy_deg: Rpy) -> Any:
+    """The user's controller of ``design`` (``[control] controller``) built for ``case``
+    (:func:`psm.control.user.build`, checked), or ``None`` for the paper's."""
     if design.control.controller is None:
         return None
     from psm.control.user import Setting, build
@@ -127,7 +120,39 @@ def user_response(design: Any, case: Any, rpy_deg: Rpy, f: Array) -> CArray | No
     setting = Setting(
         f"{rpy_deg} deg", case.analytic.linear, case.exact, design.control, dt, min(-lo, hi)
     )
-    return cl.sampled_response(build(design.control.controller, setting), f)
+    return build(design.control.controller, setting)
+
+
+def user_response(design: Any, case: Any, rpy_deg: Rpy, f: Array) -> CArray | cls.Gains | None:
+    """The user's controller of ``design`` at ``case`` as the engines run it, or ``None``
+    for the paper's: per unit base motion (n, 3, 6) for one that reads only the base
+    motion (:func:`psm.control.loop.sampled_response`: held force, averaged acceleration,
+    below the Nyquist frequency); for one that reads a fine leg, its ``K_b``, ``K_d`` of
+    :func:`psm.validation.controller_loops.sampled_gains`, to be closed through the leg
+    sensors (:func:`leg_loops`). A group neither loop closes is a
+    :class:`~psm.errors.ControllerError` (:func:`psm.validation.controller_loops.reads_legs`)."""
+    ctrl = user_controller(design, case, rpy_deg)
+    if ctrl is None:
+        return None
+    if cls.reads_legs(ctrl):
+        return cls.sampled_gains(ctrl, f)
+    return cl.sampled_response(ctrl, f)
+
+
+def leg_loops(ctx: Context, case: Any, k: cls.Gains, f: Array) -> dict[str, CArray]:
+    """The active transmissibility of a controller reading the fine legs (``k`` of
+    :func:`user_response`), by :func:`psm.validation.controller_loops.close` around the
+    Appendix A model and the exact one with their leg sensors
+    (:func:`psm.model.sensors.sensed_realization`) and around Pinocchio's linearization
+    (:func:`psm.validation.controller_loops.case_plants`): the entries ``paper model``,
+    ``paper controller`` and ``pinocchio paper`` of :attr:`Loop.active`."""
+    model = cls.plant_from(sensed_realization(case.analytic.linear), f)
+    plants = cls.case_plants(ctx, case, f)
+    return {
+        "paper model": cls.close(model, k).transmissibility,
+        "paper controller": cls.close(plants["analytic"], k).transmissibility,
+        "pinocchio paper": cls.close(plants["pinocchio"], k).transmissibility,
+    }
 
 
 def loop(ctx: Context, rpy_deg: tuple[float, float, float], design: Any = None) -> Loop:
@@ -144,10 +169,21 @@ def _loop(ctx: Context, rpy_deg: tuple[float, float, float], design: Any) -> Loo
     ctrl = controllers(ctx, case)
     g_paper, filters = ctrl["paper"]
     k_user = user_response(design, case, rpy_deg, f)
-    k_paper = controller_response(g_paper, filters, f) if k_user is None else k_user
+    h = ss.frequency_response(f)
+    s2 = tr.laplace(f) ** 2
+    if isinstance(k_user, cls.Gains):  # a user's controller reading the fine legs
+        own = leg_loops(ctx, case, k_user, f)
+    else:
+        k_paper = controller_response(g_paper, filters, f) if k_user is None else k_user
+        own = {
+            "paper model": ff.active_transmissibility(case.analytic.linear, k_paper, f),
+            "paper controller": ff.active_transmissibility(case.exact, k_paper, f),
+            # the controller acts on the measured acceleration
+            "pinocchio paper": pinocchio_closed_loop(ss, h, k_paper / s2),
+        }
     active = {
-        "paper model": ff.active_transmissibility(case.analytic.linear, k_paper, f),
-        "paper controller": ff.active_transmissibility(case.exact, k_paper, f),
+        "paper model": own["paper model"],
+        "paper controller": own["paper controller"],
         "exact gains": ff.active_transmissibility(
             case.exact, controller_response(*ctrl["exact"], f), f
         ),
@@ -158,12 +194,12 @@ def _loop(ctx: Context, rpy_deg: tuple[float, float, float], design: Any) -> Loo
             case.exact, controller_response(*ctrl["ideal"], f), f
         ),
     }
-    h = ss.frequency_response(f)
-    s2 = tr.laplace(f) ** 2
     for name, (g, filt) in ctrl.items():
-        k = k_paper if name == "paper" else controller_response(g, filt, f)
-        k_acc = k / s2  # the controller acts on the measured acceleration
-        active[f"pinocchio {name}"] = pinocchio_closed_loop(ss, h, k_acc)
+        if name == "paper":
+            active["pinocchio paper"] = own["pinocchio paper"]
+        else:
+            k_acc = controller_response(g, filt, f) / s2
+            active[f"pinocchio {name}"] = pinocchio_closed_loop(ss, h, k_acc)
     return Loop(
         rpy_deg=rpy_deg,
         freq=f,
@@ -186,11 +222,6 @@ def identify_per_wrench(
     nperseg = round(segment_seconds(ctx.quick) / h.dt)
     est = h1(u, np.hstack([h.platform, h.base]), fs=1.0 / h.dt, nperseg=nperseg)
     return est.within(*BAND)
-
-
-def in_band(f: Array) -> NDArray[np.bool_]:
-    lo, hi = FEEDFORWARD_AMPLIFICATION_BAND_HZ
-    return (f >= lo) & (f <= hi)
 
 
 def record_window(ctx: Context, h: TimeHistory, samples: int | None = None) -> slice:
