@@ -179,6 +179,29 @@ def test_the_parseval_prediction_of_a_leg_controller_is_its_stepped_loop(ctx):
     np.testing.assert_allclose(pred.rms, sampled.rms, rtol=1e-6)
 
 
+def test_the_time_domain_gates_pass_on_the_damper_and_fail_with_an_engine_off(ctx):
+    """The engines' runs with the damper (Pinocchio, PyBullet, MuJoCo when installed)
+    against its stepped loop: feedforward.rms_prediction (each RMS within the family
+    bound of standard deviations) and feedforward.rms_rejection_pct's agreement (the
+    runs against the linear discrete loop of the same realization) pass; an engine's
+    active RMS ten times what it is lies beyond the bound (the damped residual's spread
+    is ~75 %, so ten times is ~12 standard deviations against ~3.4) and fails it."""
+    from dataclasses import replace as dc_replace
+
+    from perturb import overridden
+    from psm.validation import claims_transmissibility
+
+    record = cft.rms_prediction(ctx)
+    assert record.status == "pass", record.detail
+    assert cft.rms_rejection(ctx).agreement["status"] == "pass"
+    rpy = claims_transmissibility.pybullet_orientations(ctx)[0]
+    need = runs.controlled(ctx, "pinocchio", rpy, "paper")
+    h = ctx.result(need)
+    with overridden(ctx, need, dc_replace(h, platform=10.0 * h.platform), dropping=(cft.table2,)):
+        bad = cft.rms_prediction(ctx)
+        assert bad.status == "fail" and bad.values["pinocchio"] > 1.0
+
+
 def test_a_controller_reading_the_platform_is_refused_in_the_record(reference, tmp_path):
     """A group neither loop closes: the claim's record fails with a ControllerError
     naming the factory, the group and what the loops close, no traceback."""
