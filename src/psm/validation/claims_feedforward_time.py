@@ -528,9 +528,10 @@ def exact_gains(ctx: Context) -> Record:
         detail=f"the Table 2 test with gains from the exact matrices (the first "
         f"{runs.VARIANT_FRACTION:.0%} of each record): smallest rejection "
         + ", ".join(f"{e} {v:.2f} %" for e, v in rejection.items())
-        + "; active RMS against the paper's gains over the same window: at least "
+        + f"; active RMS reduction against the {runs.controller_label(ctx, 'paper')} over "
+        "the same window, the smallest over channels and orientations (negative: higher): "
         + ", ".join(f"{e} {100 * v:+.1f} %" for e, v in better.items())
-        + " lower. Predicted (Parseval) at "
+        + ". Predicted (Parseval) at "
         f"{TEST_ORIENTATIONS_DEG[0]} deg: "
         + ", ".join(f"{x:.2e}" for x in pred["active"][TEST_ORIENTATIONS_DEG[0]].rms)
         + " rad",
