@@ -27,7 +27,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from psm.control import loop as cl
-from psm.control.base import Controller
+from psm.control.base import Controller, DiscreteStateSpace
 from psm.control.limits import noise_sd
 from psm.errors import ParameterError
 from psm.model.transmissibility import check_frequencies
@@ -68,12 +68,20 @@ def noise_loop(plant: StateSpace, ctrl: Controller, density: ArrayLike, dt: floa
     return NoiseLoop(phi, gam, gn, np.ascontiguousarray(c[:3]), d, float(dt))
 
 
-def noise_response(nl: NoiseLoop, freq_hz: ArrayLike) -> CArray:
+def noise_response(nl: NoiseLoop, freq_hz: ArrayLike, schur: bool = False) -> CArray:
     """``H(f) = C (z E - Phi)^-1 Gamma_n`` at ``z = e^(j 2 pi f dt)``, (n, 3, channels):
-    the platform rotation [rad] per unit noise sample, below the Nyquist frequency."""
+    the platform rotation [rad] per unit noise sample, below the Nyquist frequency.
+    ``schur``: by :func:`psm.control.loop.schur_response` (``O(states^2)`` per frequency:
+    a 113-state loop on a 40 000-point grid in ~1 s instead of ~2 min), else one LU per
+    frequency."""
     f = check_frequencies(freq_hz)
     if np.any(f > nl.nyquist * (1.0 + 1e-12)):
         raise ParameterError("freq_hz", float(f.max()), f"at most the Nyquist {nl.nyquist:g} Hz")
+    if schur:
+        ch = nl.gamma_n.shape[1]
+        ss = DiscreteStateSpace(nl.phi, nl.gamma_n, nl.c, np.zeros((3, ch)), nl.dt,
+                                (("noise", ch),), (("platform", 3),))  # fmt: skip
+        return cl.schur_response(ss, f)
     z = np.exp(2j * np.pi * f * nl.dt)[:, None, None]
     size = nl.phi.shape[0]
     rhs = np.broadcast_to(nl.gamma_n, (f.size, *nl.gamma_n.shape))
@@ -81,11 +89,36 @@ def noise_response(nl: NoiseLoop, freq_hz: ArrayLike) -> CArray:
     return np.asarray(nl.c @ x)
 
 
-def noise_psd(nl: NoiseLoop, freq_hz: ArrayLike) -> Array:
+def noise_psd(nl: NoiseLoop, freq_hz: ArrayLike, schur: bool = False) -> Array:
     """One-sided spectrum of the platform rotation from the noise alone, (n, 3)
-    [rad^2/Hz]: ``sum_j |H_ij|^2 G_n,j`` (module docstring); add it to the disturbance's."""
-    return jitter.output_psd(noise_response(nl, freq_hz), np.broadcast_to(
+    [rad^2/Hz]: ``sum_j |H_ij|^2 G_n,j`` (module docstring); add it to the disturbance's.
+    ``schur``: the response by :func:`noise_response`'s Schur path."""
+    return jitter.output_psd(noise_response(nl, freq_hz, schur), np.broadcast_to(
         nl.density**2, (np.size(freq_hz), nl.density.size)))  # fmt: skip
+
+
+def from_rest_mean_square(nl: NoiseLoop, samples: int, start: int) -> Array:
+    """The expected mean square per platform channel (3,) [rad^2] over steps ``start`` to
+    ``samples - 1`` of a record from rest driven by the noise alone: with ``h_i = C Phi^i
+    Gamma_n`` (the loop's impulse response, ``y_k = sum_(j<=k) h_(k-j) n_j``) and the
+    independent samples' variances ``s_j^2 = G_n,j / (2 dt)``, ``E[y_k^2] = sum_(i<=k)
+    sum_j h_ij^2 s_j^2``. Stationary or not: a noise response whose power sits below the
+    record's reach (the feedforward's double integral, module docstring) grows over the
+    record, and this is its expectation; for one that settles within the record it tends
+    to the Parseval integral of :func:`noise_psd` (Parseval's theorem, ``sum_i |h_i|^2 =
+    integral |H|^2``)."""
+    n, k0 = int(samples), int(start)
+    if not 0 <= k0 < n:
+        raise ParameterError("start", start, f"must be in [0, {n})")
+    var = noise_sd(nl.density, nl.dt) ** 2
+    rows = np.ascontiguousarray(nl.c)
+    e = np.empty((n, 3))
+    for i in range(n):
+        h = rows @ nl.gamma_n
+        e[i] = (h * h) @ var
+        rows = rows @ nl.phi
+    expected = np.cumsum(e, axis=0)
+    return np.asarray(expected[k0:].mean(axis=0))
 
 
 def simulate_noise(nl: NoiseLoop, noise: ArrayLike, wrench: ArrayLike | None = None) -> Array:

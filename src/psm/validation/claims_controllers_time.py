@@ -77,13 +77,31 @@ def discrete_loop(ctx: Context, rpy: Rpy, kind: str, freq_hz: Array | None = Non
     feedforward for the damped strut, which cancels 99.8 % of the response, the plant's
     discretization (~w dt of the passive response) is 6 % of the active RMS."""
     f = parseval_grid() if freq_hz is None else freq_hz
-    ctrl = runs.leg_controller_spec(ctx, rpy, kind).build()
+    return stepped_response(ctx, rpy, runs.leg_controller_spec(ctx, rpy, kind).build(), f)
+
+
+def stepped_response(ctx: Context, rpy: Rpy, ctrl: Any, freq_hz: Array) -> CArray:
+    """:func:`discrete_loop` of any controller ``ctrl`` with a realization (e.g. one
+    wrapped in :class:`psm.control.limits.Limited`, its coil lag in the realization)."""
     plant = sensed_realization(pose_case(ctx, ctx.design, rpy).exact)
     dt = ctx.design.disturbance.time_step
     phi, gam, c, _ = lp.discrete_loop(plant, ctrl, dt)
     stepped = DiscreteStateSpace(phi, gam, c[:3], np.zeros((3, 6)), dt, (("wrench", 6),),
                                  (("platform", 3),))  # fmt: skip
-    return lp.schur_response(stepped, f)
+    return lp.schur_response(stepped, freq_hz)
+
+
+def wrench_psd(ctx: Context, rpy: Rpy, response: CArray, freq_hz: Array) -> Array:
+    """One-sided spectrum (n, 3) [rad^2/Hz] of the platform rotation under the
+    orientation's seeded wrench (its spectrum at the bus's centre of mass) through
+    ``response`` (n, 3, 6), per wrench at the base origin."""
+    psd = runs.excitation(ctx, rpy).psd(freq_hz)
+    return jitter.output_psd(response @ cl.wrench_at_com(ctx.design), psd)
+
+
+def window_length(ctx: Context, kind: str) -> float:
+    """The length [s] of the window the engines' RMS of controller ``kind`` is taken over."""
+    return runs.record_length(ctx, kind) * (1.0 - settle_fraction(ctx))
 
 
 def sampled_loop(ctx: Context, rpy: Rpy, kind: str, freq_hz: Array) -> cl.Closed:
@@ -104,13 +122,10 @@ def predictions(ctx: Context, rpy: Rpy) -> dict[str, jitter.RmsPrediction]:
     """Per controller kind the Parseval prediction of the RMS per channel over the
     engines' record window, and the passive one (``feedforward.rms_prediction``'s)."""
     f = parseval_grid()
-    psd = runs.excitation(ctx, rpy).psd(f)
-    t = cl.wrench_at_com(ctx.design)
     out = {"passive": fft.predictions(ctx)["passive"][rpy]}
     for kind in KINDS:
-        length = runs.record_length(ctx, kind) * (1.0 - settle_fraction(ctx))
-        g = jitter.output_psd(discrete_loop(ctx, rpy, kind, f) @ t, psd)
-        out[kind] = jitter.predict_rms(f, g, length)
+        g = wrench_psd(ctx, rpy, discrete_loop(ctx, rpy, kind, f), f)
+        out[kind] = jitter.predict_rms(f, g, window_length(ctx, kind))
     return out
 
 

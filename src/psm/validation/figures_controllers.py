@@ -67,11 +67,14 @@ class RmsPanel:
     active: Mapping[str, Array]  # engine -> (3,)
     predicted_passive: tuple[Array, Array]
     predicted_active: tuple[Array, Array]
+    #: what the two sets are (controllers.limits: without and with the loop's limits)
+    labels: tuple[str, str] = ("passive", "active")
 
 
 def rms_panels(panels: list[RmsPanel], path: Path) -> Figure:
     """A row of panels per orientation (four controllers each), the same axes: RMS of each
-    platform angle, the engines' markers beside the Parseval prediction (+-1 sd)."""
+    platform angle, the engines' markers beside the Parseval prediction (+-1 sd), the
+    analytic one's legend "Parseval"."""
     ncol = 4
     nrow = (len(panels) + ncol - 1) // ncol
     fig, axes = plt.subplots(nrow, ncol, figsize=(4.2 * ncol, 3.8 * nrow), squeeze=False,
@@ -81,13 +84,13 @@ def rms_panels(panels: list[RmsPanel], path: Path) -> Figure:
         for i, (engine, rms) in enumerate(p.passive.items()):
             style = STYLE.get(engine, {"color": "black"})
             ax.semilogy(x + 0.1 * (i - 1), rms, "o", color=style["color"], ms=4,
-                        label=f"{engine} passive")  # fmt: skip
+                        label=f"{engine} {p.labels[0]}")  # fmt: skip
         for i, (engine, rms) in enumerate(p.active.items()):
             style = STYLE.get(engine, {"color": "black"})
             ax.semilogy(x + 0.1 * (i - 1), rms, "s", color=style["color"], mfc="none", ms=5,
-                        label=f"{engine} active")  # fmt: skip
-        preds = (("passive", p.predicted_passive, 0.28, "gray"),
-                 ("active", p.predicted_active, 0.4, STYLE["analytic"]["color"]))  # fmt: skip
+                        label=f"{engine} {p.labels[1]}")  # fmt: skip
+        preds = ((p.labels[0], p.predicted_passive, 0.28, "gray"),
+                 (p.labels[1], p.predicted_active, 0.4, STYLE["analytic"]["color"]))  # fmt: skip
         for kind, (rms, sd), dx, color in preds:
             ax.errorbar(x + dx, rms, yerr=sd, fmt="_", color=color, capsize=3,
                         label=f"Parseval {kind} (+-1 sd)")  # fmt: skip

@@ -94,6 +94,7 @@ PARAMETERS: dict[str, dict[str, str]] = {
     },
     "feedforward.rms_prediction": {"family_alpha": "probability"},
     "controllers.time_domain": {"family_alpha": "probability"},
+    "controllers.limits": {"family_alpha": "probability", "unresolved_share": "fraction"},
     # the kick and the verdict's window of every stability run (also the map's spots)
     "stability.cases": {"kick_n": "positive", "kick_steps": "count", "verdict_window": "fraction"},
     "stability.delay_margin": {"check_step": "fraction"},

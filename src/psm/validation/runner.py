@@ -32,6 +32,7 @@ from psm.validation import claims_growth as stg
 from psm.validation import claims_harness as har
 from psm.validation import claims_kinematics as kin
 from psm.validation import claims_kinetic as kin_e
+from psm.validation import claims_limits as clm
 from psm.validation import claims_map as stm
 from psm.validation import claims_stability as stb
 from psm.validation import claims_sweep as csw
@@ -97,6 +98,7 @@ CLAIMS: tuple[Claim, ...] = (
     Claim(("controllers.compliance",), ctl.compliance),
     Claim(("controllers.stability",), cts.stability),
     Claim((ctt.ID,), ctt.time_domain, ctt.needs),
+    Claim((clm.ID,), clm.limits_claim, clm.needs),
 )
 
 ENV_PACKAGES = (

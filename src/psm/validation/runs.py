@@ -93,6 +93,13 @@ class ControllerSpec:
     setting: Any = None  # psm.control.user.Setting
     #: a shipped leg controller's discrete realization (psm.control.base.DiscreteStateSpace)
     realization: Any = None
+    #: the loop's real limits (psm.design.schema.Limits): the controller wrapped in
+    #: psm.control.limits.Limited with ``noise`` (densities per read channel) and its
+    #: stream ``(noise_seed, noise_stream)``; None: the ideal loop
+    limits: Any = None
+    noise: tuple[float, ...] = ()
+    noise_seed: int = 0
+    noise_stream: int = 0
 
     def build(self) -> Any:
         from psm.control.base import LinearController
@@ -112,6 +119,11 @@ class ControllerSpec:
             ctrl = Delayed(ctrl, self.delay_steps)
         if self.kick is not None:
             ctrl = Kicked(ctrl, self.kick, self.kick_steps)
+        if self.limits is not None:
+            from psm.control.limits import Limited
+
+            ctrl = Limited(ctrl, self.limits, np.asarray(self.noise), self.noise_seed,
+                           self.noise_stream)  # fmt: skip
         return ctrl
 
 
@@ -136,12 +148,14 @@ class PyBulletJob:
         return self.controller
 
 
-def run_pybullet_job(job: PyBulletJob) -> TimeHistory:
-    """Make one :class:`PyBulletJob` (in the calling process or in a worker)."""
+def run_pybullet_job(job: PyBulletJob, ctrl: Any = None) -> TimeHistory:
+    """Make one :class:`PyBulletJob` (in the calling process or in a worker); ``ctrl``: the
+    controller built from the job's spec by the caller (None: built here)."""
     from psm.engines.pybullet import PyBulletModel
     from psm.engines.pybullet_dynamics import run
 
-    ctrl = None if job.controller is None else job.controller.build()
+    if ctrl is None and job.controller is not None:
+        ctrl = job.controller.build()
     with PyBulletModel(job.urdf, fixed_support=False) as model, _users(job.controller):
         return run(
             model,
@@ -434,36 +448,46 @@ def _controlled(ctx: Context, engine: str, rpy_deg: Rpy, kind: str, amplitude: f
 
 
 def run_with_controller(
-    ctx: Context, engine: str, rpy_deg: Rpy, spec: ControllerSpec, samples: int, label: str
+    ctx: Context,
+    engine: str,
+    rpy_deg: Rpy,
+    spec: ControllerSpec,
+    samples: int,
+    label: str,
+    ctrl: Any = None,
 ) -> TimeHistory:
     """The orientation's support-wrench history (its first ``samples``) in ``engine``
     (``pinocchio``, ``pybullet`` or ``mujoco``) with the controller of ``spec`` in the loop:
     the controlled run of :func:`controlled` with a controller given by the caller (e.g.
-    a tolerance sweep's flown controller on a drawn design), made here, not a Need."""
+    a tolerance sweep's flown controller on a drawn design), made here, not a Need;
+    ``ctrl``: ``spec.build()`` made by the caller, who reads its state after the run (a
+    :class:`~psm.control.limits.Limited`'s saturated steps)."""
     if engine not in PASSIVE_ENGINES:
         raise ValueError(f"no controlled run of {engine!r}")
     w = excitation(ctx, rpy_deg)
     job = replace(_passive_job(ctx, rpy_deg), label=label, wrench=w.wrench[:samples],
                   controller=spec)  # fmt: skip
-    return _run_controlled(ctx, engine, rpy_deg, job, 1.0)
+    return _run_controlled(ctx, engine, rpy_deg, job, 1.0, ctrl)
 
 
 def _run_controlled(
-    ctx: Context, engine: str, rpy_deg: Rpy, job: PyBulletJob, amplitude: float
+    ctx: Context, engine: str, rpy_deg: Rpy, job: PyBulletJob, amplitude: float, ctrl: Any = None
 ) -> Any:
+    """``job`` in ``engine``; ``ctrl``: the controller built from its spec by the caller,
+    who reads its state after the run (None: built here)."""
+    if ctrl is None:
+        ctrl = job.spec().build()
     if engine == "pybullet":
-        return run_pybullet_job(job)
+        return run_pybullet_job(job, ctrl)
     if engine == "mujoco":
         with _users(job.spec()):
-            return _mujoco_passive(ctx, rpy_deg, len(job.wrench), job.spec().build())
+            return _mujoco_passive(ctx, rpy_deg, len(job.wrench), ctrl)
     n = len(job.wrench)
     if amplitude != 1.0:  # the start of the record: a causal run from rest
         n = round(ctx.record_length * VARIANT_FRACTION / job.dt)
     wrench = job.wrench[:n] if amplitude == 1.0 else amplitude * job.wrench[:n]
     with _users(job.spec()):
-        return simulator(ctx, rpy_deg).run(
-            wrench, dt=job.dt, controller=job.spec().build(), point=job.point
-        )
+        return simulator(ctx, rpy_deg).run(wrench, dt=job.dt, controller=ctrl, point=job.point)
 
 
 def controlled(ctx: Context, engine: str, rpy_deg: Rpy, kind: str, amplitude: float = 1.0) -> Need:
