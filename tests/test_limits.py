@@ -337,3 +337,67 @@ def test_a_missing_source_is_named(reference_tables):
     del tables["control"]["limits"]["accelerometer_noise_source"]
     with pytest.raises(DesignError, match=r"control\.limits\.accelerometer_noise_source"):
         design_from_dict(tables)
+
+
+# -- the record's expectation from rest ---------------------------------------------------
+
+
+def test_from_rest_tends_to_parseval_where_the_noise_settles(linear):
+    """The IFF's force-sensor noise (the coil lag in): the expected mean square from rest
+    (psm.control.noise.from_rest_mean_square, the impulse response's energy summed in
+    time) over 10-20 s against Parseval's integral of noise_psd (the same loop's response
+    in frequency, 2000 log-spaced points from 1e-5 Hz to Nyquist): Parseval's theorem,
+    two independent paths. What separates them: the start's transient, the slowest
+    closed-loop mode (the IFF's 0.4 Hz corner) settled to e^-25 by 10 s, and the grid's
+    trapezoid error, below 1e-4 (test_parseval_with_noise_against_a_seeded_record);
+    bound 1e-3 of the mean square (measured 4e-6). The Schur path of noise_psd meets
+    the LU path above 0.1 Hz to 1e-8 of its peak (two backward-stable solves of a
+    41-state system times its condition; measured 1.6e-9); below, both are
+    ill-conditioned near the loop's poles at z = 1 and part by up to 3e-2 of the peak at
+    1e-5 Hz, so the claims' grid starts at 1e-3 Hz, where the two integrals agree to
+    1e-6 (measured 2e-8)."""
+    ss = sensors.sensed_realization(linear)
+    inner = iff.design(linear).controller(linear, DT)
+    dens = lm.sensor_noise(LIMITS, inner.reads, linear.k_f)
+    w = lm.Limited(inner, LIMITS, dens, seed=2188, stream=11)
+    loop = nz.noise_loop(ss, w, dens, DT)
+    f = np.geomspace(1e-5, loop.nyquist, 2000)
+    g = nz.noise_psd(loop, f)
+    g_schur = nz.noise_psd(loop, f, schur=True)
+    high = f > 0.1
+    np.testing.assert_allclose(g_schur[high], g[high], rtol=0, atol=1e-8 * g.max())
+    grid = f >= 1e-3
+    np.testing.assert_allclose(np.trapezoid(g_schur[grid], f[grid], axis=0),
+                               np.trapezoid(g[grid], f[grid], axis=0), rtol=1e-6)  # fmt: skip
+    parseval = np.trapezoid(g, f, axis=0)
+    got = nz.from_rest_mean_square(loop, round(20.0 / DT), round(10.0 / DT))
+    np.testing.assert_allclose(got, parseval, rtol=1e-3)
+
+
+def test_from_rest_is_the_feedforwards_drift(reference, linear):
+    """The paper's feedforward makes the platform follow its estimate of the base's
+    attitude, the measured angular acceleration integrated twice: the angular
+    accelerometers' noise (one-sided density G, two-sided G/2) becomes the platform's
+    error, a double integral of white noise, with ``E[theta^2(t)] = (G/2) t^3 / 3`` from
+    rest, so ``(G/2) (T^4 - t0^4) / (12 (T - t0))`` over a window [t0, T]. Against
+    from_rest_mean_square of the loop with every sensor's noise, over 1-4 s: what the
+    formula leaves out is the 1e-4 Hz high-pass (2 pi 1e-4 Hz * 4 s = 2.5e-3), the
+    trapezoidal integrators' step (dt / t, 2e-4), the linear accelerometers' share and
+    the suspension's quasi-static lag behind the command (the drift's power sits near
+    1/T = 0.25 Hz, against the 4.3 Hz modes: (0.25/4.3)^2 = 3.4e-3); bound 1 % of the
+    mean square (measured 0.17-0.19 %). Parseval's stationary
+    integral on the claims' grid (1e-3 Hz up) is ~6e4 times larger: the record holds a
+    drift, not a sample of that spectrum."""
+    ss = sensors.sensed_realization(linear)
+    inner = ff.DiscreteFeedforward(ff.gains(linear, "Appendix A"), reference.control, DT)
+    dens = lm.sensor_noise(LIMITS, inner.reads, linear.k_f)
+    w = lm.Limited(inner, LIMITS, dens, seed=2188, stream=7)
+    loop = nz.noise_loop(ss, w, dens, DT)
+    t0, t1 = 1.0, 4.0
+    got = nz.from_rest_mean_square(loop, round(t1 / DT), round(t0 / DT))
+    g = LIMITS.angular_acceleration_noise**2
+    want = 0.5 * g * (t1**4 - t0**4) / (12.0 * (t1 - t0))
+    np.testing.assert_allclose(got, want, rtol=0.01)
+    f = np.geomspace(1e-3, loop.nyquist, 4000)
+    stationary = np.trapezoid(nz.noise_psd(loop, f, schur=True), f, axis=0)
+    assert np.all(stationary > 1e3 * got)

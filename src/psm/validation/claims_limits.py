@@ -41,7 +41,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from psm.control import noise as nz
-from psm.errors import ParameterError
+from psm.errors import PsmError
 from psm.model.sensors import sensed_realization
 from psm.signals import jitter
 from psm.signals.timedomain import TimeHistory
@@ -131,12 +131,12 @@ def predictions(ctx: Context, rpy: Rpy) -> dict[str, Prediction | str]:
     limit = ctx.gates[ID].param("unresolved_share")
     out: dict[str, Prediction | str] = {}
     for kind in lr.KINDS:
-        ideal = lr.spec(ctx, rpy, kind, with_limits=False).build()
-        ctrl = lr.spec(ctx, rpy, kind).build()
-        try:
+        try:  # a user's controller may have no realization, or refuse to be wrapped
+            ideal = lr.spec(ctx, rpy, kind, with_limits=False).build()
+            ctrl = lr.spec(ctx, rpy, kind).build()
             g0 = ctt.wrench_psd(ctx, rpy, ctt.stepped_response(ctx, rpy, ideal, f), f)
             g_w = ctt.wrench_psd(ctx, rpy, ctt.stepped_response(ctx, rpy, ctrl, f), f)
-        except ParameterError as exc:
+        except PsmError as exc:
             out[kind] = f"no linear prediction: {exc}"
             continue
         nl = nz.noise_loop(plant, ctrl, ctrl.density, ctrl.dt)

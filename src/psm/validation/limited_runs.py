@@ -106,12 +106,12 @@ def spec(ctx: Context, rpy: Rpy, kind: str, with_limits: bool = True) -> runs.Co
 
 
 def _limited(ctx: Context, engine: str, rpy: Rpy, kind: str) -> LimitedRun | runs.FailedRun:
-    s = spec(ctx, rpy, kind)
-    ctrl = s.build()
     w = runs.excitation(ctx, rpy)
     n = round(record_length(ctx) / w.dt)
     label = f"{n * w.dt:g} s at {rpy} deg, {runs.controller_label(ctx, kind)}, limited"
-    try:
+    try:  # a user's controller may refuse to be wrapped (not a Controller): its error
+        s = spec(ctx, rpy, kind)
+        ctrl = s.build()
         h = runs.run_with_controller(ctx, engine, rpy, s, n, label, ctrl)
     except PsmError as exc:
         return runs.FailedRun(engine, label, f"{type(exc).__name__}: {exc}")
