@@ -48,17 +48,18 @@ def _entry(record, kind):
 
 
 def test_the_claim_judges_what_the_prediction_covers(record):
-    """Pass with every engine; IFF and DVF judged in every engine, the two feedforwards
-    not (their accelerometers' noise drifts over the record: all of its predicted
-    power below 1/T), each with its noise share and no saturated step; DVF reads no
-    noisy sensor (no relative-velocity sensor is stated), its noise share is zero."""
+    """Pass with every engine; IFF and DVF judged in every engine, the three controllers
+    with a feedforward not (their accelerometers' noise drifts over the record: all of
+    its predicted power below 1/T), each with its noise share and no saturated step; DVF
+    reads no noisy sensor (no relative-velocity sensor is stated), its noise share is
+    zero."""
     assert record.status == "pass", record.detail
     assert record.values["analytic"] is None
     for e in fmj.engines():
         assert record.values[e] is not None and 0.0 < record.values[e] <= 1.0
     for kind in lr.KINDS:
         entry = _entry(record, kind)
-        drifts = kind in ("paper", "ff_damped")
+        drifts = kind in ("paper", "ff_iff", "ff_damped")  # they read the accelerometers
         assert entry["predicted"]["resolved"] is (not drifts)
         for e in fmj.engines():
             assert entry[e]["saturated_steps"] == 0
