@@ -115,8 +115,10 @@ def test_the_noise_reaches_the_engine_as_the_noise_loop_predicts(ctx, rpy, recor
     (the amplitude-dependent part, 1.6e-3 of the paper feedforward's active response,
     feedforward.rms_rejection_pct's N, here on a drift ~100x the wrench's response) with
     a margin of ten; a noise that did not reach the run, or reached it scaled by
-    sqrt(2), is off by 100 % and 41 %. The difference is also about the predicted noise
-    RMS from rest (psm.control.noise.from_rest_mean_square): within a factor 3, the
+    sqrt(2), is off by 100 % and 41 %. It does not tell a noise applied one step early
+    or late (5e-4 to 8e-4 of the RMS, measured in review) from the right one: the
+    bound is the engine's nonlinearity, not the timing. The difference is also about the
+    predicted noise RMS from rest (psm.control.noise.from_rest_mean_square): within a factor 3, the
     scatter of one realization of a drift (measured 0.5-0.8 on the 4 s records)."""
     dt = ctx.design.disturbance.time_step
     n = round(0.5 / dt)
@@ -142,12 +144,24 @@ def test_the_noise_reaches_the_engine_as_the_noise_loop_predicts(ctx, rpy, recor
 def test_the_noise_is_named_by_the_runs_identity(ctx, rpy, record):
     """The same limited run made again gives the same record, sample for sample (the
     stream restarts from the run's seed, whatever ran before); another orientation has
-    its own stream (10 + its index), whose draws differ; the Need's key holds the
-    limits (a design with another force limit names another run)."""
+    its own stream (10 + its index), whose draws differ, and so does another design seed;
+    the Need's key holds the limits (a design with another force limit names another
+    run)."""
     again = lr._limited(ctx, "pinocchio", rpy, "iff")
     stored = ctx.result(lr.limited(ctx, "pinocchio", rpy, "iff"))
     np.testing.assert_array_equal(again.history.platform, stored.history.platform)
     assert (again.seed, again.stream) == (stored.seed, stored.stream) == lr.noise_stream(ctx, rpy)
+    # the design's disturbance seed names the stream too: another seed, other draws
+    reseeded = replace(ctx.design, disturbance=replace(ctx.design.disturbance, seed=7))
+    c3 = Context(design=reseeded, out_dir=ctx.out_dir / "seed", quick=True, verbose=False)
+    try:
+        assert lr.noise_stream(c3, rpy)[0] != lr.noise_stream(ctx, rpy)[0]
+        x, y = lr.spec(ctx, rpy, "iff").build(), lr.spec(c3, rpy, "iff").build()
+        dx = np.array([x.draw() for _ in range(50)])
+        dy = np.array([y.draw() for _ in range(50)])
+        assert np.abs(dx - dy).max() > 0.1 * x.sd.max()
+    finally:
+        c3.close()
     other = TEST_ORIENTATIONS_DEG[1]
     a, b = lr.spec(ctx, rpy, "iff").build(), lr.spec(ctx, other, "iff").build()
     assert lr.noise_stream(ctx, other)[1] != lr.noise_stream(ctx, rpy)[1]

@@ -291,7 +291,8 @@ def test_the_grid_through_an_external_scheduler_gives_the_in_process_rows(
     the same table (samples.parquet: exact floats), each row's index, grid indices, field
     values and status exactly, every metric to the round-off of _same_rows (a row
     depends on its index alone, one BLAS thread in every mode: psm.validation.sweep_grid,
-    psm.validation.scheduler); the CSV has the same rows; sweep.json counts two workers."""
+    psm.validation.scheduler); the CSV has the same header and number of rows; sweep.json
+    counts two workers and their own accounts (not the in-process one)."""
     from psm.cli import main
 
     address, _ = external_cluster
@@ -317,4 +318,5 @@ def test_the_grid_through_an_external_scheduler_gives_the_in_process_rows(
     lines = [(f / "samples.csv").read_text().splitlines() for f in (here, there)]
     assert len(lines[0]) == len(lines[1]) == 5 and lines[0][0] == lines[1][0]
     cost = json.loads((there / "sweep.json").read_text())["cost"]
-    assert cost["workers"] == 2
+    assert cost["workers"] == 2  # ran on the cluster, not in this process:
+    assert "in-process" not in cost["workers_detail"]

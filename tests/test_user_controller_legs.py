@@ -158,14 +158,17 @@ def test_the_analytic_agreement_passes_on_the_damper_and_fails_perturbed(ctx):
         assert agreement_part(gate, {"analytic": bad}, "")["status"] == "fail"
 
 
-def test_the_parseval_prediction_of_a_leg_controller_is_its_stepped_loop(ctx):
-    """feedforward.rms_prediction's active prediction for the damper is the stepped loop
-    around the exact plant with its leg sensors (psm.control.loop.stepped_response), which
-    differs from the held damper closed around the continuous plant (controller_loops.
-    close) by the plant's discretization alone: semi-implicit Euler's frequency error,
-    (w dt)^2 / 24 ~ 3e-7 at the 4.3 Hz suspension modes, which carry the RMS: 1e-6
-    (measured 4e-9; a controller that cancels 99.8 % of the response, the damped-strut
-    feedforward, sees it at 6 %, which is why the stepped loop is the prediction)."""
+def test_the_parseval_prediction_of_a_leg_controller_closes_the_legs(ctx):
+    """feedforward.rms_prediction's active prediction for the damper closes its loop
+    through the leg sensors: the held damper closed around the continuous plant
+    (controller_loops.close) written in this test gives the same RMS, to the plant's
+    discretization, which the prediction's stepped loop (psm.control.loop.
+    stepped_response) adds: semi-implicit Euler's frequency error, at most (w dt)^2 / 24
+    ~ 3e-7 at the 4.3 Hz suspension modes that carry the RMS, so 1e-6 (measured 2-4e-9).
+    This tells a loop left open at the legs (the damper's 30x cut of the peak) from a
+    closed one; it does not tell the stepped loop from the continuous one at this
+    damper (a controller that cancels 99.8 % of the response, the damped-strut
+    feedforward, sees their difference at 6 %)."""
     rpy = TEST_ORIENTATIONS_DEG[0]
     pred = cft.predictions(ctx)["active"][rpy]
     passive = cft.predictions(ctx)["passive"][rpy]
@@ -185,7 +188,8 @@ def test_the_time_domain_gates_pass_on_the_damper_and_fail_with_an_engine_off(ct
     bound of standard deviations) and feedforward.rms_rejection_pct's agreement (the
     runs against the linear discrete loop of the same realization) pass; an engine's
     active RMS ten times what it is lies beyond the bound (the damped residual's spread
-    is ~75 %, so ten times is ~12 standard deviations against ~3.4) and fails it."""
+    is ~75 % and the engines read ~0.55 of the stationary prediction from rest, so ten
+    times is ~6 standard deviations, measured 1.8 times the bound of 3.45) and fails it."""
     from dataclasses import replace as dc_replace
 
     from perturb import overridden

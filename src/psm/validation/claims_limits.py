@@ -4,8 +4,9 @@ design's ``[control.limits]``: sensor noise, the coils' lag and force limit;
 :mod:`psm.control.limits`), against the Parseval prediction that includes the noise.
 
 Per orientation (:func:`psm.validation.limited_runs.orientations`: (0, 0, 0) deg in a
-quick run and in a full one, whose four orientations would cost ~4x the ~86 s CPU of
-one, README) each engine runs Table 2's seeded wrench over
+quick run and in a full one, whose four orientations would cost ~4x the ~150 s CPU of
+one: 15 limited runs, 121 s, and the predictions, 30 s; README) each engine runs Table
+2's seeded wrench over
 :func:`psm.validation.limited_runs.record_length` with the controller wrapped in
 :class:`~psm.control.limits.Limited` (:func:`psm.validation.limited_runs.limited`, the
 noise seeded from the design's seed and the orientation's stream). The prediction per
@@ -18,6 +19,8 @@ Bonferroni multiple of standard deviations as ``controllers.time_domain``.
 
 Outside what the prediction covers, reported and not judged:
 
+- a controller with no linear prediction (a user's controller without a realization, or
+  one that refuses to be wrapped): its runs carry the error;
 - a run with a saturated step (a clipped fine force: the loop is not linear there);
 - a controller whose noise response is not stationary over the record: more than the
   gate's ``unresolved_share`` of the predicted mean square lies below ``1/T`` of the
@@ -30,6 +33,16 @@ Outside what the prediction covers, reported and not judged:
 The noise's share of the predicted mean square per channel (what the sensors cost each
 controller) uses the stationary noise where it is resolved, its from-rest expectation
 where not.
+
+What the gate can see, on the reference design: the judged runs (IFF, DVF) hold almost no
+noise (IFF's share ~1e-6, DVF's 0: no relative-velocity sensor is stated), so the
+comparison there repeats ``controllers.time_domain``'s with the coils' lag; where the
+noise matters (every controller with a feedforward, and the IFF with a force sensor 1e4
+times noisier, whose noise then lies a third below ``1/T``) it drifts over a 4 s record
+and is reported, not judged. The noise's path through each engine is checked
+deterministically instead (tests/test_limits_claim.py: the same draws through the
+linear noise loop). The engines' RMS of the judged runs is ~0.55 of the stationary
+prediction (the records start from rest), inside the record's 73-77 % spread.
 """
 
 from __future__ import annotations
@@ -250,9 +263,11 @@ def limits_claim(ctx: Context) -> Record:
     _figure(ctx, orients, engines, path)
     n = 3 * len(judged)
     k = sigmas(n, gate.param("family_alpha"))
-    z = dict.fromkeys(engines, 0.0)
+    z: dict[str, float | None] = dict.fromkeys(engines)
     for e, rms, pr in judged:
-        z[e] = max(z[e], float(np.max(np.abs(rms - pr.total.rms) / pr.total.spread())))
+        dev = float(np.max(np.abs(rms - pr.total.rms) / pr.total.spread()))
+        prev = z[e]
+        z[e] = dev if prev is None else max(dev, prev)
     for e in failed:
         z[e] = float("inf")
     extra = {"k_sigma": k, "z": z, "orientations": [str(o) for o in orients],
@@ -260,13 +275,14 @@ def limits_claim(ctx: Context) -> Record:
              "integrator": "semi-implicit Euler", "comparisons": n,
              "per_orientation": table, "outside": outside, "failures": failures}  # fmt: skip
     detail = _detail(ctx, table, z, k, n, orients, outside, failures)
-    values = {"analytic": None, **{e: z[e] / k if judged or failures else None for e in engines},
+    values = {"analytic": None, **{e: None if (ze := z[e]) is None else ze / k for e in engines},
               **({} if "mujoco" in engines else {"mujoco": None})}  # fmt: skip
     if not judged and not failures:
         return not_judged_record(gate, values=values, detail=detail, figure=figure,
                                  extra=extra)  # fmt: skip
     return agreement_record(gate, values=values, reference="analytic",
-                            deviation=max(z.values()) / k, figure=figure, detail=detail,
+                            deviation=max(x for x in z.values() if x is not None) / k,
+                            figure=figure, detail=detail,
                             extra=extra)  # fmt: skip
 
 
@@ -277,7 +293,7 @@ def _fmt(x: Any, f: str = ".2e") -> str:
 def _detail(
     ctx: Context,
     table: dict[str, Any],
-    z: dict[str, float],
+    z: dict[str, float | None],
     k: float,
     n: int,
     orients: tuple[Rpy, ...],
@@ -310,7 +326,7 @@ def _detail(
         f"over the last {1 - settle_fraction(ctx):.0%}, {len(orients)} orientation(s), "
         "against Parseval on the lagged discrete loop with the noise's spectrum: largest "
         "difference "
-        + ", ".join(f"{e} {v:.2f}" for e, v in z.items())
+        + ", ".join(f"{e} {'none judged' if v is None else f'{v:.2f}'}" for e, v in z.items())
         + f" standard deviations of the record over {n} judged comparisons (bound "
         f"{k:.2f}). At {o0} deg: " + " | ".join(parts)
     )

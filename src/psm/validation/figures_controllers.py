@@ -72,7 +72,7 @@ class RmsPanel:
 
 
 def rms_panels(panels: list[RmsPanel], path: Path) -> Figure:
-    """A row of panels per orientation (four controllers each), the same axes: RMS of each
+    """A row of panels per orientation (one per controller), the same axes: RMS of each
     platform angle, the engines' markers beside the Parseval prediction (+-1 sd), the
     analytic one's legend "Parseval"."""
     ncol = 4

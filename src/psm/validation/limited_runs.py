@@ -36,8 +36,8 @@ Rpy = tuple[float, float, float]
 #: controllers of controllers.time_domain (:data:`psm.validation.runs.LEG_CONTROLLERS`).
 KINDS = ("paper", *runs.LEG_CONTROLLERS)
 #: Orientations of a full run (the first of the paper's four; a quick run has the first
-#: too): one costs ~86 s CPU (12 limited runs, 75 s, and the claim, README); two would
-#: be ~170 s, the four ~340 s, more than the ~150 s this claim may add.
+#: too): one costs ~150 s CPU (15 limited runs, 121 s, and the claim's predictions, 30 s;
+#: README); the four would be ~600 s.
 FULL_ORIENTATIONS = 1
 
 
