@@ -13,6 +13,7 @@ import numpy as np
 import pytest
 from scipy import signal
 
+from discrete_bounds import assert_meets_continuous_gains
 from perturb import perturbed, result
 from psm.control import feedforward as ff
 from psm.control import loop as lp
@@ -139,21 +140,9 @@ def test_discrete_controller_meets_its_continuous_gains(ctx, designs, discrete):
     ``(w dt)^2 / 12``. Bound: ``w dt + |phase error| + (w dt)^2 / 12`` on the base path,
     ``w dt + (w dt)^2 / 12`` on the strut's (measured at most 0.71 and 0.84 of them)."""
     f = np.geomspace(0.1, 1000.0, 200)
-    s = tr.laplace(f)
-    r = discrete.realization().frequency_response(f)
-    g = cl.gains(designs, NAME, f)
-    inv = np.linalg.inv(np.eye(3) - g.k_u)
-    kb, kd = inv @ g.k_b, inv @ g.k_d
-    wdt = 2 * np.pi * f * DT
-    phase = np.abs(np.radians(ff.lowpass_phase_error(ctx.design.control, DT, f)))
-
-    def rel(a, b):
-        return np.linalg.norm(a - b, 2, axis=(1, 2)) / np.linalg.norm(b, 2, axis=(1, 2))
-
-    e_b = rel(r[:, :, :6] * s * s, kb)
-    e_d = rel(r[:, :, 6:9] + s * r[:, :, 9:], kd)
-    assert np.all(e_b <= wdt + phase + wdt**2 / 12), np.max(e_b / (wdt + phase))
-    assert np.all(e_d <= wdt + wdt**2 / 12), np.max(e_d / wdt)
+    assert_meets_continuous_gains(
+        discrete.realization(), cl.gains(designs, NAME, f), ctx.design.control, DT, f
+    )
 
 
 def test_transmissibility_gate_fails_when_pinocchio_moves(ctx):

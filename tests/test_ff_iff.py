@@ -8,8 +8,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from psm.control import feedforward as ff
-from psm.model import transmissibility as tr
+from discrete_bounds import assert_meets_continuous_gains
 from psm.paper import TEST_ORIENTATIONS_DEG
 from psm.validation import controller_loops as cl
 from psm.validation import runs
@@ -40,23 +39,14 @@ def test_discrete_controller_meets_the_frequency_domain_sum(ctx):
     omega_i + g| < 1: at most ``w dt``),
     the digital low-pass departs from ``M`` by its phase error (base path only), the
     bilinear maps warp by ``(w dt)^2 / 12``."""
-    dt = ctx.design.disturbance.time_step
     f = np.geomspace(0.1, 1000.0, 200)
-    s = tr.laplace(f)
-    r = runs._leg_realization(ctx, RPY, "ff_iff").frequency_response(f)
-    g = cl.gains(cl.designs(ctx, RPY), "feedforward + iff", f)
-    inv = np.linalg.inv(np.eye(3) - g.k_u)
-    kb, kd = inv @ g.k_b, inv @ g.k_d
-    wdt = 2 * np.pi * f * dt
-    phase = np.abs(np.radians(ff.lowpass_phase_error(ctx.design.control, dt, f)))
-
-    def rel(a, b):
-        return np.linalg.norm(a - b, 2, axis=(1, 2)) / np.linalg.norm(b, 2, axis=(1, 2))
-
-    e_b = rel(r[:, :, :6] * s * s, kb)
-    e_d = rel(r[:, :, 6:9] + s * r[:, :, 9:], kd)
-    assert np.all(e_b <= wdt + phase + wdt**2 / 12), np.max(e_b / (wdt + phase))
-    assert np.all(e_d <= wdt + wdt**2 / 12), np.max(e_d / wdt)
+    assert_meets_continuous_gains(
+        runs._leg_realization(ctx, RPY, "ff_iff"),
+        cl.gains(cl.designs(ctx, RPY), "feedforward + iff", f),
+        ctx.design.control,
+        ctx.design.disturbance.time_step,
+        f,
+    )
 
 
 def test_the_sum_differs_from_the_damped_strut_feedforward(ctx):
