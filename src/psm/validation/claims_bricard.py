@@ -49,7 +49,7 @@ from psm.bricard import Run
 from psm.engines import pinocchio_loop, pybullet_loop
 from psm.validation import figures_bricard, three_way
 from psm.validation.context import Context
-from psm.validation.gates import Record, agreement_part, finding_record
+from psm.validation.gates import Gate, Record, agreement_part, finding_record
 
 Array = NDArray[np.float64]
 ENGINES = ("pinocchio", "mujoco", "pybullet")
@@ -141,6 +141,12 @@ def reference_distances(run: Run, ref: bricard.Reference) -> dict[str, Array]:
     }
 
 
+def gate_allowance(gate: Gate) -> tuple[float, float, float]:
+    """The gate's reading resolution parameters, as :func:`reading_allowance` takes them."""
+    return (gate.param("reading_centre_px"), gate.param("value_scale_px_per_m"),
+            gate.param("time_scale_px_per_s"))  # fmt: skip
+
+
 def reading_allowance(points: Array, allowance: tuple[float, float, float]) -> Array:
     """Each digitized point's reading resolution [px] (gates.toml's reason): ``centre +
     value_scale |v| + time_scale t`` for ``allowance = (centre [px], value_scale [px/m],
@@ -192,9 +198,7 @@ def judge(
     if allowance is None:
         from psm.validation.gates import load_gates
 
-        g = load_gates()["harness.bricard"]
-        allowance = (g.param("reading_centre_px"), g.param("value_scale_px_per_m"),
-                     g.param("time_scale_px_per_s"))  # fmt: skip
+        allowance = gate_allowance(load_gates()["harness.bricard"])
     ref_dist = {e: reference_distances(r, ref) for e, r in m.half.items()}
     ref_max = {e: float(max(np.max(d) for d in v.values())) for e, v in ref_dist.items()}
     excess = {e: reference_excess(m.runs[e], m.half[e], ref) for e in m.half}
@@ -326,9 +330,10 @@ def bricard_a04(ctx: Context) -> Record:
     engines = ENGINES if mujoco else ("pinocchio", "pybullet")
     path = bricard.write_urdf(ctx.out_dir / "urdf" / "bricard_a04.urdf")
     measured = measure(path, dt, engines, progress=ctx.progress)
-    deviation, numbers = judge(measured)
+    reference = bricard.reference_p3()
+    deviation, numbers = judge(measured, reference, gate_allowance(gate))
     path, rel = ctx.figure_path("harness_bricard.png")
-    figures_bricard.bricard(measured.runs, measured.half, path, bricard.reference_p3())
+    figures_bricard.bricard(measured.runs, measured.half, path, reference)
     detail = _detail(numbers, dt, mujoco)
     drift = numbers["energy_variation_dt"]
     values: dict[str, Any] = {e: drift.get(e) for e in ENGINES}
